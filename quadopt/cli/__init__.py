@@ -1,0 +1,68 @@
+"""The ``quadopt`` command line: a thin argparse shell over library calls.
+
+Each built-in subcommand lives in its own public module of this package and exposes
+``register(subparsers)``, which adds its parser and sets ``func``; modules are found
+with :mod:`pkgutil`, in alphabetical order. Other distributions
+add subcommands through the entry-point group ``quadopt.commands`` (a callable taking the
+subparsers object). Exit codes: 0 success, 2 bad input (one line on stderr), 3 no path,
+4 a flight or generation that failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import logging
+import sys
+from importlib.metadata import entry_points
+
+from quadopt.errors import QuadoptError
+
+__all__ = ["main"]
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_NO_PATH = 3
+EXIT_FAILED = 4
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(EXIT_BAD_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full parser with every built-in and plugin subcommand."""
+    parser = _Parser(prog="quadopt", description="Quadrotor planning, trajectories and control "
+                     "on a simulated Crazyflie 2.0.")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
+    for info in pkgutil.iter_modules(__path__):
+        if not info.name.startswith("_"):
+            importlib.import_module(f"{__name__}.{info.name}").register(sub)
+    for ep in entry_points(group="quadopt.commands"):
+        try:
+            ep.load()(sub)
+        except Exception as exc:  # a broken plugin command must not break the CLI
+            logging.getLogger(__name__).warning("cli: command plugin %s failed to load: %s", ep.name, exc)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return int(args.func(args) or 0)
+    except QuadoptError as exc:
+        sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        sys.stderr.write(f"quadopt {args.command}: interrupted\n")
+        return 130

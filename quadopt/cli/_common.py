@@ -1,0 +1,64 @@
+"""Pieces shared by the subcommands: option groups, JSON output, world resolution."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from quadopt.errors import ParameterError
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Convert numpy arrays and scalars, enums and non-finite floats (to null) for JSON."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return to_jsonable(obj.item())
+    if isinstance(obj, Enum):
+        return obj.value
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def print_json(obj: Any) -> None:
+    """Print one JSON object on stdout."""
+    sys.stdout.write(json.dumps(to_jsonable(obj)) + "\n")
+
+
+def add_plant_option(p: argparse.ArgumentParser) -> None:
+    """``--plant KEY=VALUE ...``."""
+    from quadopt.vehicle import PLANT_KEYS
+
+    p.add_argument("--plant", nargs="+", metavar="KEY=VALUE", default=[],
+                   help="plant differs from the controller's model: " + ", ".join(PLANT_KEYS))
+
+
+def resolution_arg(values: list[float] | None) -> float | list[float] | None:
+    """``--resolution R`` or ``--resolution RX RY RZ``."""
+    if values is None:
+        return None
+    if len(values) not in (1, 3):
+        raise ParameterError(f"--resolution takes one value or three, got {len(values)}")
+    return values[0] if len(values) == 1 else values
+
+
+def add_world_options(p: argparse.ArgumentParser, default_world: str | None = "maze1") -> None:
+    """``--world --resolution --margin --start --goal``."""
+    p.add_argument("--world", default=default_world, help="shipped world name or JSON file "
+                   f"(default: {default_world}; `quadopt worlds` lists them)")
+    p.add_argument("--resolution", type=float, nargs="+", metavar="R",
+                   help="grid resolution, m: one value or three (default: world file, else 0.125)")
+    p.add_argument("--margin", type=float, help="safety margin, m (default: world file, else 0.3)")
+    p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"), help="start, m (default: world's)")
+    p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal, m (default: world's)")

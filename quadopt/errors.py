@@ -1,0 +1,37 @@
+"""Exceptions raised at quadopt's public boundaries.
+
+Each subclasses a built-in (``ValueError`` or ``RuntimeError``) so callers may catch
+either the quadopt type or the familiar built-in. Expected outcomes of a computation
+(no path, an infeasible QP, a crash in simulation) are statuses on result objects,
+not exceptions; these are for input that cannot be used.
+"""
+
+from __future__ import annotations
+
+
+class QuadoptError(Exception):
+    """Base class of every quadopt exception."""
+
+
+class WorldError(QuadoptError, ValueError):
+    """A world file or world description is malformed or inconsistent."""
+
+
+class ParameterError(QuadoptError, ValueError):
+    """A parameter (vehicle, plant, gains, CLI option, study key) is unknown or out of range."""
+
+
+class PlanningError(QuadoptError, ValueError):
+    """A planning query cannot be posed: start or goal outside the bounds or in an obstacle."""
+
+
+class TrajectoryError(QuadoptError, ValueError):
+    """Waypoints or trajectory options cannot be used (too few points, NaN, bad times)."""
+
+
+class PluginError(QuadoptError, LookupError):
+    """A planner or trajectory generator name is not registered, or its plugin is broken."""
+
+
+class StudyError(QuadoptError, ValueError):
+    """A study specification is malformed: unknown keys, bad values or an empty sweep."""

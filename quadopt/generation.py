@@ -1,0 +1,107 @@
+"""The trajectory-generator contract shared by every generator plugin.
+
+A generator is any class registered under the entry-point group ``quadopt.trajectories``
+that follows :class:`TrajectoryGenerator`: it turns waypoints into the one
+:class:`~quadopt.trajectory.Trajectory` type and returns a :class:`GenerationResult`.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+from typing import ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from quadopt.errors import TrajectoryError
+from quadopt.occupancy import OccupancyGrid
+from quadopt.plugin import PluginSpec
+from quadopt.trajectory import Trajectory
+
+__all__ = ["GenerationStatus", "GenerationResult", "TrajectoryGenerator", "check_waypoints"]
+
+
+class GenerationStatus(enum.Enum):
+    """Outcome of trajectory generation."""
+
+    SUCCESS = "success"
+    """A trajectory through every waypoint, collision-free where a grid was given."""
+    INFEASIBLE = "infeasible"
+    """The optimisation has no solution (or the solver failed) under the constraints asked for."""
+    COLLISION = "collision"
+    """No collision-free trajectory was found within the repair budget."""
+
+
+@dataclass(frozen=True, eq=False)
+class GenerationResult:
+    """What a generator returns.
+
+    Attributes:
+        status: success, infeasible or collision.
+        message: a sentence on the outcome.
+        generator: registered generator name.
+        trajectory: the trajectory (None when generation failed).
+        generation_time_s: wall time of generation, s, excluding imports and compilation.
+        iterations: solver iterations (QP iterations, time-allocation steps), summed.
+        n_repairs: waypoints inserted to repair collisions.
+        feasibility_violations: human-readable flatness-limit violations that remain.
+        time_scale: factor by which the timing was stretched to meet limits (1 = none).
+    """
+
+    status: GenerationStatus
+    message: str
+    generator: str
+    trajectory: Trajectory | None
+    generation_time_s: float
+    iterations: int = 0
+    n_repairs: int = 0
+    feasibility_violations: tuple[str, ...] = field(default_factory=tuple)
+    time_scale: float = 1.0
+
+    @property
+    def success(self) -> bool:
+        """True when a trajectory was produced."""
+        return self.status is GenerationStatus.SUCCESS
+
+
+def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
+    """Validate waypoints: finite, shape (n, 3) with n >= 2, consecutive points distinct.
+
+    Raises:
+        TrajectoryError: naming the rule and the offending index.
+    """
+    w = np.asarray(waypoints, dtype=float)
+    if w.ndim != 2 or w.shape[1] != 3:
+        raise TrajectoryError(f"waypoints must have shape (n, 3), got {w.shape}")
+    if w.shape[0] < 2:
+        raise TrajectoryError(f"need at least 2 waypoints, got {w.shape[0]}")
+    bad = ~np.all(np.isfinite(w), axis=1)
+    if bad.any():
+        raise TrajectoryError(f"waypoint {int(np.argmax(bad))} is not finite: {w[np.argmax(bad)].tolist()}")
+    step = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    if np.any(step == 0):
+        i = int(np.argmax(step == 0))
+        raise TrajectoryError(f"waypoints {i} and {i + 1} coincide at {w[i].tolist()}")
+    return w
+
+
+@runtime_checkable
+class TrajectoryGenerator(Protocol):
+    """The generator contract.
+
+    A generator class is registered in the entry-point group ``quadopt.trajectories``,
+    takes its tunable parameters (declared in ``spec.params``; every generator accepts
+    ``accel``, its nominal or limiting acceleration in m/s^2) as keyword arguments, and
+    answers :meth:`generate`. Expected failures (infeasible QP, unrepairable collision) are
+    statuses, not exceptions; bad input raises :class:`~quadopt.errors.TrajectoryError`.
+    """
+
+    spec: ClassVar[PluginSpec]
+
+    def generate(self, waypoints: np.ndarray, grid: OccupancyGrid | None = None,
+                 yaw: float = 0.0) -> GenerationResult:
+        """A trajectory through ``waypoints`` (n, 3), m, at constant ``yaw`` (rad).
+
+        With ``grid``, the trajectory must stay outside its inflated obstacles.
+        """
+        ...

@@ -1,0 +1,360 @@
+"""Voxel occupancy of a world's configuration space, and exact segment tests.
+
+Obstacles are inflated by the safety margin (each box grows by ``margin`` on every side)
+and the bounds shrink by the bounds margin. A voxel is *occupied* when its closed box
+touches a closed inflated obstacle or is not wholly inside the shrunk bounds, so free
+voxels are free everywhere inside: a straight segment between the centres of free voxels
+whose bounding box of voxels is free never touches an inflated obstacle.
+
+Voxel ``(i, j, k)`` spans ``origin + [i, i+1] * resolution`` per axis; its centre is
+``origin + (index + 0.5) * resolution``; ``origin`` is the lower bounds corner.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from quadopt.errors import ParameterError
+from quadopt.world import World
+
+__all__ = ["OccupancyGrid", "as_resolution"]
+
+logger = logging.getLogger(__name__)
+
+# Relative tolerance (in voxels) on voxel-edge comparisons: only floating-point rounding.
+_EPS = 1e-9
+
+
+def as_resolution(resolution: float | np.ndarray | list[float]) -> np.ndarray:
+    """A positive finite resolution, scalar or per axis, as an array of shape (3,), m.
+
+    Raises:
+        ParameterError: wrong length, non-positive or non-finite value.
+    """
+    r = np.asarray(resolution, dtype=float)
+    if r.ndim == 0:
+        r = np.repeat(r, 3)
+    if r.shape != (3,) or not np.all(np.isfinite(r)) or np.any(r <= 0):
+        raise ParameterError(f"resolution must be one positive number or three, got {resolution!r}")
+    return r
+
+
+def _as_margin(name: str, value: float) -> float:
+    v = float(value)
+    if not np.isfinite(v) or v < 0:
+        raise ParameterError(f"{name} must be a finite number >= 0, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True, eq=False)
+class OccupancyGrid:
+    """Occupancy of ``world`` at ``resolution`` with obstacles inflated by ``margin``.
+
+    Build with :meth:`build`. Attributes:
+        world: the source world.
+        resolution: voxel size per axis, m, shape (3,).
+        margin: obstacle inflation, m.
+        bounds_margin_lower: how far the free space stays from each lower bound face, m, (3,).
+        bounds_margin_upper: the same for the upper faces, m, (3,).
+        origin: lower corner of voxel (0, 0, 0), m, (3,).
+        occupied: True where a voxel is occupied, shape ``shape``, C order.
+        inflated_lower: lower corners of the inflated obstacles, m, (n, 3).
+        inflated_upper: upper corners of the inflated obstacles, m, (n, 3).
+        free_lower: lower corner of the shrunk bounds, m, (3,).
+        free_upper: upper corner of the shrunk bounds, m, (3,).
+    """
+
+    world: World
+    resolution: np.ndarray
+    margin: float
+    bounds_margin_lower: np.ndarray
+    bounds_margin_upper: np.ndarray
+    origin: np.ndarray
+    occupied: np.ndarray
+    inflated_lower: np.ndarray
+    inflated_upper: np.ndarray
+    free_lower: np.ndarray
+    free_upper: np.ndarray
+
+    @classmethod
+    def build(cls, world: World, resolution: float | np.ndarray, margin: float,
+              bounds_margin: float | np.ndarray | None = None) -> OccupancyGrid:
+        """Voxelise ``world``.
+
+        Args:
+            world: the map.
+            resolution: voxel size, m; one value or one per axis.
+            margin: safety margin added to every obstacle, m.
+            bounds_margin: distance the free space keeps from the bounds, m: one value, or
+                six in extents order ``[xmin, xmax, ymin, ymax, zmin, zmax]``; default ``margin``.
+        Raises:
+            ParameterError: a bad resolution or margin.
+        """
+        res = as_resolution(resolution)
+        margin = _as_margin("margin", margin)
+        if bounds_margin is None:
+            bm = np.full(6, margin)
+        else:
+            bm = np.asarray(bounds_margin, dtype=float)
+            bm = np.repeat(bm, 6) if bm.ndim == 0 else bm
+            if bm.shape != (6,) or not np.all(np.isfinite(bm)) or np.any(bm < 0):
+                raise ParameterError(f"bounds_margin must be one number >= 0 or six, got {bounds_margin!r}")
+        bm_lo, bm_hi = bm[0::2].copy(), bm[1::2].copy()
+        origin = world.bounds_lower.astype(float).copy()
+        size = world.bounds_upper - world.bounds_lower
+        shape = np.maximum(np.ceil(size / res - _EPS).astype(np.int64), 1)
+        n_cells = int(np.prod(shape))
+        if n_cells > 2_000_000_000:
+            raise ParameterError(f"resolution {res.tolist()} gives {n_cells} voxels; choose a coarser one")
+        free_lo = world.bounds_lower + bm_lo
+        free_hi = world.bounds_upper - bm_hi
+
+        # Bounds: a voxel is free only if it lies wholly inside the shrunk bounds.
+        free_axis = []
+        for a in range(3):
+            i = np.arange(shape[a])
+            lo_edge = origin[a] + i * res[a]
+            hi_edge = lo_edge + res[a]
+            tol = _EPS * res[a]
+            free_axis.append((lo_edge >= free_lo[a] - tol) & (hi_edge <= free_hi[a] + tol))
+        occupied = ~(free_axis[0][:, None, None] & free_axis[1][None, :, None] & free_axis[2][None, None, :])
+
+        inf_lo = world.blocks_lower - margin
+        inf_hi = world.blocks_upper + margin
+        if world.n_blocks:
+            # Voxel i touches [a, b] iff origin + (i+1) r >= a and origin + i r <= b.
+            i_lo = np.ceil((inf_lo - origin) / res - 1.0 - _EPS).astype(np.int64)
+            i_hi = np.floor((inf_hi - origin) / res + _EPS).astype(np.int64)
+            i_lo = np.clip(i_lo, 0, shape)
+            i_hi = np.clip(i_hi + 1, 0, shape)  # exclusive
+            for (x0, y0, z0), (x1, y1, z1) in zip(i_lo, i_hi):
+                occupied[x0:x1, y0:y1, z0:z1] = True
+        for a in (occupied, inf_lo, inf_hi, free_lo, free_hi, res, origin, bm_lo, bm_hi):
+            a.setflags(write=False)
+        return cls(world=world, resolution=res, margin=margin, bounds_margin_lower=bm_lo,
+                   bounds_margin_upper=bm_hi, origin=origin, occupied=occupied,
+                   inflated_lower=inf_lo, inflated_upper=inf_hi, free_lower=free_lo, free_upper=free_hi)
+
+    # ------------------------------------------------------------------ grid <-> metric
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Number of voxels per axis."""
+        return tuple(int(n) for n in self.occupied.shape)  # type: ignore[return-value]
+
+    def metric_to_index(self, points: np.ndarray) -> np.ndarray:
+        """Index of the voxel containing each point (the lower one on a shared face), (..., 3) int."""
+        p = np.asarray(points, dtype=float)
+        return np.floor((p - self.origin) / self.resolution).astype(np.int64)
+
+    def index_to_metric(self, index: np.ndarray) -> np.ndarray:
+        """Centre of each voxel, m, shape (..., 3)."""
+        return self.origin + (np.asarray(index, dtype=float) + 0.5) * self.resolution
+
+    def contains_index(self, index: np.ndarray) -> np.ndarray:
+        """True where an index lies inside the grid, shape (...)."""
+        idx = np.asarray(index)
+        return np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
+
+    def is_occupied_index(self, index: np.ndarray) -> np.ndarray:
+        """True where a voxel is occupied or outside the grid, shape (...)."""
+        idx = np.asarray(index, dtype=np.int64)
+        inside = self.contains_index(idx)
+        out = np.ones(idx.shape[:-1], dtype=bool)
+        ii = idx[inside]
+        out[inside] = self.occupied[ii[:, 0], ii[:, 1], ii[:, 2]]
+        return out
+
+    # ------------------------------------------------------------------ exact tests
+    def points_in_collision(self, points: np.ndarray) -> np.ndarray:
+        """Exact: True where a point is in a closed inflated obstacle or outside the shrunk bounds.
+
+        ``points`` has shape (..., 3); the result has shape (...).
+        """
+        p = np.asarray(points, dtype=float)
+        out = np.any((p < self.free_lower) | (p > self.free_upper), axis=-1)
+        if self.inflated_lower.shape[0]:
+            inside = np.all((p[..., None, :] >= self.inflated_lower) & (p[..., None, :] <= self.inflated_upper), axis=-1)
+            out |= inside.any(axis=-1)
+        return out
+
+    def obstacle_containing(self, point: np.ndarray) -> int | None:
+        """Index of the first inflated obstacle containing ``point`` (3,), or None."""
+        p = np.asarray(point, dtype=float)
+        inside = np.all((p >= self.inflated_lower) & (p <= self.inflated_upper), axis=-1)
+        return int(np.argmax(inside)) if inside.any() else None
+
+    def segments_in_collision(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+        """Exact: True where segment ``p0[i] -> p1[i]`` touches an inflated obstacle or leaves the bounds.
+
+        ``p0`` and ``p1`` have shape (m, 3) or (3,). Slab test against each closed inflated
+        box; the free bounds are convex, so the endpoints decide the bounds test.
+        """
+        a = np.atleast_2d(np.asarray(p0, dtype=float))
+        b = np.atleast_2d(np.asarray(p1, dtype=float))
+        out = np.zeros(a.shape[0], dtype=bool)
+        _segments_hit_boxes(a, b, self.inflated_lower, self.inflated_upper, out)
+        out |= self.points_in_collision(a) | self.points_in_collision(b)
+        return out if np.ndim(p0) > 1 else out[0]
+
+    def polyline_in_collision(self, points: np.ndarray) -> bool:
+        """Exact: True if any segment of the polyline ``points`` (n, 3) is in collision."""
+        pts = np.asarray(points, dtype=float)
+        if pts.shape[0] == 1:
+            return bool(self.points_in_collision(pts[0]))
+        return bool(self.segments_in_collision(pts[:-1], pts[1:]).any())
+
+    def segment_voxels(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+        """Exact supercover: every voxel whose closed box the segment ``p0 -> p1`` touches, in order.
+
+        Where the segment crosses a voxel edge or corner, the voxels sharing it are included.
+        Returns indices, shape (k, 3); voxels outside the grid are included too (they count as
+        occupied for :meth:`is_occupied_index`).
+        """
+        a = (np.asarray(p0, dtype=float) - self.origin) / self.resolution
+        b = (np.asarray(p1, dtype=float) - self.origin) / self.resolution
+        buf = np.empty((_traversal_capacity(a, b), 3), dtype=np.int64)
+        n = _supercover(a, b, buf)
+        return buf[:n].copy()
+
+    def segment_voxels_free(self, p0: np.ndarray, p1: np.ndarray) -> bool:
+        """True if every voxel the segment touches is free."""
+        return not bool(self.is_occupied_index(self.segment_voxels(p0, p1)).any())
+
+
+@numba.njit(cache=True, nogil=True)
+def _segments_hit_boxes(a, b, lo, hi, out):  # pragma: no cover - compiled
+    """out[i] |= segment a[i] -> b[i] touches any closed box [lo[k], hi[k]]."""
+    m = a.shape[0]
+    n = lo.shape[0]
+    for i in range(m):
+        if out[i]:
+            continue
+        for k in range(n):
+            t0 = 0.0
+            t1 = 1.0
+            hit = True
+            for ax in range(3):
+                d = b[i, ax] - a[i, ax]
+                if d == 0.0:
+                    if a[i, ax] < lo[k, ax] or a[i, ax] > hi[k, ax]:
+                        hit = False
+                        break
+                else:
+                    ta = (lo[k, ax] - a[i, ax]) / d
+                    tb = (hi[k, ax] - a[i, ax]) / d
+                    if ta > tb:
+                        ta, tb = tb, ta
+                    if ta > t0:
+                        t0 = ta
+                    if tb < t1:
+                        t1 = tb
+                    if t0 > t1:
+                        hit = False
+                        break
+            if hit:
+                out[i] = True
+                break
+
+
+def _traversal_capacity(a: np.ndarray, b: np.ndarray) -> int:
+    span = np.abs(np.floor(b) - np.floor(a)) + 2
+    # each step may add up to 7 cells (a corner crossing), plus the end cells
+    return int(7 * span.sum() + 16)
+
+
+@numba.njit(cache=True, nogil=True)
+def _supercover(a, b, out):  # pragma: no cover - compiled
+    """Amanatides-Woo traversal in voxel units, with every voxel at edge/corner crossings."""
+    tol = 1e-9
+    n = 0
+    cell = np.empty(3, dtype=np.int64)
+    step = np.zeros(3, dtype=np.int64)
+    tmax = np.empty(3)
+    tdelta = np.empty(3)
+    for ax in range(3):
+        cell[ax] = np.int64(np.floor(a[ax]))
+        d = b[ax] - a[ax]
+        if d > 0:
+            step[ax] = 1
+            tmax[ax] = (cell[ax] + 1 - a[ax]) / d
+            tdelta[ax] = 1.0 / d
+        elif d < 0:
+            step[ax] = -1
+            tmax[ax] = (a[ax] - cell[ax]) / -d
+            if tmax[ax] <= tol:  # starting on a face while moving down: the lower voxel is entered now
+                tmax[ax] = 0.0
+            tdelta[ax] = -1.0 / d
+        else:
+            tmax[ax] = np.inf
+            tdelta[ax] = np.inf
+    # the start point may sit on faces: include the voxels sharing it
+    n = _add_point_cells(a, out, n)
+    while True:
+        t = min(tmax[0], min(tmax[1], tmax[2]))
+        if t > 1.0 + tol:
+            break
+        crossing = np.zeros(3, dtype=np.bool_)
+        for ax in range(3):
+            crossing[ax] = tmax[ax] <= t + tol
+        # every combination of the crossing axes is touched at the edge/corner
+        for mask in range(1, 8):
+            ok = True
+            for ax in range(3):
+                if (mask >> ax) & 1 and not crossing[ax]:
+                    ok = False
+            if not ok:
+                continue
+            for ax in range(3):
+                out[n, ax] = cell[ax] + (step[ax] if (mask >> ax) & 1 else 0)
+            n += 1
+        for ax in range(3):
+            if crossing[ax]:
+                cell[ax] += step[ax]
+                tmax[ax] += tdelta[ax]
+    n = _add_point_cells(b, out, n)
+    return _dedupe(out, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _add_point_cells(p, out, n):  # pragma: no cover - compiled
+    lo = np.empty(3, dtype=np.int64)
+    hi = np.empty(3, dtype=np.int64)
+    for ax in range(3):
+        f = np.floor(p[ax])
+        lo[ax] = np.int64(f)
+        hi[ax] = np.int64(f)
+        if p[ax] - f <= 1e-9:
+            lo[ax] -= 1
+        elif f + 1 - p[ax] <= 1e-9:
+            hi[ax] += 1
+    for i in range(lo[0], hi[0] + 1):
+        for j in range(lo[1], hi[1] + 1):
+            for k in range(lo[2], hi[2] + 1):
+                out[n, 0] = i
+                out[n, 1] = j
+                out[n, 2] = k
+                n += 1
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
+def _dedupe(out, n):  # pragma: no cover - compiled
+    """Remove repeated voxels, keeping first occurrences in order."""
+    m = 0
+    for i in range(n):
+        seen = False
+        # repeats only occur among nearby entries of an ordered traversal
+        for j in range(max(0, m - 16), m):
+            if out[j, 0] == out[i, 0] and out[j, 1] == out[i, 1] and out[j, 2] == out[i, 2]:
+                seen = True
+                break
+        if not seen:
+            out[m, 0] = out[i, 0]
+            out[m, 1] = out[i, 1]
+            out[m, 2] = out[i, 2]
+            m += 1
+    return m

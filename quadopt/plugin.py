@@ -1,0 +1,158 @@
+"""Plugin registry for planners and trajectory generators (Python entry points).
+
+Built-in and third-party plugins register alike, under the entry-point groups
+``quadopt.planners`` and ``quadopt.trajectories``. An entry point names a class (or
+factory) that takes its tunable parameters as keyword arguments and carries a
+``spec: PluginSpec`` class attribute. Discovery is cached; a plugin that fails to load
+is skipped with a warning; an unknown name raises :class:`PluginError` listing the names.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import warnings
+from dataclasses import dataclass, field
+from importlib.metadata import EntryPoint, entry_points
+from typing import Any
+
+from quadopt.errors import ParameterError, PluginError
+
+__all__ = ["ParamSpec", "PluginSpec", "PLANNERS", "TRAJECTORIES", "names", "load", "create", "specs"]
+
+logger = logging.getLogger(__name__)
+
+PLANNERS = "quadopt.planners"
+TRAJECTORIES = "quadopt.trajectories"
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSpec:
+    """A tunable parameter of a plugin, so studies can sweep it without knowing the plugin.
+
+    Attributes:
+        name: keyword argument name.
+        default: default value.
+        low: smallest admissible value (None: unbounded), for numbers.
+        high: largest admissible value (None: unbounded), for numbers.
+        choices: admissible values, for enumerations (empty: any).
+        description: meaning and unit.
+    """
+
+    name: str
+    default: Any
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[Any, ...] = ()
+    description: str = ""
+
+    def check(self, value: Any, owner: str) -> Any:
+        """Return ``value`` converted to the default's type, or raise ParameterError."""
+        if self.choices:
+            if value not in self.choices:
+                raise ParameterError(f"{owner}: {self.name} must be one of {list(self.choices)}, got {value!r}")
+            return value
+        if isinstance(self.default, bool):
+            if not isinstance(value, bool):
+                raise ParameterError(f"{owner}: {self.name} must be true or false, got {value!r}")
+            return value
+        if isinstance(self.default, (int, float)) or self.low is not None or self.high is not None:
+            try:
+                x = type(self.default)(value) if isinstance(self.default, (int, float)) else float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(f"{owner}: {self.name} must be a number, got {value!r}") from None
+            if x != x or (self.low is not None and x < self.low) or (self.high is not None and x > self.high):
+                raise ParameterError(f"{owner}: {self.name} must lie in [{self.low}, {self.high}], got {value!r}")
+            return x
+        return value
+
+
+@dataclass(frozen=True, slots=True)
+class PluginSpec:
+    """What a planner or generator is and can do.
+
+    Attributes:
+        name: registered name.
+        description: one line.
+        params: tunable parameters.
+        capabilities: flags such as ``"optimal"``, ``"anytime"``, ``"deterministic"``,
+            ``"continuous-acceleration"``, ``"collision-safe"``.
+    """
+
+    name: str
+    description: str
+    params: tuple[ParamSpec, ...] = ()
+    capabilities: frozenset[str] = field(default_factory=frozenset)
+
+    def check_params(self, params: dict[str, Any]) -> dict[str, Any]:
+        """Validate keyword parameters against the declared ones; unknown names are an error."""
+        known = {p.name: p for p in self.params}
+        unknown = sorted(set(params) - set(known))
+        if unknown:
+            raise ParameterError(f"{self.name}: unknown parameter(s) {unknown}; "
+                                 f"known: {sorted(known) or 'none'}")
+        return {k: known[k].check(v, self.name) for k, v in params.items()}
+
+
+@functools.cache
+def _entry_points(group: str) -> dict[str, EntryPoint]:
+    eps: dict[str, EntryPoint] = {}
+    for ep in entry_points(group=group):
+        if ep.name in eps:
+            logger.warning("plugin: %s %r registered twice (%s and %s); keeping the first",
+                           group, ep.name, eps[ep.name].value, ep.value)
+            continue
+        eps[ep.name] = ep
+    return eps
+
+
+@functools.cache
+def _load(group: str, name: str) -> Any | None:
+    ep = _entry_points(group)[name]
+    try:
+        obj = ep.load()
+        spec = getattr(obj, "spec", None)
+        if not isinstance(spec, PluginSpec):
+            raise TypeError("it has no 'spec' attribute of type PluginSpec")
+        return obj
+    except Exception as exc:  # a broken third-party plugin must not break the rest
+        warnings.warn(f"plugin {name!r} ({ep.value}) in {group} failed to load and is skipped: {exc}",
+                      RuntimeWarning, stacklevel=3)
+        return None
+
+
+def names(group: str) -> list[str]:
+    """Names of the plugins in ``group`` that load, sorted."""
+    return sorted(n for n in _entry_points(group) if _load(group, n) is not None)
+
+
+def load(group: str, name: str) -> Any:
+    """The plugin class registered as ``name`` in ``group``.
+
+    Raises:
+        PluginError: no such name (the message lists the available ones), or it failed to load.
+    """
+    if name not in _entry_points(group):
+        kind = "planner" if group == PLANNERS else "trajectory generator"
+        raise PluginError(f"unknown {kind} {name!r}; available: {', '.join(names(group)) or 'none'}")
+    obj = _load(group, name)
+    if obj is None:
+        raise PluginError(f"plugin {name!r} in {group} is installed but failed to load (see the warning)")
+    return obj
+
+
+def specs(group: str) -> list[PluginSpec]:
+    """Specs of every loadable plugin in ``group``, sorted by name."""
+    return [load(group, n).spec for n in names(group)]
+
+
+def create(group: str, name: str, **params: Any) -> Any:
+    """Instantiate plugin ``name`` with validated keyword parameters."""
+    cls = load(group, name)
+    return cls(**cls.spec.check_params(params))
+
+
+def clear_cache() -> None:
+    """Forget discovered plugins (after installing one in a running process)."""
+    _entry_points.cache_clear()
+    _load.cache_clear()

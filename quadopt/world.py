@@ -1,0 +1,329 @@
+"""Worlds: axis-aligned boxes inside axis-aligned bounds (SI units, world frame, z up).
+
+The file layout is the one RotorPy and the course use::
+
+    {"bounds": {"extents": [xmin, xmax, ymin, ymax, zmin, zmax]},
+     "blocks": [{"extents": [xmin, xmax, ymin, ymax, zmin, zmax], "color": [r, g, b]}],
+     "start": [x, y, z], "goal": [x, y, z], "resolution": 0.125 or [rx, ry, rz], "margin": 0.3}
+
+``start``, ``goal``, ``resolution`` and ``margin`` are optional; other keys are ignored.
+Every problem with a file raises :class:`~quadopt.errors.WorldError` naming the file and
+the field.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from quadopt.errors import WorldError
+
+__all__ = ["World", "load_world", "shipped_worlds"]
+
+logger = logging.getLogger(__name__)
+
+_WORLD_PACKAGE = "quadopt.worlds"
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """A known map: the flight volume and the box obstacles in it.
+
+    Attributes:
+        bounds_lower: lower corner of the flight volume, m, shape (3,).
+        bounds_upper: upper corner of the flight volume, m, shape (3,).
+        blocks_lower: lower corners of the obstacles, m, shape (n, 3).
+        blocks_upper: upper corners of the obstacles, m, shape (n, 3).
+        colors: RGB colour of each obstacle in [0, 1], or None where the file gives none.
+        start: optional start position, m, shape (3,).
+        goal: optional goal position, m, shape (3,).
+        resolution: optional planning grid resolution per axis, m, shape (3,).
+        margin: optional safety margin, m.
+        name: a label (the shipped name or the file stem).
+    """
+
+    bounds_lower: np.ndarray
+    bounds_upper: np.ndarray
+    blocks_lower: np.ndarray
+    blocks_upper: np.ndarray
+    colors: tuple[tuple[float, float, float] | None, ...] = ()
+    start: np.ndarray | None = None
+    goal: np.ndarray | None = None
+    resolution: np.ndarray | None = None
+    margin: float | None = None
+    name: str = "world"
+    extra: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_dict(cls, data: Any, source: str = "<dict>", name: str | None = None) -> World:
+        """Build a world from the parsed JSON layout, validating every field.
+
+        Args:
+            data: the parsed JSON object.
+            source: where it came from, used in error messages (a path or ``<dict>``).
+            name: label for the world; defaults to the stem of ``source``.
+        Raises:
+            WorldError: naming ``source`` and the offending field.
+        """
+        v = _Validator(source)
+        if not isinstance(data, dict):
+            v.fail("top level", f"must be a JSON object, got {type(data).__name__}")
+        bounds = data.get("bounds")
+        if bounds is None:
+            v.fail("bounds", "is missing")
+        if not isinstance(bounds, dict) or "extents" not in bounds:
+            v.fail("bounds", 'must be an object {"extents": [xmin, xmax, ymin, ymax, zmin, zmax]}')
+        blo, bhi = v.extents("bounds.extents", bounds["extents"], strict=True)
+
+        blocks = data.get("blocks", [])
+        if blocks is None:
+            blocks = []
+        if not isinstance(blocks, list):
+            v.fail("blocks", f"must be a list, got {type(blocks).__name__}")
+        lows, highs, colors = [], [], []
+        for i, block in enumerate(blocks):
+            where = f"blocks[{i}]"
+            if not isinstance(block, dict) or "extents" not in block:
+                v.fail(where, 'must be an object with "extents"')
+            lo, hi = v.extents(f"{where}.extents", block["extents"], strict=False)
+            lows.append(lo)
+            highs.append(hi)
+            colors.append(v.color(f"{where}.color", block.get("color")))
+            if np.any(hi <= blo) or np.any(lo >= bhi):
+                logger.warning("world: %s: %s lies wholly outside the bounds", source, where)
+
+        start = v.point("start", data.get("start"), blo, bhi)
+        goal = v.point("goal", data.get("goal"), blo, bhi)
+        resolution = v.resolution("resolution", data.get("resolution"))
+        margin = v.nonnegative("margin", data.get("margin"))
+
+        lows_a = np.array(lows, dtype=float).reshape(-1, 3)
+        highs_a = np.array(highs, dtype=float).reshape(-1, 3)
+        for label, p in (("start", start), ("goal", goal)):
+            if p is None:
+                continue
+            inside = np.all((p > lows_a) & (p < highs_a), axis=1)
+            if inside.any():
+                k = int(np.argmax(inside))
+                v.fail(label, f"{p.tolist()} lies inside blocks[{k}] with extents "
+                       f"{_extents_list(lows_a[k], highs_a[k])}")
+        known = {"bounds", "blocks", "start", "goal", "resolution", "margin"}
+        extra = {k: val for k, val in data.items() if k not in known}
+        if name is None:
+            name = Path(source).stem if source != "<dict>" else "world"
+        return cls(
+            bounds_lower=_readonly(blo), bounds_upper=_readonly(bhi),
+            blocks_lower=_readonly(lows_a), blocks_upper=_readonly(highs_a),
+            colors=tuple(colors), start=None if start is None else _readonly(start),
+            goal=None if goal is None else _readonly(goal),
+            resolution=None if resolution is None else _readonly(resolution),
+            margin=margin, name=name, extra=extra,
+        )
+
+    @classmethod
+    def from_file(cls, path: str | Path, name: str | None = None) -> World:
+        """Read a world JSON file.
+
+        Raises:
+            WorldError: the file is missing, is not JSON, or has a bad field.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise WorldError(f"{path}: cannot read world file: {exc.strerror or exc}") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise WorldError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: "
+                             f"{exc.msg}") from None
+        return cls.from_dict(data, source=str(path), name=name)
+
+    @classmethod
+    def empty(cls, extents: list[float] | np.ndarray, name: str = "empty") -> World:
+        """A world with bounds ``[xmin, xmax, ymin, ymax, zmin, zmax]`` (m) and no obstacles."""
+        return cls.from_dict({"bounds": {"extents": list(map(float, extents))}}, name=name)
+
+    # ------------------------------------------------------------------ output
+    def to_dict(self) -> dict[str, Any]:
+        """The world in the JSON layout (extra keys of the source file are kept)."""
+        blocks = []
+        for lo, hi, c in zip(self.blocks_lower, self.blocks_upper, self.colors):
+            b: dict[str, Any] = {"extents": _extents_list(lo, hi)}
+            if c is not None:
+                b["color"] = list(c)
+            blocks.append(b)
+        out: dict[str, Any] = dict(self.extra)
+        out["bounds"] = {"extents": _extents_list(self.bounds_lower, self.bounds_upper)}
+        out["blocks"] = blocks
+        if self.start is not None:
+            out["start"] = self.start.tolist()
+        if self.goal is not None:
+            out["goal"] = self.goal.tolist()
+        if self.resolution is not None:
+            r = self.resolution
+            out["resolution"] = float(r[0]) if np.all(r == r[0]) else r.tolist()
+        if self.margin is not None:
+            out["margin"] = self.margin
+        return out
+
+    def save(self, path: str | Path) -> None:
+        """Write the world as JSON to ``path``."""
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def n_blocks(self) -> int:
+        """Number of obstacles."""
+        return int(self.blocks_lower.shape[0])
+
+    @property
+    def extents(self) -> np.ndarray:
+        """Bounds as ``[xmin, xmax, ymin, ymax, zmin, zmax]``, m."""
+        return np.array(_extents_list(self.bounds_lower, self.bounds_upper))
+
+    def with_query(self, start: np.ndarray | None = None, goal: np.ndarray | None = None) -> World:
+        """A copy of this world with another start and/or goal, validated like a file's."""
+        d = self.to_dict()
+        if start is not None:
+            d["start"] = np.asarray(start, dtype=float).tolist()
+        if goal is not None:
+            d["goal"] = np.asarray(goal, dtype=float).tolist()
+        return World.from_dict(d, source=f"<{self.name}>", name=self.name)
+
+    def clearance(self, points: np.ndarray) -> np.ndarray:
+        """Signed distance from each point to the nearest obstacle surface or bound face, m.
+
+        Positive in free space, zero on a surface, negative inside a block or outside
+        the bounds (minus the penetration depth). Shape of ``points``: (..., 3).
+        """
+        p = np.asarray(points, dtype=float)
+        to_bounds = np.minimum(p - self.bounds_lower, self.bounds_upper - p).min(axis=-1)
+        if self.n_blocks == 0:
+            return to_bounds
+        d = _box_signed_distance(p[..., None, :], self.blocks_lower, self.blocks_upper)
+        return np.minimum(to_bounds, d.min(axis=-1))
+
+    def in_collision(self, points: np.ndarray) -> np.ndarray:
+        """True where a point is strictly inside a block or strictly outside the bounds."""
+        return self.clearance(points) < 0.0
+
+
+def _box_signed_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Signed Euclidean distance from points ``p`` (..., 3) to boxes ``[lo, hi]`` (..., 3)."""
+    outside = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+    dist_out = np.sqrt((outside**2).sum(axis=-1))
+    depth = np.minimum(p - lo, hi - p).min(axis=-1)  # > 0 inside
+    return np.where(depth > 0.0, -depth, dist_out)
+
+
+def _extents_list(lo: np.ndarray, hi: np.ndarray) -> list[float]:
+    return [float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), float(lo[2]), float(hi[2])]
+
+
+class _Validator:
+    """Field checks that raise WorldError naming the source and the field."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, fieldname: str, rule: str) -> None:
+        raise WorldError(f"{self.source}: field '{fieldname}' {rule}")
+
+    def numbers(self, fieldname: str, value: Any, n: int) -> np.ndarray:
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            got = f"{len(value)} values" if isinstance(value, (list, tuple)) else repr(value)
+            self.fail(fieldname, f"must be a list of {n} numbers, got {got}")
+        out = []
+        for x in value:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                self.fail(fieldname, f"must hold numbers only, got {x!r}")
+            if not math.isfinite(x):
+                self.fail(fieldname, f"must be finite, got {x!r}")
+            out.append(float(x))
+        return np.array(out)
+
+    def extents(self, fieldname: str, value: Any, strict: bool) -> tuple[np.ndarray, np.ndarray]:
+        e = self.numbers(fieldname, value, 6)
+        lo, hi = e[0::2].copy(), e[1::2].copy()
+        for axis, (a, b) in enumerate(zip(lo, hi)):
+            if a > b or (strict and a == b):
+                rel = ">=" if strict and a == b else ">"
+                self.fail(fieldname, f"has {'xyz'[axis]}min {rel} {'xyz'[axis]}max ({a} {rel} {b})")
+        return lo, hi
+
+    def color(self, fieldname: str, value: Any) -> tuple[float, float, float] | None:
+        if value is None:
+            return None
+        c = self.numbers(fieldname, value, 3) if not (isinstance(value, list) and len(value) == 4) \
+            else self.numbers(fieldname, value, 4)[:3]
+        if np.any(c < 0) or np.any(c > 1):
+            self.fail(fieldname, f"must hold values in [0, 1], got {list(value)}")
+        return (float(c[0]), float(c[1]), float(c[2]))
+
+    def point(self, fieldname: str, value: Any, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+        if value is None:
+            return None
+        p = self.numbers(fieldname, value, 3)
+        if np.any(p < lo) or np.any(p > hi):
+            self.fail(fieldname, f"{p.tolist()} lies outside the bounds "
+                      f"{_extents_list(lo, hi)}")
+        return p
+
+    def resolution(self, fieldname: str, value: Any) -> np.ndarray | None:
+        if value is None:
+            return None
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            r = self.numbers(fieldname, [value], 1).repeat(3)
+        else:
+            r = self.numbers(fieldname, value, 3)
+        if np.any(r <= 0):
+            self.fail(fieldname, f"must be positive, got {value!r}")
+        return r
+
+    def nonnegative(self, fieldname: str, value: Any) -> float | None:
+        if value is None:
+            return None
+        x = float(self.numbers(fieldname, [value], 1)[0])
+        if x < 0:
+            self.fail(fieldname, f"must be >= 0, got {value!r}")
+        return x
+
+
+def shipped_worlds() -> list[str]:
+    """Names of the worlds shipped as package data, sorted."""
+    root = resources.files(_WORLD_PACKAGE)
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".json"))
+
+
+def load_world(world: str | Path | World) -> World:
+    """Resolve a world given as a :class:`World`, a file path, or a shipped name.
+
+    Raises:
+        WorldError: the path does not exist and the name is not shipped, or the file is bad.
+    """
+    if isinstance(world, World):
+        return world
+    path = Path(world)
+    if path.is_file():
+        return World.from_file(path)
+    name = str(world)
+    if name in shipped_worlds():
+        ref = resources.files(_WORLD_PACKAGE).joinpath(f"{name}.json")
+        with resources.as_file(ref) as p:
+            return World.from_file(p, name=name)
+    raise WorldError(f"{name}: no such world file, and not a shipped world "
+                     f"(shipped: {', '.join(shipped_worlds())})")
