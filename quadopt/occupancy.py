@@ -208,17 +208,17 @@ class OccupancyGrid:
         return bool(self.segments_in_collision(pts[:-1], pts[1:]).any())
 
     def segment_voxels(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-        """Exact supercover: every voxel whose closed box the segment ``p0 -> p1`` touches, in order.
+        """Exact supercover: every voxel whose closed box the segment ``p0 -> p1`` touches.
 
-        Where the segment crosses a voxel edge or corner, the voxels sharing it are included.
-        Returns indices, shape (k, 3); voxels outside the grid are included too (they count as
-        occupied for :meth:`is_occupied_index`).
+        Where the segment crosses or runs along a voxel face, edge or corner, the voxels
+        sharing it are included. Returns unique indices sorted lexicographically, shape (k, 3);
+        voxels outside the grid are included too (they count as occupied).
         """
         a = (np.asarray(p0, dtype=float) - self.origin) / self.resolution
         b = (np.asarray(p1, dtype=float) - self.origin) / self.resolution
         buf = np.empty((_traversal_capacity(a, b), 3), dtype=np.int64)
         n = _supercover(a, b, buf)
-        return buf[:n].copy()
+        return np.unique(buf[:n], axis=0)
 
     def segment_voxels_free(self, p0: np.ndarray, p1: np.ndarray) -> bool:
         """True if every voxel the segment touches is free."""
@@ -262,8 +262,9 @@ def _segments_hit_boxes(a, b, lo, hi, out):  # pragma: no cover - compiled
 
 def _traversal_capacity(a: np.ndarray, b: np.ndarray) -> int:
     span = np.abs(np.floor(b) - np.floor(a)) + 2
-    # each step may add up to 7 cells (a corner crossing), plus the end cells
-    return int(7 * span.sum() + 16)
+    # each step may add up to 7 cells (a corner crossing), plus the end cells; a segment lying
+    # in a voxel face or edge doubles them once or twice
+    return int(4 * (7 * span.sum() + 16))
 
 
 @numba.njit(cache=True, nogil=True)
@@ -316,7 +317,22 @@ def _supercover(a, b, out):  # pragma: no cover - compiled
                 cell[ax] += step[ax]
                 tmax[ax] += tdelta[ax]
     n = _add_point_cells(b, out, n)
-    return _dedupe(out, n)
+    # a coordinate that stays on a voxel face touches the voxels on both sides of it
+    for ax in range(3):
+        if step[ax] == 0:
+            f = a[ax] - np.floor(a[ax])
+            side = -1 if f <= tol else (1 if f >= 1.0 - tol else 0)
+            if side != 0:
+                base = np.int64(np.floor(a[ax]))
+                m = n
+                for i in range(n):
+                    if out[i, ax] == base:
+                        for c in range(3):
+                            out[m, c] = out[i, c]
+                        out[m, ax] += side
+                        m += 1
+                n = m
+    return n
 
 
 @numba.njit(cache=True, nogil=True)
@@ -339,22 +355,3 @@ def _add_point_cells(p, out, n):  # pragma: no cover - compiled
                 out[n, 2] = k
                 n += 1
     return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _dedupe(out, n):  # pragma: no cover - compiled
-    """Remove repeated voxels, keeping first occurrences in order."""
-    m = 0
-    for i in range(n):
-        seen = False
-        # repeats only occur among nearby entries of an ordered traversal
-        for j in range(max(0, m - 16), m):
-            if out[j, 0] == out[i, 0] and out[j, 1] == out[i, 1] and out[j, 2] == out[i, 2]:
-                seen = True
-                break
-        if not seen:
-            out[m, 0] = out[i, 0]
-            out[m, 1] = out[i, 1]
-            out[m, 2] = out[i, 2]
-            m += 1
-    return m

@@ -1,0 +1,127 @@
+"""Quadrotor rigid-body and rotor dynamics (SI units, world frame z up, body rates in body frame).
+
+State layout, shape (17,)::
+
+    [0:3]   position p, m (world)
+    [3:6]   velocity v, m/s (world)
+    [6:10]  attitude quaternion q = (x, y, z, w), body to world, scalar last
+    [10:13] body rates w, rad/s (body)
+    [13:17] rotor speeds, rad/s
+
+Equations: ``p' = v``; ``m v' = R e3 T - D v - m g e3``; ``q' = q (x) (w, 0) / 2``;
+``J w' = tau - w x J w``; first-order rotor lag ``n' = (n_cmd - n) / tau_m`` with the
+command saturated to ``[n_min, n_max]``. Thrust ``T = kf sum n_i^2``, moments from the
+X-configuration geometry (:meth:`VehicleParams.allocation_matrix`). Integration: fixed-step
+RK4 with the rotor command held over the step, quaternion renormalised after each step.
+The kernels are compiled with numba and take packed parameter arrays (:func:`pack_plant`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from quadopt.vehicle import VehicleParams
+
+__all__ = ["STATE_SIZE", "pack_plant", "hover_state", "state_derivative", "rk4_step"]
+
+STATE_SIZE = 17
+
+# Packed plant parameter indices.
+P_MASS, P_IXX, P_IYY, P_IZZ, P_KF, P_KM, P_ARM, P_WMIN, P_WMAX, P_TAU, P_DX, P_DY, P_DZ, P_G = range(14)
+PLANT_SIZE = 14
+
+
+def pack_plant(v: VehicleParams) -> np.ndarray:
+    """Pack a vehicle's physical parameters for the compiled kernels, shape (14,)."""
+    return np.array([v.mass, *v.inertia, v.thrust_coefficient, v.drag_torque_coefficient, v.arm_length,
+                     v.rotor_speed_min, v.rotor_speed_max, v.motor_time_constant, *v.drag, v.gravity])
+
+
+def hover_state(position: np.ndarray, vehicle: VehicleParams, yaw: float = 0.0) -> np.ndarray:
+    """State at rest at ``position`` (m), level, heading ``yaw`` (rad), rotors at hover speed."""
+    x = np.zeros(STATE_SIZE)
+    x[0:3] = position
+    x[6:10] = (0.0, 0.0, np.sin(yaw / 2.0), np.cos(yaw / 2.0))
+    x[13:17] = vehicle.hover_rotor_speed
+    return x
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+def _derivative(x, ncmd, prm, dx):  # pragma: no cover - compiled
+    """dx = f(x, ncmd) for the packed plant ``prm``; writes into ``dx`` (17,)."""
+    m = prm[P_MASS]
+    kf = prm[P_KF]
+    km = prm[P_KM]
+    c = prm[P_ARM] * 0.7071067811865476
+    qx, qy, qz, qw = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    s0 = x[13] * x[13]
+    s1 = x[14] * x[14]
+    s2 = x[15] * x[15]
+    s3 = x[16] * x[16]
+    # rotors at (c, c), (-c, c), (-c, -c), (c, -c); reaction torque signs +, -, +, -
+    thrust = kf * (s0 + s1 + s2 + s3)
+    tx = kf * c * (s0 + s1 - s2 - s3)
+    ty = -kf * c * (s0 - s1 - s2 + s3)
+    tz = km * (s0 - s1 + s2 - s3)
+    # body z axis in the world frame: third column of R(q)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    dx[0] = x[3]
+    dx[1] = x[4]
+    dx[2] = x[5]
+    dx[3] = (r02 * thrust - prm[P_DX] * x[3]) / m
+    dx[4] = (r12 * thrust - prm[P_DY] * x[4]) / m
+    dx[5] = (r22 * thrust - prm[P_DZ] * x[5]) / m - prm[P_G]
+    # q' = 0.5 q (x) (w, 0), scalar last
+    dx[6] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[7] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    dx[8] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    dx[9] = -0.5 * (qx * wx + qy * wy + qz * wz)
+    ixx, iyy, izz = prm[P_IXX], prm[P_IYY], prm[P_IZZ]
+    dx[10] = (tx - (wy * izz * wz - wz * iyy * wy)) / ixx
+    dx[11] = (ty - (wz * ixx * wx - wx * izz * wz)) / iyy
+    dx[12] = (tz - (wx * iyy * wy - wy * ixx * wx)) / izz
+    tau = prm[P_TAU]
+    for i in range(4):
+        dx[13 + i] = (ncmd[i] - x[13 + i]) / tau
+
+
+@numba.njit(cache=True, nogil=True)
+def _rk4(x, ncmd, prm, dt, work):  # pragma: no cover - compiled
+    """Advance ``x`` (17,) in place by ``dt`` with RK4; ``work`` is scratch of shape (5, 17)."""
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    n = x.shape[0]
+    _derivative(x, ncmd, prm, k1)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k1[i]
+    _derivative(xt, ncmd, prm, k2)
+    for i in range(n):
+        xt[i] = x[i] + 0.5 * dt * k2[i]
+    _derivative(xt, ncmd, prm, k3)
+    for i in range(n):
+        xt[i] = x[i] + dt * k3[i]
+    _derivative(xt, ncmd, prm, k4)
+    for i in range(n):
+        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    qn = np.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    for i in range(6, 10):
+        x[i] /= qn
+
+
+def state_derivative(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """Time derivative of the state (17,) under rotor-speed command (4,), rad/s (no saturation)."""
+    dx = np.empty(STATE_SIZE)
+    _derivative(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(rotor_speed_cmd, dtype=float),
+                pack_plant(vehicle), dx)
+    return dx
+
+
+def rk4_step(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: VehicleParams, dt: float) -> np.ndarray:
+    """The state after one RK4 step of ``dt`` seconds (command saturated to the rotor limits)."""
+    out = np.array(x, dtype=float)
+    cmd = np.clip(np.asarray(rotor_speed_cmd, dtype=float), vehicle.rotor_speed_min, vehicle.rotor_speed_max)
+    _rk4(out, cmd, pack_plant(vehicle), float(dt), np.empty((5, STATE_SIZE)))
+    return out

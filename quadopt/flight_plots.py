@@ -1,0 +1,96 @@
+"""Figures of flights: the step response (report Figure 1) and time histories (Figures 3, 5, 7-10).
+
+Functions take result objects and return matplotlib figures; callers save them. The Agg
+backend is used, so no screen is needed.
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+from quadopt.sim import Flight  # noqa: E402
+from quadopt.step import AXES, StepResponse  # noqa: E402
+
+__all__ = ["plot_step_response", "plot_positions", "plot_velocities", "plot_attitude", "plot_body_rates"]
+
+_AXIS_NAMES = ("x", "y", "z")
+
+
+def plot_step_response(resp: StepResponse) -> plt.Figure:
+    """The step response with the reference, the ideal second-order and the linearised responses."""
+    f = resp.flight
+    a = AXES[resp.axis]
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    ax.plot(f.t, f.ref_position[:, a], "k--", lw=1, label="reference")
+    ax.plot(f.t, f.position[:, a], "C0", lw=2, label="simulated")
+    ax.plot(f.t, resp.ideal_response, "C2:", lw=1.5, label=r"ideal $s^2 + K_d s + K_p$")
+    if resp.axis != "z":
+        ax.plot(f.t, resp.linear_response, "C1-.", lw=1, label="linearised with attitude loop")
+    i = resp.info
+    ax.set_title(f"Step of {resp.size_m:g} m in {resp.axis}: rise {i.rise_time_s:.2f} s, settling "
+                 f"{i.settling_time_s:.2f} s, overshoot {i.overshoot_pct:.1f} %")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel(f"{resp.axis} [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    return fig
+
+
+def _three_axes(t: np.ndarray, actual: np.ndarray, ref: np.ndarray | None, ylabel: str, title: str,
+                labels: tuple[str, str] = ("flown", "reference"), extra: list[tuple[np.ndarray, str]] | None = None
+                ) -> plt.Figure:
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+    for k, ax in enumerate(axes):
+        if ref is not None:
+            ax.plot(t, ref[:, k], "r--", lw=1, label=labels[1])
+        ax.plot(t, actual[:, k], "k", lw=1.5, label=labels[0])
+        for series, name in extra or []:
+            ax.plot(t, series[:, k], lw=1, label=name)
+        ax.set_ylabel(f"{_AXIS_NAMES[k]} {ylabel}")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="best")
+    axes[0].set_title(title)
+    axes[-1].set_xlabel("time [s]")
+    return fig
+
+
+def plot_positions(flight: Flight, title: str = "Position", other: Flight | None = None,
+                   other_label: str = "simulation") -> plt.Figure:
+    """x, y, z against the reference (and against a second flight, e.g. simulation vs hardware)."""
+    extra = [(_resampled(other, flight.t, other.position), other_label)] if other is not None else None
+    return _three_axes(flight.t, flight.position, flight.ref_position, "[m]", title, extra=extra)
+
+
+def plot_velocities(flight: Flight, title: str = "Linear velocity", other: Flight | None = None,
+                    other_label: str = "simulation") -> plt.Figure:
+    """Velocity per axis against the reference's."""
+    extra = [(_resampled(other, flight.t, other.velocity), other_label)] if other is not None else None
+    return _three_axes(flight.t, flight.velocity, flight.ref_velocity, "[m/s]", title, extra=extra)
+
+
+def plot_attitude(flight: Flight, title: str = "Orientation") -> plt.Figure:
+    """Roll, pitch, yaw (rad) flown and commanded."""
+    flown = Rotation.from_quat(flight.attitude).as_euler("xyz")
+    cmd = Rotation.from_quat(flight.attitude_cmd).as_euler("xyz")
+    fig = _three_axes(flight.t, flown, cmd, "[rad]", title, labels=("flown", "commanded"))
+    for ax, name in zip(fig.axes, ("roll", "pitch", "yaw")):
+        ax.set_ylabel(f"{name} [rad]")
+    return fig
+
+
+def plot_body_rates(flight: Flight, title: str = "Angular velocity") -> plt.Figure:
+    """Body rates (rad/s) flown and commanded."""
+    fig = _three_axes(flight.t, flight.body_rates, flight.body_rate_cmd, "[rad/s]", title,
+                      labels=("flown", "commanded"))
+    for ax, name in zip(fig.axes, ("p", "q", "r")):
+        ax.set_ylabel(f"{name} [rad/s]")
+    return fig
+
+
+def _resampled(flight: Flight, t: np.ndarray, values: np.ndarray) -> np.ndarray:
+    return np.column_stack([np.interp(t, flight.t, values[:, k]) for k in range(values.shape[1])])

@@ -1,0 +1,163 @@
+"""Flight metrics: step-response characteristics and tracking errors.
+
+Functions take arrays ``(t, y)`` and thresholds as arguments and return frozen dataclasses;
+a metric that is undefined (no crossing, a zero mean) is NaN, as in python-control's
+``step_info``. Crossing times are linearly interpolated between samples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadopt.errors import ParameterError
+
+__all__ = ["StepInfo", "step_info", "TrackingErrors", "tracking_errors"]
+
+
+@dataclass(frozen=True, slots=True)
+class StepInfo:
+    """Characteristics of a step response.
+
+    Attributes:
+        rise_time_s: time from 10 % to 90 % of the way from the initial to the final value, s.
+        settling_time_s: time after the step when the response last enters and stays within
+            the settling band around the final value, s.
+        overshoot_pct: peak beyond the final value, in % of the step size (0 if none).
+        peak_time_s: time of the peak, s after the step.
+        final_value: mean response over the steady-state window.
+        steady_state_error_m: reference minus final value (signed).
+        steady_state_error_pct: ``steady_state_error_m`` in % of the step size.
+    """
+
+    rise_time_s: float
+    settling_time_s: float
+    overshoot_pct: float
+    peak_time_s: float
+    final_value: float
+    steady_state_error_m: float
+    steady_state_error_pct: float
+
+
+def _first_crossing(t: np.ndarray, s: np.ndarray, level: float) -> float:
+    """Interpolated first time ``s`` reaches ``level`` (s increasing towards 1), NaN if never."""
+    above = np.flatnonzero(s >= level)
+    if above.size == 0:
+        return float("nan")
+    i = int(above[0])
+    if i == 0:
+        return float(t[0])
+    return float(t[i - 1] + (level - s[i - 1]) * (t[i] - t[i - 1]) / (s[i] - s[i - 1]))
+
+
+def step_info(t: np.ndarray, y: np.ndarray, reference: float, initial: float | None = None,
+              t_step: float | None = None, settling_band: float = 0.02,
+              rise_limits: tuple[float, float] = (0.1, 0.9), steady_window_s: float = 1.0) -> StepInfo:
+    """Step-response characteristics of ``y(t)`` for a step to ``reference``.
+
+    As python-control's ``step_info``, rise and settling are measured against the final
+    value (the mean over the last ``steady_window_s`` seconds), so a steady offset does not
+    distort them; overshoot and steady-state error are in % of the commanded step size.
+
+    Args:
+        t: sample times, s, (N,).
+        y: response along the step axis, (N,).
+        reference: commanded final value.
+        initial: value before the step (default: ``y[0]``).
+        t_step: time of the step, s (default: ``t[0]``).
+        settling_band: half-width of the settling band, fraction of the step size.
+        rise_limits: fractions of the step between which the rise time is measured.
+        steady_window_s: length of the final window that defines the final value, s.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.ndim != 1 or t.shape != y.shape or t.size < 2:
+        raise ParameterError(f"step_info: t and y must be 1-D of equal length >= 2, got {t.shape} and {y.shape}")
+    t_step = float(t[0]) if t_step is None else float(t_step)
+    after = t >= t_step
+    t, y = t[after] - t_step, y[after]
+    y0 = float(y[0]) if initial is None else float(initial)
+    size = float(reference) - y0
+    if size == 0 or t.size < 2:
+        nan = float("nan")
+        return StepInfo(nan, nan, nan, nan, nan, nan, nan)
+    window = t >= t[-1] - steady_window_s
+    final = float(y[window].mean())
+    s = (y - y0) / (final - y0) if final != y0 else np.full_like(y, np.nan)
+    rise = _first_crossing(t, s, rise_limits[1]) - _first_crossing(t, s, rise_limits[0])
+    outside = np.flatnonzero(np.abs(y - final) > settling_band * abs(size))
+    if outside.size == 0:
+        settling = 0.0
+    elif outside[-1] == t.size - 1:
+        settling = float("nan")
+    else:
+        settling = float(t[outside[-1] + 1])
+    signed = (y - y0) / size
+    k = int(np.argmax(signed))
+    overshoot = max(0.0, (float(signed[k]) - (final - y0) / size) * 100.0)
+    err = float(reference) - final
+    return StepInfo(rise_time_s=float(rise), settling_time_s=settling, overshoot_pct=overshoot,
+                    peak_time_s=float(t[k]), final_value=final, steady_state_error_m=err,
+                    steady_state_error_pct=100.0 * err / abs(size))
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingErrors:
+    """Tracking errors of a flight against a reference (or of one flight against another).
+
+    Attributes:
+        position_rmse_m: root-mean-square 3-D position error, m.
+        max_position_error_m: largest 3-D position error, m.
+        mae_m: per-axis mean absolute position error, m, (3,).
+        mae_pct: per-axis mean absolute position error in % of the mean absolute reference
+            value on that axis (the report's Table 1), (3,).
+        velocity_rmse_m_s: root-mean-square 3-D velocity error, m/s.
+        velocity_mae_m_s: per-axis mean absolute velocity error, m/s, (3,).
+        velocity_mae_pct: per-axis mean absolute velocity error in % of the mean absolute
+            reference speed on that axis, (3,).
+    """
+
+    position_rmse_m: float
+    max_position_error_m: float
+    mae_m: np.ndarray
+    mae_pct: np.ndarray
+    velocity_rmse_m_s: float
+    velocity_mae_m_s: np.ndarray
+    velocity_mae_pct: np.ndarray
+
+
+def _pct(err: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    scale = np.abs(ref).mean(axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(scale > 0, 100.0 * err / scale, np.nan)
+
+
+def tracking_errors(position: np.ndarray, ref_position: np.ndarray, velocity: np.ndarray | None = None,
+                    ref_velocity: np.ndarray | None = None) -> TrackingErrors:
+    """Tracking errors of ``position`` (N, 3) against ``ref_position`` (N, 3), and of velocities if given.
+
+    Samples should be uniform in time (the simulator logs at the position-loop rate).
+    """
+    p = np.asarray(position, dtype=float)
+    r = np.asarray(ref_position, dtype=float)
+    if p.shape != r.shape or p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
+        raise ParameterError(f"tracking_errors: positions must both have shape (N, 3), got {p.shape} and {r.shape}")
+    e = p - r
+    norm = np.linalg.norm(e, axis=1)
+    mae = np.abs(e).mean(axis=0)
+    nan3 = np.full(3, np.nan)
+    if velocity is not None and ref_velocity is not None:
+        v = np.asarray(velocity, dtype=float)
+        rv = np.asarray(ref_velocity, dtype=float)
+        if v.shape != p.shape or rv.shape != p.shape:
+            raise ParameterError(f"tracking_errors: velocities must have shape {p.shape}, got {v.shape} and {rv.shape}")
+        ev = v - rv
+        v_rmse = float(np.sqrt((ev**2).sum(axis=1).mean()))
+        v_mae = np.abs(ev).mean(axis=0)
+        v_pct = _pct(v_mae, rv)
+    else:
+        v_rmse, v_mae, v_pct = float("nan"), nan3, nan3
+    return TrackingErrors(position_rmse_m=float(np.sqrt((norm**2).mean())), max_position_error_m=float(norm.max()),
+                          mae_m=mae, mae_pct=_pct(mae, r), velocity_rmse_m_s=v_rmse, velocity_mae_m_s=v_mae,
+                          velocity_mae_pct=v_pct)

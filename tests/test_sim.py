@@ -1,0 +1,116 @@
+"""Closed-loop simulator: the report's step response, the mass-error offset, rates, collisions, divergence."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadopt.control import ControllerGains
+from quadopt.dynamics import hover_state
+from quadopt.errors import ParameterError
+from quadopt.sim import FlightStatus, SimConfig, simulate, simulate_batch
+from quadopt.step import step_response
+from quadopt.trajectory import hover, line
+from quadopt.vehicle import crazyflie2, make_plant
+from quadopt.world import World
+
+CF = crazyflie2()
+
+
+def test_report_step_response_in_y() -> None:
+    r = step_response("y", 1.0)
+    i = r.info
+    assert r.flight.success
+    # the report: rise ~1.6 s, settling ~2.5 s, overshoot ~1 %, steady-state error < 1.5 %
+    assert 1.3 < i.rise_time_s < 1.8
+    assert 2.2 < i.settling_time_s < 3.0
+    assert i.overshoot_pct < 5.0
+    assert abs(i.steady_state_error_pct) < 1.5
+    # second method: the linearised 4th-order model (position loop around the attitude loop)
+    assert i.rise_time_s == pytest.approx(r.linear.rise_time_s, abs=0.02)
+    assert i.settling_time_s == pytest.approx(r.linear.settling_time_s, abs=0.05)
+    # the ideal critically damped loop (wn = sqrt 5): rise 3.36/wn, settling 5.83/wn
+    assert r.ideal.rise_time_s == pytest.approx(3.3577 / np.sqrt(5), abs=0.005)
+    assert r.ideal.settling_time_s == pytest.approx(5.8335 / np.sqrt(5), abs=0.015)
+
+
+def test_small_step_matches_linear_model_in_x() -> None:
+    r = step_response("x", 0.05)
+    err = np.abs(r.flight.position[:, 0] - r.linear_response)
+    assert err.max() < 0.02 * 0.05
+
+
+def test_heavier_plant_altitude_offset() -> None:
+    """A proportional loop holds a heavier vehicle low by g (m_plant/m_model - 1) / Kp_z."""
+    f = simulate(hover([0, 0, 1], 10.0), plant=make_plant(mass_scale=1.11), config=SimConfig(settle_time_s=0))
+    offset = 1.0 - f.position[f.t > 9.0, 2].mean()
+    expected = CF.gravity * 0.11 / ControllerGains().kp[2]
+    assert offset == pytest.approx(expected, rel=0.05)
+    assert offset == pytest.approx(0.098, abs=0.005)
+
+
+def test_rate_invariance() -> None:
+    """Physics at 1 kHz and 4 kHz fly the same trajectory (the controller rates are unchanged)."""
+    traj = line([0, 0, 1], [1.0, 0.5, 1.2], 3.0)
+    a = simulate(traj, config=SimConfig(physics_rate_hz=1000))
+    b = simulate(traj, config=SimConfig(physics_rate_hz=4000))
+    assert np.abs(a.position - b.position).max() < 1e-6
+
+
+def test_collision_with_a_wall() -> None:
+    w = World.from_dict({"bounds": {"extents": [-1, 5, -1, 1, 0, 2]}, "blocks": [{"extents": [2, 2.2, -1, 1, 0, 2]}]})
+    f = simulate(line([0, 0, 1], [4, 0, 1], 4.0), world=w)
+    assert f.status is FlightStatus.COLLISION
+    assert "obstacle" in f.message
+    assert f.position[-1, 0] < 2.0 + 1e-9
+    assert f.end_time_s == pytest.approx(2.0, abs=0.15)  # the reference reaches x = 2 m at t = 2 s
+
+
+def test_leaving_the_bounds_is_a_collision() -> None:
+    w = World.empty([-1, 1, -1, 1, 0, 2])
+    f = simulate(line([0, 0, 1], [3, 0, 1], 3.0), world=w)
+    assert f.status is FlightStatus.COLLISION and "bounds" in f.message
+
+
+def test_divergence_ends_the_flight_with_a_status() -> None:
+    bad = ControllerGains(k_r=(5e4, 5e4, 5e4), k_w=(0.0, 0.0, 0.0))  # undamped, too stiff for 500 Hz
+    x0 = hover_state(np.array([0.0, 0, 1]), CF)
+    x0[10] = 1.0
+    f = simulate(hover([0, 0, 1], 5.0), gains=bad, x0=x0)
+    assert f.status is FlightStatus.DIVERGED
+    assert "ran away" in f.message or "NaN" in f.message
+
+
+def test_batch_equals_serial() -> None:
+    trajs = [line([0, 0, 1], [1, k * 0.2, 1], 2.0) for k in range(5)]
+    plants = [make_plant(mocap_noise_m=0.002, mass_scale=1 + 0.02 * k) for k in range(5)]
+    batch = simulate_batch(trajs, plants=plants, seeds=list(range(5)))
+    for k in range(5):
+        one = simulate(trajs[k], plant=plants[k], seed=k)
+        np.testing.assert_array_equal(batch[k].position, one.position)
+
+
+def test_noise_is_seeded() -> None:
+    p = make_plant(mocap_noise_m=0.005)
+    a = simulate(hover([0, 0, 1], 2.0), plant=p, seed=3)
+    b = simulate(hover([0, 0, 1], 2.0), plant=p, seed=3)
+    c = simulate(hover([0, 0, 1], 2.0), plant=p, seed=4)
+    np.testing.assert_array_equal(a.position, b.position)
+    assert np.abs(a.position - c.position).max() > 0
+    resid = a.measured_position - a.position
+    assert np.std(resid) == pytest.approx(0.005, rel=0.15)
+
+
+def test_latency_delays_the_measurement() -> None:
+    p = make_plant(mocap_latency_s=0.03)
+    f = simulate(line([0, 0, 1], [2, 0, 1], 2.0), plant=p)
+    assert f.success
+    # the controller sees the position of 30 ms (3 position ticks) earlier
+    np.testing.assert_allclose(f.measured_position[10:], f.position[7:-3], atol=1e-12)
+
+
+def test_bad_config_and_initial_state() -> None:
+    with pytest.raises(ParameterError, match="integer multiple"):
+        SimConfig(physics_rate_hz=1000, attitude_rate_hz=300)
+    with pytest.raises(ParameterError, match="x0"):
+        simulate(hover([0, 0, 1], 1.0), x0=np.full(17, np.nan))

@@ -1,0 +1,122 @@
+"""World files: the shared JSON layout, every peer world, and clear errors on bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadopt.errors import WorldError
+from quadopt.world import World, load_world, shipped_worlds
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "w.json"
+    p.write_text(text)
+    return p
+
+
+def test_every_peer_world_loads_unchanged(peer_worlds: Path) -> None:
+    files = sorted(peer_worlds.rglob("*.json"))
+    assert len(files) >= 6
+    for f in files:
+        raw = json.loads(f.read_text())
+        w = World.from_file(f)
+        assert w.n_blocks == len(raw["blocks"])
+        np.testing.assert_array_equal(w.extents, raw["bounds"]["extents"])
+        for b, lo, hi in zip(raw["blocks"], w.blocks_lower, w.blocks_upper):
+            np.testing.assert_array_equal(np.array(b["extents"])[0::2], lo)
+            np.testing.assert_array_equal(np.array(b["extents"])[1::2], hi)
+
+
+def test_course_world_optional_fields(peer_worlds: Path) -> None:
+    w = World.from_file(peer_worlds / "course_test_world.json")
+    np.testing.assert_array_equal(w.start, [0, 0, 1])
+    np.testing.assert_array_equal(w.goal, [4, 0, 2])
+    np.testing.assert_array_equal(w.resolution, [0.25, 0.25, 0.5])
+    assert w.margin == 0.1
+    assert w.extra["expected_path_length"] == 20.52  # unknown keys are kept, not interpreted
+    assert w.colors[0] == (1.0, 0.0, 0.0) and w.colors[-1] is None
+
+
+def test_round_trip(tmp_path: Path, peer_worlds: Path) -> None:
+    for f in [peer_worlds / "course_test_world.json", *sorted((peer_worlds / "rotorpy").glob("*.json"))]:
+        w = World.from_file(f)
+        w.save(tmp_path / "out.json")
+        w2 = World.from_file(tmp_path / "out.json")
+        np.testing.assert_array_equal(w.blocks_lower, w2.blocks_lower)
+        np.testing.assert_array_equal(w.blocks_upper, w2.blocks_upper)
+        np.testing.assert_array_equal(w.extents, w2.extents)
+        assert w.colors == w2.colors and w.margin == w2.margin
+
+
+def test_shipped_worlds_load_by_name() -> None:
+    names = shipped_worlds()
+    assert {"maze1", "maze2", "maze3", "window", "pillars"} <= set(names)
+    for n in names:
+        w = load_world(n)
+        assert w.name == n and w.start is not None and w.goal is not None and w.n_blocks > 0
+
+
+def test_load_world_by_path(peer_worlds: Path) -> None:
+    w = load_world(str(peer_worlds / "rotorpy" / "pillar.json"))
+    assert w.n_blocks == 1 and w.name == "pillar"
+
+
+def test_unknown_world_lists_shipped() -> None:
+    with pytest.raises(WorldError, match="maze1"):
+        load_world("no-such-world")
+
+
+@pytest.mark.parametrize("text, field", [
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [', "malformed JSON at line 1"),
+    ('[1, 2]', "top level"),
+    ('{"blocks": []}', "'bounds' is missing"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0]}}', "'bounds.extents' must be a list of 6 numbers, got 5"),
+    ('{"bounds": {"extents": [0, 1, 2, 1, 0, 1]}}', "ymin > ymax"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 0]}}', "zmin >= zmax"),
+    ('{"bounds": {"extents": [0, NaN, 0, 1, 0, 1]}}', "must be finite"),
+    ('{"bounds": {"extents": [0, Infinity, 0, 1, 0, 1]}}', "must be finite"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [0, 1, 0, 1, 0]}]}', "'blocks[0].extents'"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [1, 0, 0, 1, 0, 1]}]}', "xmin > xmax"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"color": [1, 0, 0]}]}', "'blocks[0]'"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [0, 1, 0, 1, 0, 1], "color": [2, 0, 0]}]}',
+     "'blocks[0].color'"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": {}}', "'blocks' must be a list"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "start": [0.5, 0.5, 2]}', "'start' [0.5, 0.5, 2.0] lies outside"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "goal": [0.5, 0.5]}', "'goal' must be a list of 3"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "goal": [0.5, "a", 0.5]}', "numbers only"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "resolution": -0.1}', "'resolution' must be positive"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "resolution": [0.1, 0.1]}', "'resolution' must be a list of 3"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "margin": -1}', "'margin' must be >= 0"),
+    ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "margin": true}', "'margin' must hold numbers"),
+    ('{"bounds": {"extents": [0, 4, 0, 4, 0, 4]}, "blocks": [{"extents": [1, 2, 1, 2, 1, 2]}], '
+     '"start": [1.5, 1.5, 1.5]}', "inside blocks[0]"),
+])
+def test_bad_world_files_name_file_and_field(tmp_path: Path, text: str, field: str) -> None:
+    p = _write(tmp_path, text)
+    with pytest.raises(WorldError) as exc:
+        World.from_file(p)
+    msg = str(exc.value)
+    assert str(p) in msg
+    assert field in msg
+
+
+def test_missing_file() -> None:
+    with pytest.raises(WorldError, match="cannot read"):
+        World.from_file("/nonexistent/world.json")
+
+
+def test_clearance_signed_distance() -> None:
+    w = World.from_dict({"bounds": {"extents": [0, 10, 0, 10, 0, 10]}, "blocks": [{"extents": [4, 6, 4, 6, 0, 10]}]})
+    # 1 m from the block face, 3 m from the nearest bound: clearance 1
+    assert w.clearance(np.array([3.0, 5.0, 5.0])) == pytest.approx(1.0)
+    # diagonal to the block's vertical edge: distance sqrt(2)
+    assert w.clearance(np.array([3.0, 3.0, 5.0])) == pytest.approx(np.sqrt(2))
+    # inside the block, 0.5 m deep
+    assert w.clearance(np.array([4.5, 5.0, 5.0])) == pytest.approx(-0.5)
+    # outside the bounds
+    assert w.clearance(np.array([-0.2, 5.0, 5.0])) == pytest.approx(-0.2)
+    assert w.in_collision(np.array([[4.5, 5, 5], [1, 1, 1]])).tolist() == [True, False]
