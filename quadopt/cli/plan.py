@@ -1,0 +1,103 @@
+"""``quadopt plan``: plan a path on a world with a registered planner and prune it."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from typing import Any
+
+from quadopt.cli import EXIT_NO_PATH
+from quadopt.cli._common import add_world_options, print_json, resolution_arg
+
+logger = logging.getLogger(__name__)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``plan`` to the subparsers ``sub``."""
+    p = sub.add_parser("plan", help="plan a collision-free path and prune it to waypoints",
+                       description="Plan from start to goal on a world with a registered planner "
+                       "(`quadopt planners` lists them), then prune the path to line-of-sight "
+                       "waypoints. Exit 0 solved, 3 no path, 2 bad input.")
+    add_world_options(p)
+    p.add_argument("--planner", default="astar", help="registered planner name (default: astar)")
+    p.add_argument("--time-limit", type=float, metavar="S",
+                   help="planning time limit, s (default: the planner's; OMPL planners 1 s, astar none)")
+    p.add_argument("--seed", type=int, help="random seed, for planners that take one")
+    p.add_argument("--param", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="planner parameters (`quadopt planners` lists them), e.g. range=0.5")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="FILE", help="write a 3D view of the world, path and waypoints")
+    p.set_defaults(func=_plan)
+
+
+def _parse_params(items: list[str]) -> dict[str, Any]:
+    from quadopt.errors import ParameterError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ParameterError(f"--param takes KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(text.lower() if text.lower() in ("true", "false") else text)
+        except json.JSONDecodeError:
+            value = text
+        out[key] = value
+    return out
+
+
+def _plan(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from quadopt import plugin
+    from quadopt.errors import ParameterError
+    from quadopt.planning import PlanningProblem
+    from quadopt.world import load_world
+
+    world = load_world(args.world)
+    if args.time_limit is not None and not args.time_limit > 0:
+        raise ParameterError(f"--time-limit must be > 0 s, got {args.time_limit}")
+    params = _parse_params(args.param)
+    cls = plugin.load(plugin.PLANNERS, args.planner)
+    if args.seed is not None:
+        if any(p.name == "seed" for p in cls.spec.params):
+            params["seed"] = args.seed
+        else:
+            logger.warning("plan: planner %s takes no seed; --seed ignored", args.planner)
+    planner = plugin.create(plugin.PLANNERS, args.planner, **params)
+    problem = PlanningProblem.from_world(world, start=args.start, goal=args.goal,
+                                         resolution=resolution_arg(args.resolution), margin=args.margin)
+    result = planner.solve(problem, args.time_limit)
+
+    if args.plot:
+        from quadopt.plots import plot_plan
+
+        fig = plot_plan(world, result, problem.grid)
+        fig.savefig(args.plot, dpi=120)
+    grid = problem.grid
+    res = grid.resolution
+    out = {
+        "status": result.status.value, "planner": args.planner, "world": world.name,
+        "message": result.message,
+        "resolution": float(res[0]) if np.all(res == res[0]) else res.tolist(), "margin": grid.margin,
+        "start": problem.start, "goal": problem.goal,
+        "path_length_m": result.path_length_m, "pruned_length_m": result.pruned_length_m,
+        "n_waypoints": int(result.waypoints.shape[0]), "planning_time_s": result.planning_time_s,
+        "pruning_time_s": result.pruning_time_s, "expansions": result.expansions,
+        "graph_vertices": result.graph_vertices, "path": result.path, "waypoints": result.waypoints,
+    }
+    if args.json:
+        print_json(out)
+    elif result.success:
+        print(f"{args.planner} on {world.name}: solved, path {result.path_length_m:.3f} m "
+              f"({result.path.shape[0]} points), pruned {result.pruned_length_m:.3f} m "
+              f"({result.waypoints.shape[0]} waypoints), {result.planning_time_s * 1e3:.1f} ms"
+              + (f", {result.expansions} expansions" if result.expansions is not None else ""))
+        for w in result.waypoints:
+            print("  " + " ".join(f"{v:8.3f}" for v in w))
+    if not result.success:
+        sys.stderr.write(f"quadopt plan: no path: {result.message}\n")
+        return EXIT_NO_PATH
+    return 0

@@ -1,0 +1,122 @@
+"""Waypoint pruning: exact line of sight, never longer, endpoints kept, fewest jumps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from quadopt.errors import PlanningError
+from quadopt.planning import PlanningProblem, path_length
+from quadopt.world import World, load_world, shipped_worlds
+
+from planners.grid_astar import GridAStar
+from planners.pruning import prune
+
+from _planning_worlds import random_problem
+
+N_RANDOM = 110
+
+
+def _check_pruned(dense: np.ndarray, wp: np.ndarray, grid) -> None:
+    assert np.array_equal(wp[0], dense[0]) and np.array_equal(wp[-1], dense[-1])
+    # a subsequence of the dense path, in order
+    idx = [int(np.flatnonzero(np.all(dense == w, axis=1))[0]) for w in wp]
+    assert idx == sorted(idx) and len(set(idx)) == len(idx)
+    assert not grid.segments_in_collision(wp[:-1], wp[1:]).any()
+    assert path_length(wp) <= path_length(dense) + 1e-12
+
+
+@pytest.mark.parametrize("name", shipped_worlds())
+def test_pruned_astar_path_on_shipped_worlds(name):
+    prob = PlanningProblem.from_world(load_world(name))
+    r = GridAStar().solve(prob)
+    assert r.success, r.message
+    _check_pruned(r.path, r.waypoints, prob.grid)
+    assert 2 <= r.waypoints.shape[0] < r.path.shape[0]
+    if name.startswith("maze"):
+        assert r.waypoints.shape[0] >= 5  # the mazes need several turns
+
+
+def test_pruned_paths_on_random_worlds():
+    rng = np.random.default_rng(7)
+    n_solved = n_turns = 0
+    for _ in range(N_RANDOM):
+        prob = random_problem(rng)
+        r = GridAStar().solve(prob)
+        if not r.success:
+            continue
+        n_solved += 1
+        n_turns += r.waypoints.shape[0] >= 3
+        _check_pruned(r.path, r.waypoints, prob.grid)
+    assert n_solved >= 70 and n_turns >= 35
+
+
+def test_random_free_polylines_are_pruned_safely():
+    # dense paths that are not grid paths: random walks whose every segment is free
+    rng = np.random.default_rng(11)
+    done = 0
+    while done < 100:
+        prob = random_problem(rng)
+        grid = prob.grid
+        pts = [prob.start]
+        for _ in range(400):
+            if len(pts) == 25:
+                break
+            q = pts[-1] + rng.normal(0, 0.3, 3)
+            if not grid.segments_in_collision(pts[-1], q):
+                pts.append(q)
+        if len(pts) < 5:
+            continue
+        dense = np.array(pts)
+        _check_pruned(dense, prune(dense, grid), grid)
+        done += 1
+
+
+def test_straight_dense_path_collapses_to_its_ends():
+    w = World.empty([0, 4, 0, 4, 0, 2])
+    prob = PlanningProblem.from_world(w, start=[0.5, 0.5, 1.0], goal=[3.5, 3.0, 1.5])
+    dense = np.linspace(prob.start, prob.goal, 40)
+    wp = prune(dense, prob.grid)
+    assert wp.shape == (2, 3)
+    assert np.array_equal(wp, dense[[0, -1]])
+
+
+def test_one_corner_keeps_exactly_the_corner():
+    # an L hugging a block 0.1 m away: from the start, only the corner is in sight further on
+    w = World.from_dict({"bounds": {"extents": [0, 4, 0, 4, 0, 2]},
+                         "blocks": [{"extents": [0.6, 3, 1, 3.4, 0, 2]}]})
+    prob = PlanningProblem.from_world(w, start=[0.5, 2.0, 1.0], goal=[2.0, 3.5, 1.0], margin=0.0,
+                                      bounds_margin=0.1)
+    corner = np.array([0.5, 3.5, 1.0])
+    dense = np.vstack([np.linspace(prob.start, corner, 10), np.linspace(corner, prob.goal, 10)[1:]])
+    wp = prune(dense, prob.grid)
+    assert np.array_equal(wp, np.array([prob.start, corner, prob.goal]))
+
+
+def test_the_segment_test_is_exact_not_sampled():
+    # the shortcut x + y = 2 + 1e-6 clips the box's corner (1, 1) by a 1e-6 m triangle, which a
+    # sampled check misses; both legs of the dense path are free
+    d = 1e-6
+    w = World.from_dict({"bounds": {"extents": [0, 3, 0, 3, 0, 1]}, "blocks": [{"extents": [1, 2, 1, 2, 0, 1]}]})
+    prob = PlanningProblem.from_world(w, start=[0.3, 1.7 + d, 0.5], goal=[1.5 + d, 0.5, 0.5], margin=0.0,
+                                      bounds_margin=0.0)
+    mid = np.array([0.3, 0.5, 0.5])
+    assert prob.grid.segments_in_collision(prob.start, prob.goal)
+    s = np.linspace(0, 1, 100_001)[:, None]
+    assert not prob.grid.points_in_collision(prob.start + s * (prob.goal - prob.start)).any()
+    wp = prune(np.array([prob.start, mid, prob.goal]), prob.grid)
+    assert np.array_equal(wp[1], mid)
+    # and 1e-6 m on the other side of the corner, the shortcut is taken
+    prob2 = PlanningProblem.from_world(w, start=[0.3, 1.7 - d, 0.5], goal=[1.5 - d, 0.5, 0.5], margin=0.0,
+                                       bounds_margin=0.0)
+    assert prune(np.array([prob2.start, mid, prob2.goal]), prob2.grid).shape == (2, 3)
+
+
+def test_bad_path_is_an_error():
+    grid = PlanningProblem.from_world(load_world("maze1")).grid
+    with pytest.raises(PlanningError, match="pruning: path must be"):
+        prune(np.zeros((0, 3)), grid)
+    with pytest.raises(PlanningError, match="pruning: path must be"):
+        prune(np.zeros((4, 2)), grid)
+    single = np.array([[0.6, 0.6, 1.0]])
+    assert np.array_equal(prune(single, grid), single)
