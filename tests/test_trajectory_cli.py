@@ -1,0 +1,68 @@
+"""``quadopt trajectory``: output, export, and one-line errors with exit 2 on bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from quadopt.cli import main
+
+
+@pytest.fixture
+def waypoints_file(tmp_path):
+    p = tmp_path / "w.json"
+    p.write_text(json.dumps([[0, 0, 1], [1, 0, 1], [1, 1, 1.5], [2, 1, 1]]))
+    return p
+
+
+@pytest.mark.parametrize("gen", ["bangbang", "minsnap", "minjerk"])
+def test_json_output(capsys, waypoints_file, gen):
+    assert main(["trajectory", "--waypoints", str(waypoints_file), "--generator", gen, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "success" and out["n_segments"] == 3
+    assert out["duration_s"] > 0 and 0 < out["generation_time_s"] < 1.0
+    assert out["peak_acceleration_m_s2"] == pytest.approx(1.5, rel=1e-3)
+
+
+def test_text_output_times_and_export(capsys, waypoints_file, tmp_path):
+    csv = tmp_path / "cf.csv"
+    args = ["trajectory", "--waypoints", str(waypoints_file), "--accel", "2.0", "--times", "optimised",
+            "--export-crazyflie", str(csv)]
+    assert main(args) == 0
+    text = capsys.readouterr().out
+    assert "duration_s" in text and "generation_time_s" in text and "n_segments 3" in text
+    assert csv.read_text().startswith("Duration,x^0")
+
+
+def test_world_collision_exit_4(capsys, tmp_path):
+    p = tmp_path / "through.json"
+    p.write_text(json.dumps([[0.6, 0.6, 1.0], [4.4, 0.6, 1.0]]))  # maze1: through the walls
+    assert main(["trajectory", "--waypoints", str(p), "--world", "maze1"]) == 4
+    assert "collision" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("content, match", [
+    (None, "cannot read"),
+    ("[[0, 0, 1], [1, 0", "not valid JSON"),
+    ('[[0, 0, 1], [1, 0, NaN]]', "not finite"),
+    ("[[0, 0], [1, 0]]", "shape"),
+    ('[["a", 0, 1], [1, 0, 1]]', "list of"),
+    ("[[0, 0, 1]]", "at least 2"),
+])
+def test_bad_input_is_one_line_exit_2(capsys, tmp_path, content, match):
+    p = tmp_path / "bad.json"
+    if content is not None:
+        p.write_text(content)
+    assert main(["trajectory", "--waypoints", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert match in err and err.count("\n") == 1 and err.startswith("quadopt trajectory: error:")
+
+
+def test_bad_options_exit_2(capsys, waypoints_file):
+    w = str(waypoints_file)
+    assert main(["trajectory", "--waypoints", w, "--generator", "bangbang", "--times", "optimised"]) == 2
+    assert main(["trajectory", "--waypoints", w, "--param", "solver=nope"]) == 2
+    assert main(["trajectory", "--waypoints", w, "--generator", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "times" in err and "solver" in err and "available" in err

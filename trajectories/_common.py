@@ -1,0 +1,126 @@
+"""Helpers shared by the generators: input checks, exact piecewise evaluation, peaks, feasibility."""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadopt.errors import ParameterError, TrajectoryError
+from quadopt.flatness import FeasibilityLimits, check_feasibility, feasibility_time_scale
+from quadopt.trajectory import Trajectory
+from quadopt.vehicle import VehicleParams, crazyflie2
+
+logger = logging.getLogger(__name__)
+
+
+def check_yaw(yaw: float, owner: str) -> float:
+    """A finite yaw angle, rad."""
+    try:
+        y = float(yaw)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"{owner}: yaw must be a number of radians, got {yaw!r}") from None
+    if not math.isfinite(y):
+        raise TrajectoryError(f"{owner}: yaw must be finite, got {yaw!r}")
+    return y
+
+
+def with_yaw(coeffs: np.ndarray, yaw: float) -> np.ndarray:
+    """Append a constant yaw column to position coefficients (n, k+1, 3) -> (n, k+1, 4)."""
+    out = np.zeros(coeffs.shape[:2] + (4,))
+    out[:, :, :3] = coeffs
+    out[:, 0, 3] = yaw
+    return out
+
+
+def piece_derivative(coeffs: np.ndarray, piece: np.ndarray, tau: np.ndarray, nu: int) -> np.ndarray:
+    """The ``nu``-th derivative of pieces ``piece`` at local times ``tau`` (s), exact on both
+    sides of a breakpoint. ``coeffs`` ascending local-time coefficients, (n, k+1, d) -> (M, d)."""
+    k1 = coeffs.shape[1]
+    if nu >= k1:
+        return np.zeros((piece.size, coeffs.shape[2]))
+    p = np.arange(nu, k1)
+    fall = np.array([math.prod(range(j - nu + 1, j + 1)) for j in p], dtype=float)
+    c = coeffs[piece][:, nu:, :] * fall[None, :, None]
+    powers = tau[:, None] ** np.arange(k1 - nu)[None, :]
+    return np.einsum("mp,mpd->md", powers, c)
+
+
+def peak_norm(traj: Trajectory, nu: int, samples_per_piece: int = 24, refine: int = 8) -> float:
+    """Largest Euclidean norm of the ``nu``-th position derivative over ``traj``, m/s^nu.
+
+    Samples every piece (both ends included, from the inside), then zooms twice (33 points
+    over the two sample intervals around the best sample) into the ``refine`` best pieces:
+    the result is within about ``1e-6`` (relative) below the true maximum.
+    """
+    c = traj.local_coefficients()[:, :, :3]
+    dur = traj.durations
+    n = dur.size
+    s = np.linspace(0.0, 1.0, samples_per_piece + 1)
+    piece = np.repeat(np.arange(n), s.size)
+    val = np.linalg.norm(piece_derivative(c, piece, np.tile(s, n) * dur[piece], nu), axis=1).reshape(n, s.size)
+    best = float(val.max())
+    top = np.argsort(val.max(axis=1))[::-1][:refine]
+    centre = s[np.argmax(val[top], axis=1)]  # normalised time of each top piece's best sample
+    half = 1.0 / samples_per_piece
+    zoom = np.linspace(-1.0, 1.0, 33)
+    for _ in range(2):
+        x = np.clip(centre[:, None] + half * zoom[None, :], 0.0, 1.0)  # (K, 33)
+        pk = np.repeat(top, zoom.size)
+        v = np.linalg.norm(piece_derivative(c, pk, x.ravel() * dur[pk], nu), axis=1).reshape(x.shape)
+        best = max(best, float(v.max()))
+        centre = x[np.arange(top.size), np.argmax(v, axis=1)]
+        half = half / 16.0
+    return best
+
+
+@dataclass(frozen=True, slots=True)
+class Finished:
+    """A trajectory after the feasibility stage.
+
+    Attributes:
+        trajectory: possibly stretched.
+        time_scale: stretch factor applied (1 = none).
+        violations: limit violations that remain.
+    """
+
+    trajectory: Trajectory
+    time_scale: float
+    violations: tuple[str, ...]
+
+
+def finish_feasibility(traj: Trajectory, owner: str, check: bool, enforce: bool,
+                       vehicle: VehicleParams | None, limits: FeasibilityLimits | None,
+                       samples_per_piece: int = 32) -> Finished:
+    """Check flatness limits and, when ``enforce``, stretch time until they hold.
+
+    Samples ``samples_per_piece`` intervals a piece (peaks of degree <= 7 pieces within about
+    1 %), which keeps the check proportional to the number of pieces, not the duration.
+    """
+    if not check and not enforce:
+        return Finished(traj, 1.0, ())
+    v = vehicle or crazyflie2()
+    lim = limits or FeasibilityLimits()
+    spp = samples_per_piece
+    report = check_feasibility(traj, v, lim, samples_per_piece=spp)
+    if report.feasible or not enforce:
+        if not report.feasible:
+            logger.info("%s: feasibility: %s", owner, "; ".join(report.violations))
+        return Finished(traj, 1.0, report.violations)
+    k = feasibility_time_scale(traj, v, lim, samples_per_piece=spp)
+    if k is None:
+        return Finished(traj, 1.0, report.violations + ("stretching time by up to 100x did not remove them",))
+    out = traj.time_scaled(k)
+    report = check_feasibility(out, v, lim, samples_per_piece=spp)
+    logger.info("%s: feasibility: time stretched by %.3f", owner, k)
+    return Finished(out, k, report.violations)
+
+
+def check_vehicle_args(owner: str, vehicle: VehicleParams | None, limits: FeasibilityLimits | None) -> None:
+    """Type checks of the constructor-only arguments."""
+    if vehicle is not None and not isinstance(vehicle, VehicleParams):
+        raise ParameterError(f"{owner}: vehicle must be a VehicleParams, got {type(vehicle).__name__}")
+    if limits is not None and not isinstance(limits, FeasibilityLimits):
+        raise ParameterError(f"{owner}: limits must be a FeasibilityLimits, got {type(limits).__name__}")

@@ -1,0 +1,132 @@
+"""The report's baseline "bang-bang" trajectory (section 3.2), with the physics made exact.
+
+Each straight segment of length ``L`` and unit direction ``u`` is flown from rest to rest in
+``T = sqrt(4 L / a)``: acceleration ``+a u`` for ``T/2``, then ``-a u`` for ``T/2``. So
+``p(t) = w_i + u a t^2 / 2`` on the first half and, with ``tau = t - T/2``,
+``p = w_i + u (L/2 + (a T/2) tau - a tau^2 / 2)`` on the second (the report's equations
+have typos in the switching condition and the second-half formulas). Position and velocity
+are continuous, the acceleration jumps at every switch, and the vehicle stops at every
+waypoint. The output is the core :class:`~quadopt.trajectory.Trajectory` with two quadratic
+pieces per segment. The path is exactly the polyline of the waypoints, so with a grid the
+exact segment test is the whole collision check.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from typing import ClassVar
+
+import numpy as np
+
+from quadopt.errors import ParameterError
+from quadopt.flatness import FeasibilityLimits
+from quadopt.generation import GenerationResult, GenerationStatus, check_waypoints
+from quadopt.occupancy import OccupancyGrid
+from quadopt.plugin import ParamSpec, PluginSpec
+from quadopt.trajectory import Trajectory
+from quadopt.vehicle import VehicleParams
+from trajectories._common import check_vehicle_args, check_yaw, finish_feasibility
+from trajectories.collision import polyline_collisions, warm_up
+
+__all__ = ["BangBang", "bangbang_coefficients"]
+
+logger = logging.getLogger(__name__)
+
+
+def bangbang_coefficients(waypoints: np.ndarray, accel: float, yaw: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Piece durations (s, shape (2n,)) and local coefficients (shape (2n, 3, 4)) of bang-bang.
+
+    Args:
+        waypoints: validated waypoints, m, shape (n+1, 3).
+        accel: nominal acceleration a, m/s^2.
+        yaw: constant yaw, rad.
+    """
+    w = np.asarray(waypoints, dtype=float)
+    seg = np.diff(w, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    u = seg / length[:, None]
+    half = 0.5 * np.sqrt(4.0 * length / accel)
+    n = length.size
+    c = np.zeros((2 * n, 3, 4))
+    c[0::2, 0, :3] = w[:-1]
+    c[0::2, 2, :3] = 0.5 * accel * u
+    c[1::2, 0, :3] = w[:-1] + 0.5 * length[:, None] * u
+    c[1::2, 1, :3] = accel * half[:, None] * u
+    c[1::2, 2, :3] = -0.5 * accel * u
+    c[:, 0, 3] = yaw
+    return np.repeat(half, 2), c
+
+
+class BangBang:
+    """Constant +a then -a along each segment, rest at every waypoint (the report's baseline).
+
+    Args:
+        accel: nominal acceleration a, m/s^2 (the report's 1.5).
+        times: only ``"heuristic"``, meaning bang-bang's own physics timing ``sqrt(4 L / a)``;
+            ``"optimised"`` is refused (ParameterError): there is nothing to optimise.
+        check_feasibility: report thrust, tilt and body-rate violations.
+        enforce_feasibility: stretch time until the limits hold (the effective acceleration
+            becomes ``a / k^2``).
+        vehicle, limits: feasibility model and limits (constructor-only, not plugin parameters).
+    """
+
+    spec: ClassVar[PluginSpec] = PluginSpec(
+        name="bangbang",
+        description="the report's baseline: +a then -a along each straight segment, rest at every waypoint",
+        params=(
+            ParamSpec("accel", 1.5, 1e-3, 1e3, description="nominal acceleration a, m/s^2 (segment time sqrt(4 L / a))"),
+            ParamSpec("times", "heuristic", choices=("heuristic",),
+                      description="only its own physics timing sqrt(4 L / a); 'optimised' is not supported"),
+            ParamSpec("check_feasibility", True,
+                      description="report thrust, tilt and body-rate violations (quadopt.flatness)"),
+            ParamSpec("enforce_feasibility", False, description="stretch time until the feasibility limits hold"),
+        ),
+        capabilities=frozenset({"deterministic", "collision-safe", "rest-at-waypoints"}),
+    )
+
+    def __init__(self, accel: float = 1.5, times: str = "heuristic", check_feasibility: bool = True,
+                 enforce_feasibility: bool = False, vehicle: VehicleParams | None = None,
+                 limits: FeasibilityLimits | None = None):
+        if times != "heuristic":
+            raise ParameterError(f"bangbang: times must be 'heuristic' (bang-bang's segment times are fixed by "
+                                 f"its physics, sqrt(4 L / a)), got {times!r}")
+        p = self.spec.check_params(dict(accel=accel, times=times, check_feasibility=check_feasibility,
+                                        enforce_feasibility=enforce_feasibility))
+        check_vehicle_args("bangbang", vehicle, limits)
+        self.accel: float = p["accel"]
+        self.times: str = p["times"]
+        self.check_feasibility: bool = p["check_feasibility"]
+        self.enforce_feasibility: bool = p["enforce_feasibility"]
+        self.vehicle = vehicle
+        self.limits = limits
+
+    def generate(self, waypoints: np.ndarray, grid: OccupancyGrid | None = None,
+                 yaw: float = 0.0) -> GenerationResult:
+        """Bang-bang through ``waypoints`` (n, 3), m, at constant ``yaw`` (rad).
+
+        With ``grid``, the waypoints' polyline (which is the path) is tested exactly; a
+        colliding segment gives status COLLISION. Raises TrajectoryError on malformed input.
+        """
+        if grid is not None:
+            warm_up(grid)
+        t0 = time.perf_counter()
+        w = check_waypoints(waypoints)
+        yaw = check_yaw(yaw, "bangbang")
+        if grid is not None:
+            bad = polyline_collisions(grid, w)
+            if bad.size:
+                i = int(bad[0])
+                msg = (f"straight segment {i} ({w[i].tolist()} -> {w[i + 1].tolist()}) touches an inflated "
+                       f"obstacle or leaves the bounds ({bad.size} segments do)")
+                logger.info("bangbang: %s", msg)
+                return GenerationResult(GenerationStatus.COLLISION, msg, "bangbang", None, time.perf_counter() - t0)
+        durations, coeffs = bangbang_coefficients(w, self.accel, yaw)
+        traj = Trajectory.from_local_coefficients(durations, coeffs, waypoints=w, name="bangbang")
+        done = finish_feasibility(traj, "bangbang", self.check_feasibility, self.enforce_feasibility,
+                                  self.vehicle, self.limits)
+        msg = (f"{w.shape[0] - 1} segments, {done.trajectory.duration:.3f} s at {self.accel / done.time_scale**2:.3f} m/s^2"
+               + ("" if grid is None else ", collision-free (exact)")
+               + (f"; feasibility: {'; '.join(done.violations)}" if done.violations else ""))
+        return GenerationResult(GenerationStatus.SUCCESS, msg, "bangbang", done.trajectory, time.perf_counter() - t0,
+                                feasibility_violations=done.violations, time_scale=done.time_scale)
