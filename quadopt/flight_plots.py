@@ -1,4 +1,5 @@
-"""Figures of flights: the step response (report Figure 1) and time histories (Figures 3, 5, 7-10).
+"""Figures of flights: the step response (report Figure 1), the maze views (Figures 2, 4, 6) and
+time histories (Figures 3, 5, 7-10).
 
 Functions take result objects and return matplotlib figures; callers save them. The Agg
 backend is used, so no screen is needed.
@@ -13,10 +14,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
+from pathlib import Path  # noqa: E402
+
+from quadopt.pipeline import FlyResult  # noqa: E402
+from quadopt.plots import plot_plan  # noqa: E402
 from quadopt.sim import Flight  # noqa: E402
 from quadopt.step import AXES, StepResponse  # noqa: E402
 
-__all__ = ["plot_step_response", "plot_positions", "plot_velocities", "plot_attitude", "plot_body_rates"]
+__all__ = ["plot_step_response", "plot_mission", "plot_positions", "plot_velocities", "plot_attitude",
+           "plot_body_rates", "write_flight_figures"]
 
 _AXIS_NAMES = ("x", "y", "z")
 
@@ -94,3 +100,43 @@ def plot_body_rates(flight: Flight, title: str = "Angular velocity") -> plt.Figu
 
 def _resampled(flight: Flight, t: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.column_stack([np.interp(t, flight.t, values[:, k]) for k in range(values.shape[1])])
+
+
+def plot_mission(result: FlyResult, other: Flight | None = None, flown_label: str = "flown",
+                 other_label: str = "simulation") -> plt.Figure:
+    """3D maze view: boxes, dense path (red), pruned waypoints (purple), flown path (black; a second
+    flight, e.g. the simulation beside hardware, in green)."""
+    fig = plot_plan(result.world, result.plan, grid=result.problem.grid)
+    ax = fig.axes[0]
+    if other is not None:
+        ax.plot(*other.position.T, color="green", lw=1.2, label=other_label)
+    if result.flight is not None:
+        ax.plot(*result.flight.position.T, color="black", lw=1.2, label=flown_label)
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"{result.config.trajectory} on {result.world.name} ({result.config.planner}): "
+                 f"{result.status.value}", fontsize=10)
+    return fig
+
+
+def write_flight_figures(result: FlyResult, out_dir: Path | str, prefix: str = "") -> list[Path]:
+    """Write the report's figures for one mission into ``out_dir``; returns the files written.
+
+    The 3D view always; position, velocity, orientation and angular velocity when it was flown.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    name = prefix or f"{result.world.name}_{result.config.trajectory}"
+    figs = {"3d": plot_mission(result)}
+    f = result.flight
+    if f is not None:
+        figs.update(position=plot_positions(f, f"XYZ position, {name}"),
+                    velocity=plot_velocities(f, f"Linear velocity, {name}"),
+                    orientation=plot_attitude(f, f"Orientation, {name}"),
+                    angular_velocity=plot_body_rates(f, f"Angular velocity, {name}"))
+    paths = []
+    for kind, fig in figs.items():
+        p = out / f"{name}_{kind}.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths

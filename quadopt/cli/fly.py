@@ -1,0 +1,76 @@
+"""``quadopt fly``: the whole mission on a shipped or given world."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from quadopt.cli import EXIT_FAILED, EXIT_NO_PATH
+from quadopt.cli._common import add_plant_option, add_world_options, print_json, resolution_arg
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``fly`` subcommand."""
+    p = sub.add_parser("fly", help="plan, generate and fly a mission (default: maze1, A*, minimum snap)",
+                       description="World -> planner -> pruning -> trajectory -> closed-loop flight of a "
+                                   "simulated Crazyflie 2.0 under the report's geometric controller.")
+    add_world_options(p)
+    p.add_argument("--planner", default="astar", help="planner name (default: astar; `quadopt planners`)")
+    p.add_argument("--trajectory", default="minsnap",
+                   help="generator name: bangbang, minsnap, minjerk, ... (default: minsnap)")
+    p.add_argument("--accel", type=float, help="bang-bang's nominal acceleration / minimum snap's "
+                   "acceleration limit, m/s^2 (default 1.5, the report's)")
+    p.add_argument("--times", choices=("heuristic", "optimised"), help="time allocation (default: heuristic)")
+    p.add_argument("--feedforward", action="store_true",
+                   help="add the body-rate feed-forward from the reference jerk (off in the report)")
+    p.add_argument("--time-limit", type=float, default=1.0, metavar="S", help="planner time budget, s (default 1)")
+    add_plant_option(p)
+    p.add_argument("--seed", type=int, default=0, help="seed of sampling planners and motion-capture noise")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="DIR", help="write the report's figures for this flight into DIR")
+    p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Fly the mission and print its summary."""
+    from quadopt.pipeline import FlyConfig, FlyStatus, fly
+    from quadopt.vehicle import parse_key_values
+
+    res = resolution_arg(args.resolution)
+    config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, accel=args.accel,
+                       margin=args.margin, resolution=tuple(res) if isinstance(res, list) else res,
+                       times=args.times, plant=parse_key_values(args.plant), seed=args.seed,
+                       start=None if args.start is None else tuple(args.start),
+                       goal=None if args.goal is None else tuple(args.goal), time_limit_s=args.time_limit,
+                       feedforward=args.feedforward)
+    result = fly(config)
+    summary = result.summary()
+    if args.export_crazyflie and result.trajectory is not None:
+        from quadopt.crazyflie import write_crazyflie_csv
+
+        write_crazyflie_csv(result.trajectory, args.export_crazyflie)
+        summary["export_crazyflie"] = args.export_crazyflie
+    if args.plot:
+        from quadopt.flight_plots import write_flight_figures
+
+        summary["figures"] = [str(p) for p in write_flight_figures(result, Path(args.plot))]
+    if args.json:
+        print_json(summary)
+    else:
+        s = summary
+        sys.stdout.write(
+            f"{s['status']}: {result.message}\n"
+            f"world {s['world']}, planner {s['planner']}, trajectory {s['trajectory']}: "
+            f"{s['n_waypoints']} waypoints, flight time {s['flight_time_s']:.2f} s, "
+            f"peak acceleration {s['peak_acceleration_m_s2']:.2f} m/s^2\n"
+            f"tracking: RMSE {s['position_rmse_m']:.3f} m, max {s['max_position_error_m']:.3f} m, "
+            f"min clearance {s['min_clearance_m']:.3f} m, reached goal: {s['reached_goal']}\n")
+    if result.status is FlyStatus.NO_PATH:
+        sys.stderr.write(f"quadopt fly: no path: {result.message}\n")
+        return EXIT_NO_PATH
+    if result.status is not FlyStatus.SUCCESS:
+        sys.stderr.write(f"quadopt fly: {result.status.value}: {result.message}\n")
+        return EXIT_FAILED
+    return 0
