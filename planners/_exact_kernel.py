@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numba
 
+from quadopt.occupancy import segment_hits_boxes
+
 __all__ = ["point_free", "segment_free"]
 
 
@@ -34,31 +36,4 @@ def segment_free(ax, ay, az, bx, by, bz, lo, hi, free_lo, free_hi):  # pragma: n
         return False
     if not point_free(bx, by, bz, lo, hi, free_lo, free_hi):
         return False
-    a0 = (ax, ay, az)
-    d0 = (bx - ax, by - ay, bz - az)
-    for k in range(lo.shape[0]):
-        t0 = 0.0
-        t1 = 1.0
-        hit = True
-        for i in range(3):
-            a = a0[i]
-            d = d0[i]
-            if d == 0.0:
-                if a < lo[k, i] or a > hi[k, i]:
-                    hit = False
-                    break
-            else:
-                ta = (lo[k, i] - a) / d
-                tb = (hi[k, i] - a) / d
-                if ta > tb:
-                    ta, tb = tb, ta
-                if ta > t0:
-                    t0 = ta
-                if tb < t1:
-                    t1 = tb
-                if t0 > t1:
-                    hit = False
-                    break
-        if hit:
-            return False
-    return True
+    return not segment_hits_boxes(ax, ay, az, bx, by, bz, lo, hi)

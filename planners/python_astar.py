@@ -16,10 +16,11 @@ from typing import ClassVar
 import numpy as np
 
 from quadopt.planning import PlanningProblem, PlanResult
-from quadopt.plugin import ParamSpec, PluginSpec
+from quadopt.plugin import PluginSpec
 
 from planners._results import no_path_result, solved_result
 from planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
+from planners.grid_astar import GridAStar
 
 __all__ = ["PythonAStar", "python_search"]
 
@@ -100,9 +101,8 @@ class PythonAStar:
     spec: ClassVar[PluginSpec] = PluginSpec(
         name="astar-python",
         description="grid A* in plain Python (heapq) on the same graph as astar; baseline",
-        params=(ParamSpec("connect_radius", 3, low=1, high=10,
-                          description="search radius for the start/goal connection, voxels"),),
-        capabilities=frozenset({"optimal", "complete", "deterministic", "grid"}),
+        params=GridAStar.spec.params,
+        capabilities=GridAStar.spec.capabilities,
     )
 
     def __init__(self, connect_radius: int = 3):

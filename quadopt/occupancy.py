@@ -21,7 +21,7 @@ import numpy as np
 from quadopt.errors import ParameterError
 from quadopt.world import World
 
-__all__ = ["OccupancyGrid", "as_resolution"]
+__all__ = ["OccupancyGrid", "as_resolution", "segment_hits_boxes"]
 
 logger = logging.getLogger(__name__)
 
@@ -177,7 +177,8 @@ class OccupancyGrid:
         p = np.asarray(points, dtype=float)
         out = np.any((p < self.free_lower) | (p > self.free_upper), axis=-1)
         if self.inflated_lower.shape[0]:
-            inside = np.all((p[..., None, :] >= self.inflated_lower) & (p[..., None, :] <= self.inflated_upper), axis=-1)
+            q = p[..., None, :]
+            inside = np.all((q >= self.inflated_lower) & (q <= self.inflated_upper), axis=-1)
             out |= inside.any(axis=-1)
         return out
 
@@ -226,38 +227,46 @@ class OccupancyGrid:
 
 
 @numba.njit(cache=True, nogil=True)
+def segment_hits_boxes(ax, ay, az, bx, by, bz, lo, hi):  # pragma: no cover - compiled
+    """Compiled kernel: True if the segment a -> b (m) touches any closed box ``[lo[k], hi[k]]``.
+
+    The slab test behind :meth:`OccupancyGrid.segments_in_collision`, on scalars, for callers
+    that test one segment at a time from compiled code (OMPL's motion validator).
+    """
+    a = (ax, ay, az)
+    d = (bx - ax, by - ay, bz - az)
+    for k in range(lo.shape[0]):
+        t0 = 0.0
+        t1 = 1.0
+        hit = True
+        for i in range(3):
+            if d[i] == 0.0:
+                if a[i] < lo[k, i] or a[i] > hi[k, i]:
+                    hit = False
+                    break
+            else:
+                ta = (lo[k, i] - a[i]) / d[i]
+                tb = (hi[k, i] - a[i]) / d[i]
+                if ta > tb:
+                    ta, tb = tb, ta
+                if ta > t0:
+                    t0 = ta
+                if tb < t1:
+                    t1 = tb
+                if t0 > t1:
+                    hit = False
+                    break
+        if hit:
+            return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
 def _segments_hit_boxes(a, b, lo, hi, out):  # pragma: no cover - compiled
     """out[i] |= segment a[i] -> b[i] touches any closed box [lo[k], hi[k]]."""
-    m = a.shape[0]
-    n = lo.shape[0]
-    for i in range(m):
-        if out[i]:
-            continue
-        for k in range(n):
-            t0 = 0.0
-            t1 = 1.0
-            hit = True
-            for ax in range(3):
-                d = b[i, ax] - a[i, ax]
-                if d == 0.0:
-                    if a[i, ax] < lo[k, ax] or a[i, ax] > hi[k, ax]:
-                        hit = False
-                        break
-                else:
-                    ta = (lo[k, ax] - a[i, ax]) / d
-                    tb = (hi[k, ax] - a[i, ax]) / d
-                    if ta > tb:
-                        ta, tb = tb, ta
-                    if ta > t0:
-                        t0 = ta
-                    if tb < t1:
-                        t1 = tb
-                    if t0 > t1:
-                        hit = False
-                        break
-            if hit:
-                out[i] = True
-                break
+    for i in range(a.shape[0]):
+        if not out[i]:
+            out[i] = segment_hits_boxes(a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2], lo, hi)
 
 
 def _traversal_capacity(a: np.ndarray, b: np.ndarray) -> int:

@@ -8,7 +8,6 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 import warnings
 import zipfile
 from pathlib import Path

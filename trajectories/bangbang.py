@@ -75,7 +75,8 @@ class BangBang:
         name="bangbang",
         description="the report's baseline: +a then -a along each straight segment, rest at every waypoint",
         params=(
-            ParamSpec("accel", 1.5, 1e-3, 1e3, description="nominal acceleration a, m/s^2 (segment time sqrt(4 L / a))"),
+            ParamSpec("accel", 1.5, 1e-3, 1e3,
+                      description="nominal acceleration a, m/s^2 (segment time sqrt(4 L / a))"),
             ParamSpec("times", "heuristic", choices=("heuristic",),
                       description="only its own physics timing sqrt(4 L / a); 'optimised' is not supported"),
             ParamSpec("check_feasibility", True,
@@ -125,7 +126,8 @@ class BangBang:
         traj = Trajectory.from_local_coefficients(durations, coeffs, waypoints=w, name="bangbang")
         done = finish_feasibility(traj, "bangbang", self.check_feasibility, self.enforce_feasibility,
                                   self.vehicle, self.limits)
-        msg = (f"{w.shape[0] - 1} segments, {done.trajectory.duration:.3f} s at {self.accel / done.time_scale**2:.3f} m/s^2"
+        msg = (f"{w.shape[0] - 1} segments, {done.trajectory.duration:.3f} s at "
+               f"{self.accel / done.time_scale**2:.3f} m/s^2"
                + ("" if grid is None else ", collision-free (exact)")
                + (f"; feasibility: {'; '.join(done.violations)}" if done.violations else ""))
         return GenerationResult(GenerationStatus.SUCCESS, msg, "bangbang", done.trajectory, time.perf_counter() - t0,

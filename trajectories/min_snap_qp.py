@@ -96,7 +96,8 @@ class MinimumDerivative:
     """Minimum-derivative spline generator; subclasses fix ``order`` and ``spec``.
 
     Args (keyword, validated against ``spec.params``; see ``quadopt trajectories``):
-        accel, times, max_speed, collision, solver, fast_path, max_iterations, max_repairs, time_limit, check_feasibility, enforce_feasibility.
+        accel, times, max_speed, collision, solver, fast_path, max_iterations, max_repairs,
+        time_limit, check_feasibility, enforce_feasibility.
         vehicle: model for the feasibility check (default Crazyflie 2.0); not a plugin parameter.
         limits: feasibility limits (default :class:`~quadopt.flatness.FeasibilityLimits`).
     """

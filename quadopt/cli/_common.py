@@ -36,6 +36,24 @@ def print_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(to_jsonable(obj)) + "\n")
 
 
+def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, Any]:
+    """Parse ``KEY=VALUE`` plugin parameters; values are JSON (numbers, true/false, lists), else strings.
+
+    Raises:
+        ParameterError: an item without ``=``.
+    """
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ParameterError(f"{option} takes KEY=VALUE, got {item!r}")
+        try:
+            out[key] = json.loads(text.lower() if text.lower() in ("true", "false") else text)
+        except json.JSONDecodeError:
+            out[key] = text
+    return out
+
+
 def add_plant_option(p: argparse.ArgumentParser) -> None:
     """``--plant KEY=VALUE ...``."""
     from quadopt.vehicle import PLANT_KEYS

@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
-from typing import Any
 
 from quadopt.cli import EXIT_NO_PATH
-from quadopt.cli._common import add_world_options, print_json, resolution_arg
+from quadopt.cli._common import add_world_options, parse_params, print_json, resolution_arg
 
 logger = logging.getLogger(__name__)
 
@@ -32,22 +30,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_plan)
 
 
-def _parse_params(items: list[str]) -> dict[str, Any]:
-    from quadopt.errors import ParameterError
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ParameterError(f"--param takes KEY=VALUE, got {item!r}")
-        try:
-            value = json.loads(text.lower() if text.lower() in ("true", "false") else text)
-        except json.JSONDecodeError:
-            value = text
-        out[key] = value
-    return out
-
-
 def _plan(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -59,7 +41,7 @@ def _plan(args: argparse.Namespace) -> int:
     world = load_world(args.world)
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError(f"--time-limit must be > 0 s, got {args.time_limit}")
-    params = _parse_params(args.param)
+    params = parse_params(args.param)
     cls = plugin.load(plugin.PLANNERS, args.planner)
     if args.seed is not None:
         if any(p.name == "seed" for p in cls.spec.params):

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from quadopt.cli import EXIT_FAILED
-from quadopt.cli._common import print_json, resolution_arg
+from quadopt.cli._common import parse_params, print_json, resolution_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,21 +37,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
     p.set_defaults(func=_trajectory)
-
-
-def _parse_params(items: list[str]) -> dict[str, Any]:
-    from quadopt.errors import ParameterError
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key:
-            raise ParameterError(f"--param takes KEY=VALUE, got {item!r}")
-        try:
-            out[key] = json.loads(text.lower() if text.lower() in ("true", "false") else text)
-        except json.JSONDecodeError:
-            out[key] = text
-    return out
 
 
 def load_waypoints(path: str) -> Any:
@@ -89,7 +74,7 @@ def _trajectory(args: argparse.Namespace) -> int:
     from quadopt.flatness import check_feasibility
 
     waypoints = load_waypoints(args.waypoints)
-    params = _parse_params(args.param)
+    params = parse_params(args.param)
     params.update(accel=args.accel, times=args.times)
     generator = plugin.create(plugin.TRAJECTORIES, args.generator, **params)
     grid = None
