@@ -1,0 +1,124 @@
+"""``quadopt study run|report|list`` and ``quadopt report``: thin argparse shells over :mod:`studies`.
+
+Registered through the entry-point group ``quadopt.commands`` (``study = "studies.cli:register"``);
+:func:`register` adds both top-level commands.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+EXIT_OK = 0
+EXIT_FAILED = 4
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add the ``study`` command (``run``, ``report``, ``list``) and the ``report`` command."""
+    p = sub.add_parser("study", help="parameter sweeps: run a study spec, summarise its records",
+                       description="Sweep missions on a cartesian grid of parameters from a TOML spec, on a "
+                                   "process pool or a Dask cluster; resumable; one JSON record per run.")
+    ss = p.add_subparsers(dest="study_command", required=True, metavar="SUBCOMMAND",
+                          parser_class=type(p))
+    r = ss.add_parser("run", help="run (or resume) a study", description="Run every unfinished run of a "
+                      "study spec; finished runs (records in DIR/runs/) are skipped, so re-running resumes.")
+    r.add_argument("spec", metavar="NAME_OR_PATH", help="a study TOML file or a shipped study's name "
+                   "(`quadopt study list`)")
+    r.add_argument("--out", metavar="DIR", help="output folder (default: ./<study name>)")
+    r.add_argument("--workers", type=int, metavar="N", help="process-pool size (default: every core; 0: run "
+                   "in this process)")
+    r.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://HOST:8786 "
+                   "(needs quadopt[cluster])")
+    r.add_argument("--retry-errors", action="store_true", help="run again the runs recorded with status error")
+    r.add_argument("--dry-run", action="store_true", help="validate the spec and print its size; run nothing")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--report", action="store_true", help="write the study report (runs.csv, summary.md, "
+                   "figures) when done")
+    r.add_argument("--json", action="store_true", help="print the sweep summary as one JSON object")
+    r.set_defaults(func=_run)
+    rep = ss.add_parser("report", help="summarise a study folder: runs.csv, summary.md, figures",
+                        description="Write DIR/runs.csv (one row per run), DIR/summary.md (per parameter point: "
+                                    "mean and std of tracking error and flight time, success rate) and figures.")
+    rep.add_argument("dir", metavar="DIR", help="a study output folder")
+    rep.set_defaults(func=_report)
+    ls = ss.add_parser("list", help="list the shipped study specs")
+    ls.set_defaults(func=_list)
+
+    lab = sub.add_parser("report", help="reproduce the lab report from simulation (figures, Table 1, margins)",
+                         description="Reproduce the lab report from scratch: the step response of Figure 1, "
+                                     "the maze figures 2-10, Table 1 (hardware-like plant against the nominal "
+                                     "simulation) and the margin claim of the discussion, into DIR/report.md.")
+    lab.add_argument("--out", metavar="DIR", default="report", help="output folder (default: ./report)")
+    lab.add_argument("--mazes", nargs="+", metavar="WORLD", help="mazes to fly (default: maze1 maze2 maze3)")
+    lab.add_argument("--margins", nargs="+", type=float, metavar="M",
+                     help="margins of the margin study, m (default: 0.3 0.2 0.15)")
+    lab.add_argument("--repeats", type=int, default=3, metavar="N",
+                     help="noise seeds per margin-study point (default 3)")
+    lab.add_argument("--workers", type=int, metavar="N", help="process-pool size of the margin study "
+                     "(default: every core; 0: in this process)")
+    lab.set_defaults(func=_lab_report)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from studies.runner import run_study
+    from studies.spec import load_spec
+
+    spec = load_spec(args.spec)
+    out = Path(args.out) if args.out else Path(spec.name)
+    if args.dry_run:
+        sys.stdout.write(f"{spec.name} ({spec.source}): {spec.n_points} points x {spec.repeats} repeats = "
+                         f"{spec.n_runs} runs; swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
+        return EXIT_OK
+    summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
+                        retry_errors=args.retry_errors)
+    if args.json:
+        sys.stdout.write(json.dumps(summary.to_dict()) + "\n")
+    else:
+        s = summary
+        counts = ", ".join(f"{v} {k}" for k, v in sorted(s.status_counts.items())) or "nothing new"
+        sys.stdout.write(
+            f"{s.study}: {s.n_runs} runs, {s.n_skipped} already recorded, {s.n_recorded} run now ({counts})"
+            f"{f', {s.n_lost} lost (re-run to do them)' if s.n_lost else ''}; records in {s.out_dir}/runs\n")
+        if s.n_recorded:
+            sys.stdout.write(
+                f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} flights/s overall; "
+                f"warm: {s.steady_flights_per_s_per_worker:.1f} flights/s per worker, "
+                f"{s.compute_flights_per_s:.1f} flights/s of worker time\n")
+    if args.report:
+        from studies.report import write_study_report
+
+        for path in write_study_report(out):
+            sys.stdout.write(f"wrote {path}\n")
+    return EXIT_FAILED if summary.n_lost else EXIT_OK
+
+
+def _report(args: argparse.Namespace) -> int:
+    from studies.report import write_study_report
+
+    for path in write_study_report(Path(args.dir)):
+        sys.stdout.write(f"wrote {path}\n")
+    return EXIT_OK
+
+
+def _list(args: argparse.Namespace) -> int:
+    from studies.spec import load_spec, shipped_specs
+
+    for name in shipped_specs():
+        s = load_spec(name, check_problems=False)
+        sys.stdout.write(f"{name:22s} {s.n_runs:5d} runs  {s.description}\n")
+    return EXIT_OK
+
+
+def _lab_report(args: argparse.Namespace) -> int:
+    from studies.lab_report import LabReportOptions, write_lab_report
+
+    opts = LabReportOptions.from_args(mazes=args.mazes, margins=args.margins, repeats=args.repeats,
+                                      workers=args.workers)
+    report = write_lab_report(Path(args.out), opts)
+    sys.stdout.write(report.table1_text + "\n")
+    sys.stdout.write(f"wrote {report.markdown_path} ({len(report.figures)} figures) in {report.wall_time_s:.1f} s\n")
+    return EXIT_OK

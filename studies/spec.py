@@ -1,0 +1,500 @@
+"""Study specifications: a TOML file -> a validated, frozen :class:`StudySpec` -> its runs.
+
+A spec names the worlds, planners and trajectory generators to combine, fixes any
+:class:`quadopt.pipeline.FlyConfig` field, and sweeps any of them on a cartesian grid::
+
+    [study]
+    name = "margin_vs_accel"
+    worlds = ["maze1"]
+    planners = ["astar"]
+    trajectories = ["bangbang", "minsnap"]
+    repeats = 2               # runs per parameter point, each with its own seed
+    seed = 0                  # study seed; every run's seed derives from it
+    time_limit_s = 1.0        # any FlyConfig field may be fixed here
+
+    [sweep]                   # cartesian grid, in file order
+    margin = [0.15, 0.2, 0.3]
+    accel = [0.5, 1.0, 1.5, 3.0]
+    "plant.mass_scale" = [1.0, 1.1]
+    "trajectory_params.max_speed" = [2.0, 5.0]
+
+    [plant]                   # fixed plant keys (quadopt.vehicle.PLANT_KEYS)
+    mocap_noise_m = 0.0005
+
+    [planner_params]          # fixed parameters, given to every planner of the study
+    [trajectory_params]       # fixed parameters, given to every generator of the study
+
+Everything is validated once, in :func:`spec_from_mapping`, before anything runs: unknown
+tables or keys, wrong types, bad values, unknown worlds, planners, generators or plant keys,
+plugin parameters outside their declared ranges, an empty sweep list, and every grid point's
+FlyConfig, plant and planning problem (a start inside an inflated obstacle) are a
+:class:`~quadopt.errors.StudyError` naming the file, the table and the key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import logging
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+from quadopt import plugin
+from quadopt.errors import QuadoptError, StudyError
+from quadopt.pipeline import FlyConfig
+from quadopt.vehicle import PLANT_KEYS, make_plant
+from quadopt.world import load_world, shipped_worlds
+
+__all__ = ["StudySpec", "RunSpec", "load_spec", "spec_from_mapping", "shipped_specs", "config_for",
+           "SWEEPABLE"]
+
+logger = logging.getLogger(__name__)
+
+_TABLES = ("study", "sweep", "plant", "planner_params", "trajectory_params")
+_STUDY_OWN = ("name", "description", "worlds", "planners", "trajectories", "repeats", "seed")
+# FlyConfig fields a study does not take as plain keys: they have their own keys or tables.
+_RESERVED = {"world": "[study] worlds", "planner": "[study] planners", "trajectory": "[study] trajectories",
+             "seed": "[study] seed and repeats", "plant": "the [plant] table or \"plant.KEY\" sweep keys",
+             "planner_params": "the [planner_params] table or \"planner_params.KEY\" sweep keys",
+             "trajectory_params": "the [trajectory_params] table or \"trajectory_params.KEY\" sweep keys"}
+_MAX_SEED = 2**31 - 1
+
+
+def _number(value: Any, rule: str, ok: Callable[[float], bool]) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"must be a number {rule}")
+    x = float(value)
+    if not (math.isfinite(x) and ok(x)):
+        raise ValueError(f"must be a number {rule}")
+    return x
+
+
+def _positive(value: Any) -> float:
+    return _number(value, "> 0", lambda x: x > 0)
+
+
+def _nonnegative(value: Any) -> float:
+    return _number(value, ">= 0", lambda x: x >= 0)
+
+
+def _resolution(value: Any) -> float | tuple[float, float, float]:
+    if isinstance(value, list):
+        if len(value) != 3:
+            raise ValueError("must be one number > 0 or a list of three (m)")
+        return tuple(_positive(v) for v in value)  # type: ignore[return-value]
+    return _positive(value)
+
+
+def _point3(value: Any) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise ValueError("must be a list of three numbers (x, y, z in m)")
+    return tuple(_number(v, "(finite)", lambda x: True) for v in value)  # type: ignore[return-value]
+
+
+def _times(value: Any) -> str:
+    if value not in ("heuristic", "optimised"):
+        raise ValueError("must be \"heuristic\" or \"optimised\"")
+    return value
+
+
+#: FlyConfig fields a study can fix or sweep, with the check that converts each value.
+#: A FlyConfig field not listed here (added later) is passed through and checked by FlyConfig.
+SWEEPABLE: dict[str, Callable[[Any], Any]] = {
+    "accel": _positive,
+    "margin": _nonnegative,
+    "resolution": _resolution,
+    "times": _times,
+    "time_limit_s": _positive,
+    "settle_time_s": _nonnegative,
+    "goal_tolerance_m": _positive,
+    "start": _point3,
+    "goal": _point3,
+}
+
+
+def _fly_fields() -> list[str]:
+    return [f.name for f in fields(FlyConfig) if f.name not in _RESERVED]
+
+
+def _jsonable(value: Any) -> Any:
+    return [_jsonable(v) for v in value] if isinstance(value, (tuple, list)) else value
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a study: a parameter point and a repeat index (picklable).
+
+    Attributes:
+        run_id: stable id, a hash of the point, the repeat index and the study seed.
+        study: study name.
+        repeat: repeat index, 0-based.
+        seed: the run's seed (planner sampling and motion-capture noise), derived from the
+            study seed, the point and the repeat index.
+        params: the point: ``world``, ``planner``, ``trajectory``, FlyConfig fields, and
+            ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY`` entries (JSON-able).
+    """
+
+    run_id: str
+    study: str
+    repeat: int
+    seed: int
+    params: dict[str, Any]
+
+    def config(self) -> FlyConfig:
+        """The mission of this run."""
+        return config_for(self.params, self.seed)
+
+
+def config_for(params: dict[str, Any], seed: int) -> FlyConfig:
+    """The FlyConfig of a parameter point (as in :attr:`RunSpec.params`) with ``seed``."""
+    kw: dict[str, Any] = {"plant": {}, "planner_params": {}, "trajectory_params": {}}
+    for key, value in params.items():
+        group, dot, sub = key.partition(".")
+        if dot:
+            kw[group][sub] = value
+        elif key in ("resolution", "start", "goal") and isinstance(value, list):
+            kw[key] = tuple(value)
+        else:
+            kw[key] = value
+    return FlyConfig(seed=seed, **kw)
+
+
+def _point_key(params: dict[str, Any]) -> str:
+    return json.dumps(params, sort_keys=True, separators=(",", ":"))
+
+
+def _run_id(point_key: str, repeat: int, study_seed: int) -> str:
+    return hashlib.sha256(f"{point_key}|repeat={repeat}|seed={study_seed}".encode()).hexdigest()[:16]
+
+
+def _run_seed(run_id: str) -> int:
+    return int(run_id[:8], 16) & 0x3FFFFFFF  # 30 bits: inside every planner's declared seed range
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    """A validated study: what to combine, what is fixed, what is swept.
+
+    Attributes:
+        name: study name (records carry it).
+        source: where the spec came from (a path or a label).
+        description: free text.
+        worlds: world names or JSON paths.
+        planners: planner names.
+        trajectories: generator names.
+        repeats: runs per parameter point.
+        seed: study seed.
+        fixed: FlyConfig fields fixed for every run, as (key, value) pairs.
+        plant: fixed plant keys, (key, value) pairs.
+        planner_params: fixed planner parameters, (key, value) pairs.
+        trajectory_params: fixed generator parameters, (key, value) pairs.
+        sweep: swept keys and their values, in file order.
+        raw: the parsed mapping the spec was built from (for the output folder's record).
+    """
+
+    name: str
+    source: str
+    description: str
+    worlds: tuple[str, ...]
+    planners: tuple[str, ...]
+    trajectories: tuple[str, ...]
+    repeats: int
+    seed: int
+    fixed: tuple[tuple[str, Any], ...]
+    plant: tuple[tuple[str, float], ...]
+    planner_params: tuple[tuple[str, Any], ...]
+    trajectory_params: tuple[tuple[str, Any], ...]
+    sweep: tuple[tuple[str, tuple[Any, ...]], ...]
+    raw: dict[str, Any]
+
+    @property
+    def n_points(self) -> int:
+        """Parameter points: worlds x planners x trajectories x the sweep grid."""
+        n = len(self.worlds) * len(self.planners) * len(self.trajectories)
+        for _, values in self.sweep:
+            n *= len(values)
+        return n
+
+    @property
+    def n_runs(self) -> int:
+        """Runs: points x repeats."""
+        return self.n_points * self.repeats
+
+    @property
+    def swept_keys(self) -> tuple[str, ...]:
+        """Keys that vary between points (world, planner, trajectory when several, and the sweep)."""
+        keys = [k for k, v in (("world", self.worlds), ("planner", self.planners),
+                               ("trajectory", self.trajectories)) if len(v) > 1]
+        return tuple(keys + [k for k, _ in self.sweep])
+
+    def points(self) -> list[dict[str, Any]]:
+        """Every parameter point, in a stable order (worlds, planners, trajectories, then the sweep)."""
+        base: dict[str, Any] = {k: _jsonable(v) for k, v in self.fixed}
+        base.update({f"plant.{k}": v for k, v in self.plant})
+        base.update({f"planner_params.{k}": _jsonable(v) for k, v in self.planner_params})
+        base.update({f"trajectory_params.{k}": _jsonable(v) for k, v in self.trajectory_params})
+        keys = [k for k, _ in self.sweep]
+        out = []
+        for world, planner, traj in itertools.product(self.worlds, self.planners, self.trajectories):
+            for combo in itertools.product(*(v for _, v in self.sweep)):
+                p = {"world": world, "planner": planner, "trajectory": traj, **base}
+                p.update({k: _jsonable(v) for k, v in zip(keys, combo)})
+                out.append(p)
+        return out
+
+    def runs(self) -> list[RunSpec]:
+        """Every run: each point ``repeats`` times, with stable ids and derived seeds."""
+        out = []
+        for p in self.points():
+            key = _point_key(p)
+            for r in range(self.repeats):
+                rid = _run_id(key, r, self.seed)
+                out.append(RunSpec(run_id=rid, study=self.name, repeat=r, seed=_run_seed(rid), params=p))
+        return out
+
+
+class _Checker:
+    """Builds StudyErrors that name the file, the table and the key."""
+
+    def __init__(self, source: str):
+        self.source = source
+
+    def fail(self, table: str, key: str | None, rule: str) -> StudyError:
+        where = f"[{table}]" if key is None else f"[{table}] {key}"
+        return StudyError(f"{self.source}: {where}: {rule}")
+
+    def value(self, table: str, key: str, value: Any, check: Callable[[Any], Any]) -> Any:
+        try:
+            return check(value)
+        except QuadoptError as exc:
+            raise self.fail(table, key, str(exc)) from None
+        except (ValueError, TypeError) as exc:
+            raise self.fail(table, key, f"{exc}, got {value!r}") from None
+
+    def names(self, table: str, key: str, value: Any, known: Callable[[], list[str]] | None,
+              kind: str) -> tuple[str, ...]:
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+            raise self.fail(table, key, f"must be a non-empty list of {kind} names, got {value!r}")
+        if len(set(value)) != len(value):
+            raise self.fail(table, key, f"lists a {kind} twice: {value!r}")
+        if known is not None:
+            avail = known()
+            bad = [v for v in value if v not in avail]
+            if bad:
+                raise self.fail(table, key, f"unknown {kind} {bad[0]!r}; available: {', '.join(avail)}")
+        return tuple(value)
+
+
+def _plugin_check(group: str, name: str, params: dict[str, Any]) -> dict[str, Any]:
+    return plugin.load(group, name).spec.check_params(params)
+
+
+def _world_check(source_dir: Path | None) -> Callable[[str], str]:
+    def check(name: str) -> str:
+        if name in shipped_worlds() or Path(name).is_file():
+            load_world(name)
+            return name
+        if source_dir is not None and (source_dir / name).is_file():
+            path = str((source_dir / name).resolve())
+            load_world(path)
+            return path
+        load_world(name)  # raises the WorldError listing the shipped worlds
+        return name
+    return check
+
+
+def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir: Path | None = None,
+                      check_problems: bool = True) -> StudySpec:
+    """Validate a parsed study mapping (the TOML's tables) and build its :class:`StudySpec`.
+
+    Args:
+        data: the tables ``study``, ``sweep``, ``plant``, ``planner_params``, ``trajectory_params``.
+        source: the file name (or a label) errors name.
+        source_dir: folder relative world paths are resolved against (the spec file's).
+        check_problems: also pose every point's planning problem (catches a start or goal
+            inside an obstacle inflated by a swept margin).
+    Raises:
+        StudyError: anything that would make a run fail to start; the message names
+            ``source``, the table and the key.
+    """
+    c = _Checker(source)
+    if not isinstance(data, dict):
+        raise c.fail("study", None, "a study spec must be a mapping of tables")
+    for table in data:
+        if table not in _TABLES:
+            raise c.fail(table, None, f"unknown table; known: {', '.join(f'[{t}]' for t in _TABLES)}")
+        if not isinstance(data[table], dict):
+            raise c.fail(table, None, f"must be a table, got {data[table]!r}")
+    study = data.get("study")
+    if study is None:
+        raise c.fail("study", None, "missing; a spec needs a [study] table with at least a name")
+    fly_fields = _fly_fields()
+    for key in study:
+        if key in _RESERVED and key not in _STUDY_OWN:
+            raise c.fail("study", key, f"not a study key; use {_RESERVED[key]}")
+        if key not in _STUDY_OWN and key not in fly_fields:
+            raise c.fail("study", key, f"unknown key; known: {', '.join(_STUDY_OWN + tuple(fly_fields))}")
+    name = study.get("name")
+    if not isinstance(name, str) or not name.strip() or any(ch in name for ch in "/\\"):
+        raise c.fail("study", "name", f"must be a non-empty string without slashes, got {name!r}")
+    description = study.get("description", "")
+    if not isinstance(description, str):
+        raise c.fail("study", "description", f"must be a string, got {description!r}")
+    world_check = _world_check(source_dir)
+    worlds = c.names("study", "worlds", study.get("worlds", ["maze1"]), None, "world")
+    worlds = tuple(c.value("study", "worlds", w, world_check) for w in worlds)
+    planners = c.names("study", "planners", study.get("planners", ["astar"]),
+                       lambda: plugin.names(plugin.PLANNERS), "planner")
+    trajectories = c.names("study", "trajectories", study.get("trajectories", ["minsnap"]),
+                           lambda: plugin.names(plugin.TRAJECTORIES), "trajectory generator")
+    repeats = study.get("repeats", 1)
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise c.fail("study", "repeats", f"must be an integer >= 1, got {repeats!r}")
+    seed = study.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= _MAX_SEED:
+        raise c.fail("study", "seed", f"must be an integer in [0, {_MAX_SEED}], got {seed!r}")
+    fixed = tuple((k, c.value("study", k, v, SWEEPABLE.get(k, lambda x: x)))
+                  for k, v in study.items() if k in fly_fields)
+
+    for k in data.get("plant", {}):
+        if k not in PLANT_KEYS:
+            raise c.fail("plant", k, f"unknown plant key; known: {', '.join(PLANT_KEYS)}")
+    plant = tuple((k, c.value("plant", k, v, _plant_value(k))) for k, v in data.get("plant", {}).items())
+    p_params = tuple(data.get("planner_params", {}).items())
+    t_params = tuple(data.get("trajectory_params", {}).items())
+
+    sweep: list[tuple[str, tuple[Any, ...]]] = []
+    fixed_keys = ({k for k, _ in fixed} | {f"plant.{k}" for k, _ in plant}
+                  | {f"planner_params.{k}" for k, _ in p_params} | {f"trajectory_params.{k}" for k, _ in t_params})
+    for key, values in data.get("sweep", {}).items():
+        group, dot, sub = key.partition(".")
+        if key in _RESERVED:
+            raise c.fail("sweep", key, f"cannot be swept here; use {_RESERVED[key]}")
+        if dot and group == "plant":
+            if sub not in PLANT_KEYS:
+                raise c.fail("sweep", key, f"unknown plant key {sub!r}; known: {', '.join(PLANT_KEYS)}")
+            check = _plant_value(sub)
+        elif dot and group in ("planner_params", "trajectory_params") and sub:
+            check = lambda v: v  # noqa: E731 - checked against every plugin below
+        elif not dot and key in fly_fields:
+            check = SWEEPABLE.get(key, lambda v: v)
+        else:
+            raise c.fail("sweep", key, "unknown key; sweep a FlyConfig field "
+                         f"({', '.join(fly_fields)}), \"plant.KEY\" ({', '.join(PLANT_KEYS)}), "
+                         "\"planner_params.KEY\" or \"trajectory_params.KEY\"")
+        if key in fixed_keys:
+            raise c.fail("sweep", key, "is also fixed in another table; fix it or sweep it, not both")
+        if not isinstance(values, list):
+            raise c.fail("sweep", key, f"must be a list of values, got {values!r}")
+        if not values:
+            raise c.fail("sweep", key, "empty list: a sweep needs at least one value")
+        checked = tuple(c.value("sweep", key, v, check) for v in values)
+        if len(set(map(repr, checked))) != len(checked):
+            raise c.fail("sweep", key, f"lists a value twice: {values!r}")
+        sweep.append((key, checked))
+
+    spec = StudySpec(name=name, source=source, description=description, worlds=worlds, planners=planners,
+                     trajectories=trajectories, repeats=repeats, seed=seed, fixed=fixed, plant=plant,
+                     planner_params=p_params, trajectory_params=t_params, sweep=tuple(sweep), raw=data)
+    _check_points(spec, c, check_problems)
+    return spec
+
+
+def _plant_value(key: str) -> Callable[[Any], float]:
+    def check(value: Any) -> float:
+        x = _nonnegative(value)
+        make_plant(**{key: x})  # the vehicle's own range checks
+        return x
+    return check
+
+
+def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
+    """Build every point's FlyConfig, plant, plugin parameters and (optionally) planning problem."""
+    from quadopt.planning import PlanningProblem
+
+    seen_plants: set[str] = set()
+    seen_plugins: set[str] = set()
+    seen_problems: set[str] = set()
+    for p in spec.points():
+        swept = {k: p[k] for k in spec.swept_keys if k in p}
+        where = ", ".join(f"{k} = {v!r}" for k, v in swept.items()) or "the fixed values"
+        table = "sweep" if spec.sweep else "study"
+        key = ", ".join(k for k, _ in spec.sweep) or None
+        try:
+            cfg = config_for(p, 0)
+        except (QuadoptError, TypeError, ValueError) as exc:
+            raise c.fail(table, key, f"at {where}: {exc}") from None
+        pk = json.dumps(cfg.plant, sort_keys=True)
+        if pk not in seen_plants:
+            seen_plants.add(pk)
+            try:
+                make_plant(**cfg.plant)
+            except QuadoptError as exc:
+                raise c.fail("plant", ", ".join(cfg.plant) or None, f"at {where}: {exc}") from None
+        tp = dict(cfg.trajectory_params)
+        if cfg.accel is not None:
+            tp["accel"] = cfg.accel
+        if cfg.times is not None:
+            tp["times"] = cfg.times
+        for group, name, params, tname in ((plugin.PLANNERS, cfg.planner, dict(cfg.planner_params), "planner_params"),
+                                           (plugin.TRAJECTORIES, cfg.trajectory, tp, "trajectory_params")):
+            k = json.dumps([group, name, params], sort_keys=True, default=repr)
+            if k in seen_plugins:
+                continue
+            seen_plugins.add(k)
+            try:
+                _plugin_check(group, name, params)
+            except QuadoptError as exc:
+                raise c.fail(tname if params else "study", ", ".join(params) or None,
+                             f"for {name!r} at {where}: {exc}") from None
+        if check_problems:
+            k = json.dumps([cfg.world, cfg.resolution, cfg.margin, cfg.start, cfg.goal])
+            if k in seen_problems:
+                continue
+            seen_problems.add(k)
+            try:
+                PlanningProblem.from_world(load_world(cfg.world), start=cfg.start, goal=cfg.goal,
+                                           resolution=cfg.resolution, margin=cfg.margin)
+            except QuadoptError as exc:
+                query = ("start", "goal", "margin", "resolution")
+                swept_q = [k for k, _ in spec.sweep if k in query]
+                fixed_q = [k for k, _ in spec.fixed if k in query]
+                qt, qk = ("sweep", swept_q) if swept_q else ("study", fixed_q or ["worlds"])
+                raise c.fail(qt, ", ".join(qk), f"at world {cfg.world!r}, {where}: {exc}") from None
+
+
+def shipped_specs() -> list[str]:
+    """Names of the study specs shipped in the ``studies`` package, sorted."""
+    root = resources.files("studies")
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_spec(name_or_path: str | Path, check_problems: bool = True) -> StudySpec:
+    """Load and validate a study spec from a TOML file or a shipped spec's name.
+
+    Raises:
+        StudyError: no such file or shipped spec, a TOML syntax error, or an invalid spec.
+    """
+    path = Path(name_or_path)
+    if path.is_file():
+        text, source, folder = path.read_text(encoding="utf-8"), str(path), path.resolve().parent
+    else:
+        name = str(name_or_path)
+        stem = name[:-5] if name.endswith(".toml") else name
+        if "/" in stem or stem not in shipped_specs():
+            raise StudyError(f"{name}: no such study file, and not a shipped study "
+                             f"(shipped: {', '.join(shipped_specs())})")
+        text = resources.files("studies").joinpath(f"{stem}.toml").read_text(encoding="utf-8")
+        source, folder = f"studies/{stem}.toml", None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise StudyError(f"{source}: not valid TOML: {exc}") from None
+    return spec_from_mapping(data, source=source, source_dir=folder, check_problems=check_problems)

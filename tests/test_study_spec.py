@@ -1,0 +1,167 @@
+"""Study specs: parsing, the cartesian grid, plant keys, and errors that name the file, table and key."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from quadopt.errors import QuadoptError, StudyError
+from studies.spec import load_spec, shipped_specs, spec_from_mapping
+
+BASE = """
+[study]
+name = "t"
+worlds = ["maze1"]
+planners = ["astar"]
+trajectories = ["bangbang", "minsnap"]
+repeats = 2
+seed = 3
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text), encoding="utf-8")
+    return p
+
+
+def test_grid_size_order_and_plant_keys(tmp_path: Path) -> None:
+    spec = load_spec(write(tmp_path, BASE + """
+        time_limit_s = 0.5
+        [sweep]
+        margin = [0.15, 0.2, 0.3]
+        accel = [0.5, 1.0]
+        "plant.mass_scale" = [1.0, 1.1]
+        [plant]
+        mocap_noise_m = 0.0005
+        """))
+    assert spec.n_points == 1 * 1 * 2 * 3 * 2 * 2
+    assert spec.n_runs == spec.n_points * 2
+    runs = spec.runs()
+    assert len(runs) == spec.n_runs and len({r.run_id for r in runs}) == spec.n_runs
+    p = runs[0].params
+    assert p["world"] == "maze1" and p["trajectory"] == "bangbang" and p["margin"] == 0.15
+    assert p["plant.mocap_noise_m"] == 0.0005 and p["plant.mass_scale"] == 1.0 and p["time_limit_s"] == 0.5
+    cfg = runs[-1].config()
+    assert cfg.plant == {"mocap_noise_m": 0.0005, "mass_scale": 1.1}
+    assert cfg.margin == 0.3 and cfg.accel == 1.0 and cfg.trajectory == "minsnap" and cfg.time_limit_s == 0.5
+    assert spec.swept_keys == ("trajectory", "margin", "accel", "plant.mass_scale")
+    # repeats of one point share the parameters and differ in seed and id
+    assert runs[0].params == runs[1].params and runs[0].seed != runs[1].seed
+
+
+def test_ids_and_seeds_are_stable_and_follow_the_study_seed(tmp_path: Path) -> None:
+    a = load_spec(write(tmp_path, BASE + "[sweep]\nmargin = [0.2, 0.3]\n", "a.toml")).runs()
+    b = load_spec(write(tmp_path, BASE + "[sweep]\nmargin = [0.2, 0.3]\n", "b.toml")).runs()
+    c = load_spec(write(tmp_path, BASE.replace("seed = 3", "seed = 4") + "[sweep]\nmargin = [0.2, 0.3]\n",
+                        "c.toml")).runs()
+    assert [(r.run_id, r.seed) for r in a] == [(r.run_id, r.seed) for r in b]
+    assert not {r.run_id for r in a} & {r.run_id for r in c}
+    # an int and a float of the same margin are the same point
+    d = load_spec(write(tmp_path, BASE + "[sweep]\nmargin = [0.2, 0.3]\nresolution = [1]\n", "d.toml")).runs()
+    e = load_spec(write(tmp_path, BASE + "[sweep]\nmargin = [0.2, 0.3]\nresolution = [1.0]\n", "e.toml")).runs()
+    assert [r.run_id for r in d] == [r.run_id for r in e]
+
+
+def test_plugin_params_sweep_and_fixed(tmp_path: Path) -> None:
+    spec = load_spec(write(tmp_path, """
+        [study]
+        name = "p"
+        trajectories = ["minsnap"]
+        [sweep]
+        "trajectory_params.max_speed" = [2.0, 5.0]
+        [planner_params]
+        connect_radius = 2
+        """))
+    cfg = spec.runs()[1].config()
+    assert cfg.trajectory_params == {"max_speed": 5.0} and cfg.planner_params == {"connect_radius": 2}
+
+
+def test_shipped_specs_load_and_are_large_enough() -> None:
+    names = shipped_specs()
+    assert {"margin_vs_accel", "generator_comparison", "planner_comparison"} <= set(names)
+    mva = load_spec("margin_vs_accel")
+    assert mva.n_points >= 24 and mva.repeats >= 2
+    assert set(mva.trajectories) == {"bangbang", "minsnap"} and len(mva.worlds) == 3
+    assert set(load_spec("generator_comparison").trajectories) == {"bangbang", "minsnap", "minjerk"}
+    pc = load_spec("planner_comparison.toml", check_problems=False)
+    assert "astar" in pc.planners and any(p.startswith("ompl-") for p in pc.planners)
+
+
+@pytest.mark.parametrize("text, table, key, needle", [
+    (BASE + "bogus = 1\n", "study", "bogus", "unknown key"),
+    (BASE + "[sweeps]\nmargin = [0.1]\n", "sweeps", None, "unknown table"),
+    (BASE + "[sweep]\nmargni = [0.1]\n", "sweep", "margni", "unknown key"),
+    (BASE + "[sweep]\nmargin = []\n", "sweep", "margin", "empty list"),
+    (BASE + "[sweep]\nmargin = 0.2\n", "sweep", "margin", "must be a list"),
+    (BASE + "[sweep]\nmargin = [0.2, -0.1]\n", "sweep", "margin", ">= 0"),
+    (BASE + "[sweep]\nmargin = [\"wide\"]\n", "sweep", "margin", "must be a number"),
+    (BASE + "[sweep]\naccel = [0.0]\n", "sweep", "accel", "> 0"),
+    (BASE + "[sweep]\ntimes = [\"fast\"]\n", "sweep", "times", "heuristic"),
+    (BASE + "[sweep]\nresolution = [[0.1, 0.1]]\n", "sweep", "resolution", "three"),
+    (BASE + "[sweep]\nworld = [\"maze2\"]\n", "sweep", "world", "[study] worlds"),
+    (BASE + "[sweep]\n\"plant.bogus\" = [1.0]\n", "sweep", "plant.bogus", "unknown plant key"),
+    (BASE + "[sweep]\n\"plant.mass_scale\" = [0.0]\n", "sweep", "plant.mass_scale", "mass_scale"),
+    (BASE + "[sweep]\nmargin = [0.2, 0.2]\n", "sweep", "margin", "twice"),
+    (BASE + "margin = 0.2\n[sweep]\nmargin = [0.3]\n", "sweep", "margin", "not both"),
+    (BASE + "[plant]\nmasss = 1.0\n", "plant", "masss", "unknown plant key"),
+    (BASE + "[plant]\nmocap_noise_m = -1.0\n", "plant", "mocap_noise_m", ">= 0"),
+    (BASE + "[plant]\nmocap_latency_s = 5.0\n", "plant", "mocap_latency_s", "latency"),
+    (BASE + "[plant]\nmass = 0.03\nmass_scale = 1.1\n", "plant", "mass, mass_scale", "exclusive"),
+    (BASE + "[planner_params]\nconnect_radius = 99\n", "planner_params", "connect_radius", "connect_radius"),
+    (BASE + "[trajectory_params]\nwobble = 1\n", "trajectory_params", "wobble", "unknown parameter"),
+    (BASE.replace('["maze1"]', '["maze9"]'), "study", "worlds", "maze9"),
+    (BASE.replace('["astar"]', '["dijkstra"]'), "study", "planners", "unknown planner 'dijkstra'"),
+    (BASE.replace('"minsnap"]', '"snap"]'), "study", "trajectories", "unknown trajectory generator 'snap'"),
+    (BASE.replace('["astar"]', '"astar"').replace('repeats = 2', 'repeats = 0'), "study", "repeats", ">= 1"),
+    (BASE.replace('repeats = 2', 'repeats = 1.5'), "study", "repeats", "integer"),
+    (BASE.replace('seed = 3', 'seed = "x"'), "study", "seed", "integer"),
+    (BASE.replace('name = "t"', 'name = ""'), "study", "name", "non-empty"),
+    (BASE.replace('worlds = ["maze1"]', 'worlds = []'), "study", "worlds", "non-empty"),
+    (BASE + "plant = 1\n", "study", "plant", "[plant] table"),
+    (BASE + "time_limit_s = -1\n", "study", "time_limit_s", "> 0"),
+    (BASE + "start = [0.5, 0.5]\n", "study", "start", "three numbers"),
+    # a start inside an obstacle once inflated: caught before anything runs, naming the point
+    (BASE + "start = [1.55, 1.0, 1.0]\n", "study", "start", "inside obstacle"),
+    (BASE + "[sweep]\nmargin = [0.05, 0.3]\nstart = [[1.55, 1.0, 1.0]]\n", "sweep", "margin, start", "margin = 0.3"),
+])
+def test_errors_name_file_table_and_key(tmp_path: Path, text: str, table: str, key: str | None, needle: str) -> None:
+    path = write(tmp_path, text)
+    with pytest.raises(StudyError) as info:
+        load_spec(path)
+    msg = str(info.value)
+    assert str(path) in msg, msg
+    assert f"[{table}]" in msg, msg
+    if key is not None:
+        assert key in msg, msg
+    assert needle in msg, msg
+
+
+def test_toml_syntax_and_missing_files(tmp_path: Path) -> None:
+    with pytest.raises(StudyError, match="not valid TOML"):
+        load_spec(write(tmp_path, "[study\nname = 1"))
+    with pytest.raises(StudyError, match="shipped"):
+        load_spec("no_such_study")
+    with pytest.raises(StudyError, match=r"\[study\]: missing"):
+        load_spec(write(tmp_path, "[sweep]\nmargin = [0.2]\n"))
+    assert issubclass(StudyError, QuadoptError)
+
+
+def test_relative_world_paths_resolve_against_the_spec(tmp_path: Path) -> None:
+    from quadopt.world import load_world
+
+    sub = tmp_path / "specs"
+    sub.mkdir()
+    load_world("maze1").save(sub / "mine.json")
+    spec = load_spec(write(sub, BASE.replace('["maze1"]', '["mine.json"]')))
+    assert Path(spec.worlds[0]).is_absolute() and Path(spec.worlds[0]).is_file()
+
+
+def test_mapping_api_and_label() -> None:
+    spec = spec_from_mapping({"study": {"name": "m", "worlds": ["maze2"]}, "sweep": {"margin": [0.2]}},
+                             source="<mapping>")
+    assert spec.n_runs == 1 and spec.runs()[0].config().world == "maze2"
+    with pytest.raises(StudyError, match=r"<mapping>: \[sweep\] margin"):
+        spec_from_mapping({"study": {"name": "m"}, "sweep": {"margin": [True]}}, source="<mapping>")
