@@ -25,7 +25,7 @@ from quadopt.generation import GenerationResult
 from quadopt.metrics import TrackingErrors, tracking_errors
 from quadopt.planning import PlanningProblem, PlanResult
 from quadopt.sim import Flight, FlightStatus, SimConfig, simulate
-from quadopt.trajectory import Trajectory
+from quadopt.trajectory import Trajectory, hover
 from quadopt.vehicle import make_plant
 from quadopt.world import World, load_world
 
@@ -55,6 +55,10 @@ class FlyConfig:
         planner_params: extra planner parameters (declared in its spec).
         trajectory_params: extra generator parameters (declared in its spec).
         settle_time_s: time simulated after the trajectory ends, s.
+        preroll_s: hover at the start for this long before the mission, s, and start the mission
+            from the state reached (as a real vehicle takes off and settles first; a plant heavier
+            than the model then starts at its steady altitude offset). 0: start exactly at rest
+            at the start point.
         feedforward: add the body-rate feed-forward from the reference jerk to the report's
             controller (Mellinger & Kumar 2011; off in the report).
         goal_tolerance_m: the flight reaches the goal when it ends within this distance, m.
@@ -75,6 +79,7 @@ class FlyConfig:
     planner_params: dict[str, Any] = field(default_factory=dict)
     trajectory_params: dict[str, Any] = field(default_factory=dict)
     settle_time_s: float = 2.0
+    preroll_s: float = 0.0
     feedforward: bool = False
     goal_tolerance_m: float = 0.15
 
@@ -87,6 +92,8 @@ class FlyConfig:
             raise ParameterError(f"times must be 'heuristic' or 'optimised', got {self.times!r}")
         if not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise ParameterError(f"time_limit_s must be positive, got {self.time_limit_s!r}")
+        if not (math.isfinite(self.preroll_s) and self.preroll_s >= 0):
+            raise ParameterError(f"preroll_s must be a number of seconds >= 0, got {self.preroll_s!r}")
         if not (math.isfinite(self.goal_tolerance_m) and self.goal_tolerance_m > 0):
             raise ParameterError(f"goal_tolerance_m must be positive, got {self.goal_tolerance_m!r}")
 
@@ -171,6 +178,7 @@ class FlyResult:
             "resolution": self.problem.grid.resolution.tolist(),
             "times": self.config.times,
             "feedforward": self.config.feedforward,
+            "preroll_s": self.config.preroll_s,
             "seed": self.config.seed,
             "plant": dict(self.config.plant),
             "reached_goal": self.reached_goal,
@@ -239,9 +247,15 @@ def fly(config: FlyConfig) -> FlyResult:
         return FlyResult(config=config, status=FlyStatus.INFEASIBLE, message=gen.message, generation=gen,
                          **meta)
     traj = gen.trajectory
+    gains = ControllerGains(body_rate_feedforward=config.feedforward)
     t0 = time.perf_counter()
-    flight = simulate(traj, plant=plant, gains=ControllerGains(body_rate_feedforward=config.feedforward),
-                      config=SimConfig(settle_time_s=config.settle_time_s), world=world, seed=config.seed)
+    x0 = None
+    if config.preroll_s > 0:  # take off and settle at the start (no world: it may sag towards the floor)
+        pre = simulate(hover(problem.start, config.preroll_s), plant=plant, gains=gains,
+                       config=SimConfig(settle_time_s=0.0), seed=config.seed + 1)
+        x0 = pre.state(-1)
+    flight = simulate(traj, plant=plant, gains=gains, config=SimConfig(settle_time_s=config.settle_time_s),
+                      world=world, x0=x0, seed=config.seed)
     logger.info("pipeline: flew %.2f s of trajectory in %.4f s wall time", traj.duration, time.perf_counter() - t0)
     tracking = tracking_errors(flight.position, flight.ref_position, flight.velocity, flight.ref_velocity)
     goal_error = float(np.linalg.norm(flight.position[-1] - problem.goal))

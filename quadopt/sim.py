@@ -143,6 +143,11 @@ class Flight:
         """True when the flight completed without collision or divergence."""
         return self.status is FlightStatus.COMPLETED
 
+    def state(self, i: int = -1) -> np.ndarray:
+        """The full state (17,) logged at tick ``i`` (layout of :mod:`quadopt.dynamics`)."""
+        return np.concatenate([self.position[i], self.velocity[i], self.attitude[i], self.body_rates[i],
+                               self.rotor_speeds[i]])
+
     @property
     def position_error(self) -> np.ndarray:
         """Reference minus actual position, m, (N, 3)."""

@@ -69,6 +69,8 @@ class LabReportOptions:
         resolution: grid resolution, m (report: 0.125).
         hardware: the hardware-like plant.
         hardware_seed: seed of the hardware flights' motion-capture noise.
+        preroll_s: hover time before each maze flight, s: the vehicle takes off and settles first,
+            as in the lab, so the hardware-like vehicle starts at its steady altitude offset.
         progress: show the margin study's progress bar.
     """
 
@@ -81,6 +83,7 @@ class LabReportOptions:
     resolution: float = 0.125
     hardware: HardwarePlant = HARDWARE_PLANT
     hardware_seed: int = 1
+    preroll_s: float = 3.0
     progress: bool = True
 
     @classmethod
@@ -174,7 +177,7 @@ class LabReport:
 
 def _maze_config(world: str, opts: LabReportOptions, plant: dict[str, float], seed: int) -> FlyConfig:
     return FlyConfig(world=world, planner="astar", trajectory="bangbang", accel=opts.accel, margin=opts.margin,
-                     resolution=opts.resolution, plant=plant, seed=seed)
+                     resolution=opts.resolution, plant=plant, seed=seed, preroll_s=opts.preroll_s)
 
 
 def compare_maze(world: str, opts: LabReportOptions = LabReportOptions()) -> MazeComparison:
@@ -379,7 +382,7 @@ def _info_row(label: str, i: StepInfo) -> list[str]:
 
 
 def _discussion_t1(ours: dict[str, tuple[float, float]], logged: dict[str, tuple[float, float]],
-                   comps: list[MazeComparison], hw: HardwarePlant) -> str:
+                   comps: list[MazeComparison], hw: HardwarePlant, preroll_s: float) -> str:
     z_off = float(np.mean([c.z_offset_m for c in comps]))
     mean_z = float(np.mean([np.abs(c.sim.flight.position[:, 2]).mean() for c in comps]))
     mean_vz = float(np.mean([np.abs(c.sim.flight.velocity[:, 2]).mean() for c in comps]))
@@ -402,9 +405,8 @@ def _discussion_t1(ours: dict[str, tuple[float, float]], logged: dict[str, tuple
         f"holds (the noisy position, velocity by finite differences) they rise to {logged['x'][1]:.1f} / "
         f"{logged['y'][1]:.1f} % (z {logged['z'][1]:.0f} %), towards the report's ~50 %, which suggests its velocity "
         f"errors were dominated by differentiated measurement noise and time misalignment rather than by tracking. "
-        f"One artefact of ours: the hardware-like flight starts hovering at the reference altitude and sags by the "
-        f"offset in its first second (the lab's vehicle was already hovering low when the trajectory started); that "
-        f"transient is part of the z errors above.")
+        f"Both vehicles hover {preroll_s:g} s at the start before the trajectory begins, as in the lab, so "
+        f"the hardware-like one starts at its steady altitude offset.")
 
 
 def _discussion_margins(rows: list[MarginRow], base: float, nominal_xy: float, latency: dict[float, float],
@@ -568,7 +570,7 @@ def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions())
         e = c.errors
         md.append(f"| {c.world} | " + " | ".join(f"{x:.2f} %" for x in (*e.mae_pct, *e.velocity_mae_pct))
                   + f" | {c.z_offset_m:.3f} |")
-    md += ["", _discussion_t1(ours, logged, comps, opts.hardware), ""]
+    md += ["", _discussion_t1(ours, logged, comps, opts.hardware, opts.preroll_s), ""]
     md += ["## 4. The discussion's claim: a smaller margin", "",
            "> At the speed used for the experiment the tracking in the x/y-directions was never greater than 0.10 m. "
            "As such, the margin used for path planning could have been decreased from 0.3 m to 0.15-0.2 m.", "",

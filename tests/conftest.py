@@ -1,7 +1,8 @@
-"""Shared fixtures: paths to the peer worlds and a temporary output folder."""
+"""Shared fixtures: the folder of peer worlds (world files from outside the project)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import matplotlib
@@ -10,7 +11,20 @@ import pytest
 matplotlib.use("Agg")
 
 REPO = Path(__file__).resolve().parents[1]
-PEER_WORLDS = REPO.parent / "shared" / "peer-worlds"
+
+
+def _find_peer_worlds() -> Path:
+    """``$QUADOPT_PEER_WORLDS``, else ``shared/peer-worlds`` beside the checkout or any folder above it."""
+    if os.environ.get("QUADOPT_PEER_WORLDS"):
+        return Path(os.environ["QUADOPT_PEER_WORLDS"])
+    for parent in REPO.parents:
+        candidate = parent / "shared" / "peer-worlds"
+        if candidate.is_dir():
+            return candidate
+    return Path("/work/shared/peer-worlds")  # the workplace's shared folder
+
+
+PEER_WORLDS = _find_peer_worlds()
 
 
 @pytest.fixture

@@ -19,7 +19,8 @@ from quadopt.world import World
 from planners._voxel_graph import build_graph
 from planners.grid_astar import search
 
-PEER_WORLDS = Path(__file__).parents[2] / "shared" / "peer-worlds"
+from conftest import PEER_WORLDS
+
 COURSE_WORLD = PEER_WORLDS / "course_test_world.json"
 
 FIELDS = {"status", "path", "waypoints", "path_length_m", "pruned_length_m", "planning_time_s", "expansions",
@@ -27,9 +28,8 @@ FIELDS = {"status", "path", "waypoints", "path_length_m", "pruned_length_m", "pl
 
 
 def _own_lines(err: str) -> list[str]:
-    """stderr lines, without the CLI's warnings about other subcommands' plugins failing to load
-    (``quadopt.commands`` entry points of work in progress elsewhere in the repository)."""
-    return [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("cli: command plugin")]
+    """The non-blank stderr lines."""
+    return [ln for ln in err.splitlines() if ln.strip()]
 
 
 def _run(capsys, *argv: str) -> tuple[int, str, str]:

@@ -43,7 +43,7 @@ def test_heavier_plant_offset_through_cli() -> None:
 def test_bad_input_is_one_line(args: list[str], needle: str) -> None:
     r = run(*args)
     assert r.returncode == 2
-    lines = [ln for ln in r.stderr.splitlines() if ln.strip() and "plugin" not in ln]
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
     assert needle in lines[0]
     assert "Traceback" not in r.stderr
