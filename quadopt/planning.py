@@ -99,24 +99,28 @@ class PlanningProblem:
                                                            else REPORT_MARGIN_M))
         s = _query_point("start", start if start is not None else world.start, world)
         g = _query_point("goal", goal if goal is not None else world.goal, world)
-        bm = np.full(6, margin if bounds_margin is None else float(bounds_margin))
+        if not (np.isfinite(margin) and margin >= 0):
+            raise PlanningError(f"margin must be a finite number >= 0 (m), got {margin!r}")
         for name, p in (("start", s), ("goal", g)):
-            dist = np.empty(6)
-            dist[0::2] = p - world.bounds_lower
-            dist[1::2] = world.bounds_upper - p
-            for f in np.flatnonzero(dist < bm):
-                logger.warning("planning: %s %s is %.3f m from the %s bound, closer than the bounds "
-                               "margin %.3f m; that face's margin is reduced to %.3f m",
-                               name, p.tolist(), dist[f], _FACES[f], bm[f], dist[f])
-            bm = np.minimum(bm, dist)
-        grid = OccupancyGrid.build(world, res, margin, bounds_margin=bm)
-        for name, p in (("start", s), ("goal", g)):
-            k = grid.obstacle_containing(p)
-            if k is not None:
+            inside = np.all((p >= world.blocks_lower - margin) & (p <= world.blocks_upper + margin), axis=1)
+            if inside.any():
+                k = int(np.argmax(inside))
                 lo, hi = world.blocks_lower[k], world.blocks_upper[k]
                 ext = [float(v) for pair in zip(lo, hi) for v in pair]
                 raise PlanningError(f"{name} {p.tolist()} lies inside obstacle blocks[{k}] (extents {ext}) "
                                     f"of world {world.name!r} inflated by the {margin:g} m margin")
+        requested = np.full(6, margin if bounds_margin is None else float(bounds_margin))
+        dist = np.empty((2, 6))
+        for i, p in enumerate((s, g)):
+            dist[i, 0::2] = p - world.bounds_lower
+            dist[i, 1::2] = world.bounds_upper - p
+        bm = np.minimum(requested, dist.min(axis=0))
+        reduced = np.flatnonzero(bm < requested)
+        if reduced.size:
+            logger.warning("planning: start or goal lies within the %g m bounds margin of world %r; margin reduced "
+                           "on %s", requested[0], world.name,
+                           ", ".join(f"{_FACES[f]} to {bm[f]:.3f} m" for f in reduced))
+        grid = OccupancyGrid.build(world, res, margin, bounds_margin=bm)
         return cls(grid=grid, start=s, goal=g)
 
 
