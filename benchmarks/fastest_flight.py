@@ -36,6 +36,7 @@ def _run(args: tuple[str, str, float]) -> dict:
 
 
 def main() -> None:
+    """Sweep the accelerations, print (or write as JSON) the 1.5 m/s^2 table and the fastest flights."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--worlds", nargs="+", default=["maze1", "maze2", "maze3"])
     ap.add_argument("--max-error", type=float, default=0.10, help="tracking-error bound, m")

@@ -28,10 +28,7 @@ from quadopt.errors import PlanningError
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem
 
-__all__ = ["FREE", "VoxelGraph", "build_graph", "connectors", "DIRECTIONS"]
-
-#: Bit of a mask byte: the voxel is free.
-FREE = np.uint8(1)
+__all__ = ["VoxelGraph", "build_graph", "connectors", "DIRECTIONS"]
 
 #: The 26 moves, shape (26, 3), in a fixed order (faces, then edges, then corners).
 DIRECTIONS = np.array(sorted((d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)),
@@ -46,7 +43,7 @@ class VoxelGraph:
         grid: the occupancy grid.
         padded_shape: grid shape plus two per axis.
         strides: flat-index stride per axis of the padded grid, shape (3,).
-        free: 1 where a padded voxel is free, 0 elsewhere, uint8, flat, shape (N,).
+        free: 1 (the A* kernel's FREE bit) where a padded voxel is free, 0 elsewhere, uint8, flat, (N,).
         offsets: flat-index offset of each direction, shape (26,).
         step_cost_m: length of each move, m, shape (26,).
         checks: flat offsets (from the source voxel) of the voxels other than the target that

@@ -37,6 +37,9 @@ logger = logging.getLogger(__name__)
 # Expansions per kernel call between clock checks when a time limit is set.
 _SLICE = 250_000
 
+# Bytes of search state per padded voxel (mask, g, parent, heap, key, pos).
+_BYTES_PER_NODE = 1 + 8 + 1 + 4 + 8 + 4
+
 _compiled = False
 
 
@@ -71,13 +74,17 @@ class SearchOutcome:
 def search(graph: VoxelGraph, goal: np.ndarray, deadline: float | None = None) -> SearchOutcome:
     """A* on ``graph`` towards ``goal`` (3,), m; stops at ``deadline`` (perf_counter s) if given."""
     n = graph.free.shape[0]
-    mask = graph.free.copy()
+    try:
+        mask = graph.free.copy()
+        g = np.empty(n, dtype=np.float64)
+        parent = np.empty(n, dtype=np.uint8)
+        heap = np.empty(n, dtype=np.int32)
+        key = np.empty(n, dtype=np.float64)
+        pos = np.empty(n, dtype=np.int32)
+    except MemoryError:
+        raise PlanningError(f"astar: not enough memory to search {n} voxels ({n * _BYTES_PER_NODE / 1e9:.1f} GB); "
+                            "choose a coarser resolution") from None
     mask[graph.goal_nodes] |= K.GOAL
-    g = np.empty(n, dtype=np.float64)
-    parent = np.empty(n, dtype=np.uint8)
-    heap = np.empty(n, dtype=np.int32)
-    key = np.empty(n, dtype=np.float64)
-    pos = np.empty(n, dtype=np.int32)
     state = np.array([0, -1, 0, 0], dtype=np.int64)
     best = np.array([np.inf])
     small = [np.array(a, dtype=dt) for a, dt in (   # fresh writable copies: one compiled signature
@@ -103,8 +110,8 @@ class GridAStar:
     """Optimal 26-connected grid A* with no corner cutting (compiled).
 
     Args:
-        connect_radius: how far (voxels) to look for free voxel centres that the start and the
-            goal see, when their own voxel is occupied.
+        connect_radius: largest Chebyshev radius (voxels) around the voxel containing the start
+            (goal) searched for free voxel centres it sees; the smallest radius with any is used.
     """
 
     spec: ClassVar[PluginSpec] = PluginSpec(

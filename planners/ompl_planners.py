@@ -39,6 +39,9 @@ logger = logging.getLogger(__name__)
 
 #: Default time limit, s.
 DEFAULT_TIME_LIMIT_S = 1.0
+#: Longest time limit handed to OMPL, s (about 30 years): OMPL converts the limit to a
+#: ``std::chrono`` duration, which overflows for inf or 1e300 and then times out at once.
+_MAX_OMPL_TIME_S = 1e9
 
 _COMMON = (
     ParamSpec("seed", 0, low=0, high=2**31 - 2, description="random seed (OMPL seed = seed + 1)"),
@@ -136,6 +139,10 @@ class OMPLPlanner:
         checker.motions = 0
 
         t0 = time.perf_counter()
+        if np.array_equal(problem.start, problem.goal):  # Informed RRT* would throw on a zero-size ellipsoid
+            path = np.vstack([problem.start, problem.goal])
+            return solved_result(problem, self.spec.name, path, time.perf_counter() - t0,
+                                 f"{self.spec.name}: start and goal coincide")
         space = ob.RealVectorStateSpace(3)
         bounds = ob.RealVectorBounds(3)
         for a in range(3):
@@ -177,7 +184,10 @@ class OMPLPlanner:
                 getattr(planner, setter)(self.tunables[name])
             planner.setProblemDefinition(pdef)
             planner.setup()
-            status_text = str(planner.solve(t_lim))
+            try:
+                status_text = str(planner.solve(min(t_lim, _MAX_OMPL_TIME_S)))
+            except RuntimeError as exc:  # OMPL's C++ exceptions (ompl::Exception)
+                raise PlanningError(f"{self.spec.name}: OMPL failed: {exc}") from None
             if pdef.hasExactSolution():
                 sol = pdef.getSolutionPath()
                 if self.simplify:

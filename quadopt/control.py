@@ -35,8 +35,12 @@ from quadopt.vehicle import VehicleParams
 __all__ = ["ControllerGains", "Command", "pack_model", "pack_gains", "position_control", "attitude_control"]
 
 
+#: The report's position gains Kp (eq. 6), 1/s^2.
+_REPORT_KP = (5.0, 5.0, 11.0)
+
+
 def _report_kd() -> tuple[float, float, float]:
-    return tuple(2.0 * math.sqrt(k) for k in (5.0, 5.0, 11.0))  # type: ignore[return-value]
+    return tuple(2.0 * math.sqrt(k) for k in _REPORT_KP)  # type: ignore[return-value]
 
 
 @dataclass(frozen=True, slots=True)
@@ -52,7 +56,7 @@ class ControllerGains:
             (Mellinger & Kumar 2011) to the yaw rate; off in the report.
     """
 
-    kp: tuple[float, float, float] = (5.0, 5.0, 11.0)
+    kp: tuple[float, float, float] = _REPORT_KP
     kd: tuple[float, float, float] = _report_kd()
     k_r: tuple[float, float, float] = (500.0, 500.0, 500.0)
     k_w: tuple[float, float, float] = (70.0, 70.0, 70.0)
@@ -258,7 +262,17 @@ def position_control(position: np.ndarray, velocity: np.ndarray, attitude: np.nd
 
 def attitude_control(attitude: np.ndarray, body_rates: np.ndarray, command: Command, model: VehicleParams,
                      gains: ControllerGains | None = None) -> np.ndarray:
-    """One step of the onboard attitude loop: rotor-speed commands, rad/s, (4,), saturated."""
+    """One step of the onboard attitude loop and mixer.
+
+    Args:
+        attitude: the vehicle's attitude quaternion (x, y, z, w), (4,).
+        body_rates: the vehicle's body rates, rad/s, (3,).
+        command: what the position loop sent.
+        model: the controller's vehicle model (inertia, allocation, rotor limits).
+        gains: controller gains (default: the report's).
+    Returns:
+        rotor-speed commands, rad/s, (4,), saturated to the model's limits.
+    """
     from scipy.spatial.transform import Rotation
 
     rd = Rotation.from_quat(command.attitude).as_matrix()  # scipy: (x, y, z, w), as ours

@@ -39,7 +39,8 @@ def pack_plant(v: VehicleParams) -> np.ndarray:
 
 
 def hover_state(position: np.ndarray, vehicle: VehicleParams, yaw: float = 0.0) -> np.ndarray:
-    """State at rest at ``position`` (m), level, heading ``yaw`` (rad), rotors at hover speed."""
+    """State (17,) at rest at ``position`` (m), level, heading ``yaw`` (rad), rotors at the hover
+    speed of ``vehicle``."""
     x = np.zeros(STATE_SIZE)
     x[0:3] = position
     x[6:10] = (0.0, 0.0, np.sin(yaw / 2.0), np.cos(yaw / 2.0))
@@ -112,7 +113,8 @@ def _rk4(x, ncmd, prm, dt, work):  # pragma: no cover - compiled
 
 
 def state_derivative(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
-    """Time derivative of the state (17,) under rotor-speed command (4,), rad/s (no saturation)."""
+    """Time derivative of the state ``x`` (17,) of ``vehicle`` under ``rotor_speed_cmd`` (4,), rad/s
+    (not saturated), shape (17,)."""
     dx = np.empty(STATE_SIZE)
     _derivative(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(rotor_speed_cmd, dtype=float),
                 pack_plant(vehicle), dx)
@@ -120,7 +122,8 @@ def state_derivative(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: Vehicl
 
 
 def rk4_step(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: VehicleParams, dt: float) -> np.ndarray:
-    """The state after one RK4 step of ``dt`` seconds (command saturated to the rotor limits)."""
+    """The state (17,) of ``vehicle`` after one RK4 step of ``dt`` seconds from ``x`` (17,) under
+    ``rotor_speed_cmd`` (4,), rad/s, saturated to the rotor limits."""
     out = np.array(x, dtype=float)
     cmd = np.clip(np.asarray(rotor_speed_cmd, dtype=float), vehicle.rotor_speed_min, vehicle.rotor_speed_max)
     _rk4(out, cmd, pack_plant(vehicle), float(dt), np.empty((5, STATE_SIZE)))

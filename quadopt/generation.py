@@ -18,7 +18,10 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import PluginSpec
 from quadopt.trajectory import Trajectory
 
-__all__ = ["GenerationStatus", "GenerationResult", "TrajectoryGenerator", "check_waypoints"]
+__all__ = ["REPORT_ACCEL_M_S2", "GenerationStatus", "GenerationResult", "TrajectoryGenerator", "check_waypoints"]
+
+#: The report's nominal acceleration (section 3.2), m/s^2: every generator's default ``accel``.
+REPORT_ACCEL_M_S2 = 1.5
 
 
 class GenerationStatus(enum.Enum):
@@ -78,7 +81,12 @@ def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
     bad = ~np.all(np.isfinite(w), axis=1)
     if bad.any():
         raise TrajectoryError(f"waypoint {int(np.argmax(bad))} is not finite: {w[np.argmax(bad)].tolist()}")
-    step = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        step = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    if not np.all(np.isfinite(step)):
+        i = int(np.argmax(~np.isfinite(step)))
+        raise TrajectoryError(f"waypoints {i} and {i + 1} are too far apart for floating point: "
+                              f"{w[i].tolist()} -> {w[i + 1].tolist()}")
     if np.any(step == 0):
         i = int(np.argmax(step == 0))
         raise TrajectoryError(f"waypoints {i} and {i + 1} coincide at {w[i].tolist()}")

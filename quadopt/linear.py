@@ -27,7 +27,8 @@ def _den(kp: float, kd: float, k_r: float | None, k_w: float | None) -> tuple[np
 
 
 def closed_loop_poles(kp: float, kd: float, k_r: float | None = None, k_w: float | None = None) -> np.ndarray:
-    """Poles of the linearised position loop, rad/s (with the attitude loop if its gains are given)."""
+    """Poles of the linearised position loop with gains ``kp`` (1/s^2) and ``kd`` (1/s), rad/s; with
+    the attitude loop inside when its gains ``k_r`` (1/s^2) and ``k_w`` (1/s) are given."""
     return np.roots(_den(kp, kd, k_r, k_w)[1])
 
 
@@ -38,6 +39,7 @@ def ideal_step(kp: float, kd: float, t: np.ndarray) -> np.ndarray:
 
 
 def attitude_coupled_step(kp: float, kd: float, k_r: float, k_w: float, t: np.ndarray) -> np.ndarray:
-    """Unit step response of a horizontal axis with the attitude loop inside, at times ``t`` (s)."""
+    """Unit step response of a horizontal axis (gains ``kp`` 1/s^2, ``kd`` 1/s) with the attitude
+    loop (``k_r`` 1/s^2, ``k_w`` 1/s) inside, at times ``t`` (s)."""
     num, den = _den(kp, kd, k_r, k_w)
     return signal.step(signal.lti(num, den), T=np.asarray(t, dtype=float))[1]

@@ -135,7 +135,8 @@ def _pct(err: np.ndarray, ref: np.ndarray) -> np.ndarray:
 
 def tracking_errors(position: np.ndarray, ref_position: np.ndarray, velocity: np.ndarray | None = None,
                     ref_velocity: np.ndarray | None = None) -> TrackingErrors:
-    """Tracking errors of ``position`` (N, 3) against ``ref_position`` (N, 3), and of velocities if given.
+    """Tracking errors of ``position`` (N, 3), m, against ``ref_position`` (N, 3), m, and of
+    ``velocity`` (N, 3), m/s, against ``ref_velocity`` (N, 3), m/s, when both are given.
 
     Samples should be uniform in time (the simulator logs at the position-loop rate).
     """

@@ -27,6 +27,8 @@ logger = logging.getLogger(__name__)
 
 # Relative tolerance (in voxels) on voxel-edge comparisons: only floating-point rounding.
 _EPS = 1e-9
+# Largest grid built (one byte per voxel here; the planners need about 30 bytes per voxel).
+_MAX_VOXELS = 2e9
 
 
 def as_resolution(resolution: float | np.ndarray | list[float]) -> np.ndarray:
@@ -106,10 +108,14 @@ class OccupancyGrid:
         bm_lo, bm_hi = bm[0::2].copy(), bm[1::2].copy()
         origin = world.bounds_lower.astype(float).copy()
         size = world.bounds_upper - world.bounds_lower
-        shape = np.maximum(np.ceil(size / res - _EPS).astype(np.int64), 1)
-        n_cells = int(np.prod(shape))
-        if n_cells > 2_000_000_000:
-            raise ParameterError(f"resolution {res.tolist()} gives {n_cells} voxels; choose a coarser one")
+        # count in floating point first: a tiny resolution or huge bounds would overflow int64
+        with np.errstate(over="ignore"):
+            counts = np.maximum(np.ceil(size / res - _EPS), 1.0)
+        n_cells = float(np.prod(counts))
+        if not n_cells <= _MAX_VOXELS:
+            raise ParameterError(f"resolution {res.tolist()} m on bounds of {size.tolist()} m gives "
+                                 f"{n_cells:.3g} voxels (limit {_MAX_VOXELS:.0e}); choose a coarser one")
+        shape = counts.astype(np.int64)
         free_lo = world.bounds_lower + bm_lo
         free_hi = world.bounds_upper - bm_hi
 
@@ -146,12 +152,13 @@ class OccupancyGrid:
         return tuple(int(n) for n in self.occupied.shape)  # type: ignore[return-value]
 
     def metric_to_index(self, points: np.ndarray) -> np.ndarray:
-        """Index of the voxel containing each point (the lower one on a shared face), (..., 3) int."""
+        """Index of the voxel containing each of ``points`` (..., 3), m (the upper one on a shared
+        face), shape (..., 3) int."""
         p = np.asarray(points, dtype=float)
         return np.floor((p - self.origin) / self.resolution).astype(np.int64)
 
     def index_to_metric(self, index: np.ndarray) -> np.ndarray:
-        """Centre of each voxel, m, shape (..., 3)."""
+        """Centre of each voxel ``index`` (..., 3) int, m, shape (..., 3)."""
         return self.origin + (np.asarray(index, dtype=float) + 0.5) * self.resolution
 
     def contains_index(self, index: np.ndarray) -> np.ndarray:
@@ -160,7 +167,7 @@ class OccupancyGrid:
         return np.all((idx >= 0) & (idx < np.asarray(self.shape)), axis=-1)
 
     def is_occupied_index(self, index: np.ndarray) -> np.ndarray:
-        """True where a voxel is occupied or outside the grid, shape (...)."""
+        """True where a voxel ``index`` (..., 3) is occupied or outside the grid, shape (...)."""
         idx = np.asarray(index, dtype=np.int64)
         inside = self.contains_index(idx)
         out = np.ones(idx.shape[:-1], dtype=bool)
@@ -181,12 +188,6 @@ class OccupancyGrid:
             inside = np.all((q >= self.inflated_lower) & (q <= self.inflated_upper), axis=-1)
             out |= inside.any(axis=-1)
         return out
-
-    def obstacle_containing(self, point: np.ndarray) -> int | None:
-        """Index of the first inflated obstacle containing ``point`` (3,), or None."""
-        p = np.asarray(point, dtype=float)
-        inside = np.all((p >= self.inflated_lower) & (p <= self.inflated_upper), axis=-1)
-        return int(np.argmax(inside)) if inside.any() else None
 
     def segments_in_collision(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
         """Exact: True where segment ``p0[i] -> p1[i]`` touches an inflated obstacle or leaves the bounds.
@@ -220,10 +221,6 @@ class OccupancyGrid:
         buf = np.empty((_traversal_capacity(a, b), 3), dtype=np.int64)
         n = _supercover(a, b, buf)
         return np.unique(buf[:n], axis=0)
-
-    def segment_voxels_free(self, p0: np.ndarray, p1: np.ndarray) -> bool:
-        """True if every voxel the segment touches is free."""
-        return not bool(self.is_occupied_index(self.segment_voxels(p0, p1)).any())
 
 
 @numba.njit(cache=True, nogil=True)

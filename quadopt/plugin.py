@@ -47,7 +47,7 @@ class ParamSpec:
     description: str = ""
 
     def check(self, value: Any, owner: str) -> Any:
-        """Return ``value`` converted to the default's type, or raise ParameterError."""
+        """Return ``value`` converted to the default's type, or raise ParameterError naming ``owner``."""
         if self.choices:
             if value not in self.choices:
                 raise ParameterError(f"{owner}: {self.name} must be one of {list(self.choices)}, got {value!r}")
@@ -57,10 +57,17 @@ class ParamSpec:
                 raise ParameterError(f"{owner}: {self.name} must be true or false, got {value!r}")
             return value
         if isinstance(self.default, (int, float)) or self.low is not None or self.high is not None:
+            if isinstance(value, bool):  # int(True) would pass silently
+                raise ParameterError(f"{owner}: {self.name} must be a number, got {value!r}")
             try:
-                x = type(self.default)(value) if isinstance(self.default, (int, float)) else float(value)
-            except (TypeError, ValueError):
-                raise ParameterError(f"{owner}: {self.name} must be a number, got {value!r}") from None
+                x = float(value)
+                if isinstance(self.default, int):
+                    if x != x or x != int(x):  # NaN, inf (int() overflows) or a fraction
+                        raise ValueError
+                    x = int(x)
+            except (TypeError, ValueError, OverflowError):
+                kind = "an integer" if isinstance(self.default, int) else "a number"
+                raise ParameterError(f"{owner}: {self.name} must be {kind}, got {value!r}") from None
             if x != x or (self.low is not None and x < self.low) or (self.high is not None and x > self.high):
                 raise ParameterError(f"{owner}: {self.name} must lie in [{self.low}, {self.high}], got {value!r}")
             return x
@@ -85,7 +92,7 @@ class PluginSpec:
     capabilities: frozenset[str] = field(default_factory=frozenset)
 
     def check_params(self, params: dict[str, Any]) -> dict[str, Any]:
-        """Validate keyword parameters against the declared ones; unknown names are an error."""
+        """Validate the keyword ``params`` against the declared ones; unknown names are an error."""
         known = {p.name: p for p in self.params}
         unknown = sorted(set(params) - set(known))
         if unknown:
@@ -147,7 +154,7 @@ def specs(group: str) -> list[PluginSpec]:
 
 
 def create(group: str, name: str, **params: Any) -> Any:
-    """Instantiate plugin ``name`` with validated keyword parameters."""
+    """Instantiate plugin ``name`` of ``group`` with the validated keyword ``params``."""
     cls = load(group, name)
     return cls(**cls.spec.check_params(params))
 

@@ -5,9 +5,10 @@ then runs, per position tick, the offboard position loop on motion-capture data 
 state delayed by the latency plus Gaussian noise), then per attitude tick the onboard
 attitude loop and mixer on the vehicle's own attitude and rates, then the RK4 physics
 steps. Rates are integer multiples: physics (default 1 kHz) of attitude (500 Hz) of
-position (100 Hz). Each physics step checks collision against the world's un-inflated
-boxes and bounds, and divergence (NaN, runaway speed or body rate); either ends the
-flight with a status. :func:`simulate_batch` runs many flights in one parallel call.
+position (100 Hz). Each physics step checks collision, exactly: the straight step from the
+previous position against the world's un-inflated closed boxes (so a thin or zero-thickness
+wall cannot be skipped) and the new position against the bounds; and divergence (NaN, runaway
+speed or body rate); either ends the flight with a status. :func:`simulate_batch` runs many flights in one parallel call.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -26,6 +27,7 @@ from quadopt.control import ControllerGains, pack_gains, pack_model
 from quadopt.control import _attitude_control, _position_control
 from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, _rk4, hover_state, pack_plant
 from quadopt.errors import ParameterError
+from quadopt.occupancy import segment_hits_boxes
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import Plant, VehicleParams, crazyflie2
 from quadopt.world import World
@@ -112,7 +114,8 @@ class Flight:
         measured_position: motion-capture position fed to the controller, m, (N, 3).
         status: how the flight ended.
         message: a sentence on it.
-        end_time_s: time the flight ended (collision or divergence time, else the duration), s.
+        end_time_s: time the flight ended, s, on the clock of ``t``: the collision or divergence
+            time, else one position-loop period after the last sample.
         sim_wall_time_s: wall time of the kernel, s.
         physics_steps: RK4 steps taken.
     """
@@ -136,7 +139,6 @@ class Flight:
     end_time_s: float
     sim_wall_time_s: float
     physics_steps: int
-    meta: dict = field(default_factory=dict, repr=False)
 
     @property
     def success(self) -> bool:
@@ -155,13 +157,13 @@ class Flight:
 
 
 @numba.njit(cache=True, nogil=True)
-def _in_collision(p, blo, bhi, wlo, whi):  # pragma: no cover - compiled
+def _in_collision(px, py, pz, p, blo, bhi, wlo, whi):  # pragma: no cover - compiled
+    """The step from (px, py, pz) to ``p``: outside the bounds, or touching a closed block (however thin)."""
     for a in range(3):
         if p[a] < wlo[a] or p[a] > whi[a]:
             return _OUT_OF_BOUNDS
-    for k in range(blo.shape[0]):
-        if (blo[k, 0] < p[0] < bhi[k, 0]) and (blo[k, 1] < p[1] < bhi[k, 1]) and (blo[k, 2] < p[2] < bhi[k, 2]):
-            return _COLLISION
+    if segment_hits_boxes(px, py, pz, p[0], p[1], p[2], blo, bhi):
+        return _COLLISION
     return _OK
 
 
@@ -202,6 +204,7 @@ def _fly(ref, x0, plant, model, gains, noise, latency_steps, n_att, n_phys, dt,
             for i in range(4):
                 ncmd[i] = min(max(ncmd[i], plant[P_WMIN]), plant[P_WMAX])
             for _ in range(n_phys):
+                px, py, pz = x[0], x[1], x[2]
                 _rk4(x, ncmd, plant, dt, work)
                 steps += 1
                 head = (head + 1) % (latency_steps + 1)
@@ -215,7 +218,7 @@ def _fly(ref, x0, plant, model, gains, noise, latency_steps, n_att, n_phys, dt,
                 elif wr > wmax * wmax:
                     status = _DIVERGED_RATE
                 elif check_world:
-                    status = _in_collision(x, blo, bhi, wlo, whi)
+                    status = _in_collision(px, py, pz, x, blo, bhi, wlo, whi)
                 if status != _OK:
                     return status, ticks, steps, steps * dt
     return status, ticks, steps, steps * dt
@@ -315,7 +318,7 @@ def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall:
         body_rates=log_x[:n, 10:13], rotor_speeds=log_x[:n, 13:17], ref_position=p.ref[:n, 0:3],
         ref_velocity=p.ref[:n, 3:6], ref_acceleration=p.ref[:n, 6:9], ref_yaw=p.ref[:n, 12],
         thrust_cmd=log_cmd[:n, 0], attitude_cmd=log_cmd[:n, 1:5], body_rate_cmd=log_cmd[:n, 5:8],
-        measured_position=log_meas[:n], status=status, message=msg, end_time_s=float(t_end),
+        measured_position=log_meas[:n], status=status, message=msg, end_time_s=float(p.t[0] + t_end),
         sim_wall_time_s=wall, physics_steps=int(steps))
 
 
@@ -349,8 +352,13 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
                    parallel: bool = True) -> list[Flight]:
     """Fly many references in one compiled call (in parallel over flights when ``parallel``).
 
-    Arguments as :func:`simulate`, one trajectory (and optionally one plant, initial state and
-    seed) per flight; ``model``, ``gains``, ``config``, ``world`` and ``duration`` are shared.
+    Arguments as :func:`simulate`, one per flight in ``trajs`` (references), ``plants`` (default:
+    the model, perfect motion capture), ``x0s`` (initial states, default hovering) and ``seeds``
+    (default 0, 1, ...); ``model``, ``gains``, ``config``, ``world`` and ``duration`` are shared.
+    ``parallel``: run the flights on numba's threads.
+
+    Raises:
+        ParameterError: lists of different lengths, a negative seed, or a bad duration or x0.
     """
     config = config or SimConfig()
     model = model or crazyflie2()
@@ -362,6 +370,9 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
     seeds = list(seeds) if seeds is not None else list(range(nf))
     if len(plants) != nf or len(seeds) != nf or (x0s is not None and len(x0s) != nf):
         raise ParameterError("sim: plants, seeds and x0s must have one entry per trajectory")
+    bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0]
+    if bad:
+        raise ParameterError(f"sim: seeds must be integers >= 0, got {bad[0]!r}")
     preps = [_prepare(tr, pl, model, gains, config, duration, None if x0s is None else x0s[i], seeds[i])
              for i, (tr, pl) in enumerate(zip(trajs, plants))]
     n_max = max(p.t.size for p in preps)

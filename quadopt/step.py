@@ -28,7 +28,7 @@ class StepResponse:
         axis: "x", "y" or "z".
         size_m: step size, m.
         flight: the simulated flight (step at t = 0 from hover).
-        info: characteristics of the simulated response.
+        info: characteristics of the simulated response (NaN when the flight did not complete).
         ideal: characteristics of the ideal second-order response ``s^2 + Kd s + Kp``.
         linear: characteristics of the linearised model with the attitude loop (horizontal
             axes; equals ``ideal`` for z, which has no inner loop).
@@ -50,7 +50,14 @@ def step_response(axis: str = "y", size: float = 1.0, duration: float = 8.0, pla
                   model: VehicleParams | None = None, gains: ControllerGains | None = None,
                   config: SimConfig | None = None, start: tuple[float, float, float] = (0.0, 0.0, 1.0),
                   seed: int = 0) -> StepResponse:
-    """Simulate a step of ``size`` metres along ``axis`` from hover at ``start`` (m), for ``duration`` s."""
+    """Simulate a step of ``size`` metres along ``axis`` from hover at ``start`` (m), for ``duration`` s.
+
+    ``plant`` (default: the model), ``model`` (default: the Crazyflie 2.0), ``gains`` (default: the
+    report's), ``config`` and the motion-capture noise ``seed`` are passed to :func:`~quadopt.sim.simulate`.
+
+    Raises:
+        ParameterError: an unknown axis, a zero or non-finite size, or a duration under 2 s.
+    """
     if axis not in AXES:
         raise ParameterError(f"axis must be one of x, y, z, got {axis!r}")
     if not (np.isfinite(size) and size != 0):
@@ -67,7 +74,11 @@ def step_response(axis: str = "y", size: float = 1.0, duration: float = 8.0, pla
     flight = simulate(step(p0, p1, duration), plant=plant, model=model, gains=gains, config=config,
                       duration=duration, x0=hover_state(p0, plant.vehicle), seed=seed)
     y = flight.position[:, a]
-    info = step_info(flight.t, y, reference=float(p1[a]), initial=float(p0[a]))
+    if flight.success:
+        info = step_info(flight.t, y, reference=float(p1[a]), initial=float(p0[a]))
+    else:  # a crashed or diverged flight has no step characteristics
+        nan = float("nan")
+        info = StepInfo(nan, nan, nan, nan, nan, nan, nan)
     kp, kd = gains.kp[a], gains.kd[a]
     ideal = p0[a] + size * ideal_step(kp, kd, flight.t)
     if a == 2:

@@ -193,7 +193,8 @@ def hover(position: np.ndarray | list[float], duration: float, yaw: float = 0.0)
 
 def step(start: np.ndarray | list[float], end: np.ndarray | list[float], duration: float,
          t_step: float = 0.0, yaw: float = 0.0) -> Trajectory:
-    """A step reference: ``start`` until ``t_step`` (s), then ``end`` until ``duration`` (s).
+    """A step reference: ``start`` until ``t_step`` (s), then ``end`` until ``duration`` (s), at
+    heading ``yaw`` (rad).
 
     With ``t_step = 0`` the reference is ``end`` throughout, so a vehicle starting at
     ``start`` sees a step at time zero.
@@ -212,7 +213,7 @@ def step(start: np.ndarray | list[float], end: np.ndarray | list[float], duratio
 
 def line(start: np.ndarray | list[float], end: np.ndarray | list[float], duration: float,
          yaw: float = 0.0) -> Trajectory:
-    """Constant velocity from ``start`` to ``end`` (m) in ``duration`` (s)."""
+    """Constant velocity from ``start`` to ``end`` (m) in ``duration`` (s), at heading ``yaw`` (rad)."""
     a, b = _point("start", start), _point("end", end)
     duration = _positive("duration", duration)
     c = np.zeros((1, 2, 4))

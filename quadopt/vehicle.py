@@ -107,7 +107,8 @@ class MocapParams:
     Attributes:
         noise_m: standard deviation of position noise per axis, m.
         velocity_noise_m_s: standard deviation of velocity noise per axis, m/s.
-        latency_s: delay from the true state to the controller, s.
+        latency_s: delay from the true state to the controller, s (the simulator rounds it to
+            whole physics steps, 1 ms at the default 1 kHz).
     """
 
     noise_m: float = 0.0
@@ -125,7 +126,12 @@ class MocapParams:
 
 @dataclass(frozen=True, slots=True)
 class Plant:
-    """What is simulated: the true vehicle and the motion-capture system."""
+    """What is simulated.
+
+    Attributes:
+        vehicle: the true vehicle's parameters.
+        mocap: the motion-capture system feeding the position loop.
+    """
 
     vehicle: VehicleParams
     mocap: MocapParams = MocapParams()
@@ -210,7 +216,8 @@ def make_plant(model: VehicleParams | None = None, **overrides: float) -> Plant:
 
 
 def parse_key_values(items: list[str] | None, what: str = "--plant") -> dict[str, Any]:
-    """Parse ``["k=v", ...]`` into a dict of floats (CLI helper).
+    """Parse ``items`` ``["k=v", ...]`` into a dict of floats (CLI helper); ``what`` names the
+    option in messages.
 
     Raises:
         ParameterError: an item without ``=`` or a value that is not a number.

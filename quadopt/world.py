@@ -52,6 +52,7 @@ class World:
         resolution: optional planning grid resolution per axis, m, shape (3,).
         margin: optional safety margin, m.
         name: a label (the shipped name or the file stem).
+        extra: the file's keys that quadopt does not read, kept when the world is written.
     """
 
     bounds_lower: np.ndarray
@@ -142,9 +143,11 @@ class World:
         """
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is tolerated
         except OSError as exc:
             raise WorldError(f"{path}: cannot read world file: {exc.strerror or exc}") from None
+        except UnicodeDecodeError as exc:
+            raise WorldError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
@@ -218,7 +221,7 @@ class World:
         return np.minimum(to_bounds, d.min(axis=-1))
 
     def in_collision(self, points: np.ndarray) -> np.ndarray:
-        """True where a point is strictly inside a block or strictly outside the bounds."""
+        """True where one of ``points`` (..., 3), m, is strictly inside a block or outside the bounds."""
         return self.clearance(points) < 0.0
 
 
@@ -251,9 +254,13 @@ class _Validator:
         for x in value:
             if isinstance(x, bool) or not isinstance(x, (int, float)):
                 self.fail(fieldname, f"must hold numbers only, got {x!r}")
-            if not math.isfinite(x):
-                self.fail(fieldname, f"must be finite, got {x!r}")
-            out.append(float(x))
+            try:
+                xf = float(x)  # a JSON integer beyond the float range overflows here
+            except OverflowError:
+                xf = math.inf
+            if not math.isfinite(xf):
+                self.fail(fieldname, f"must be finite, got {x if isinstance(x, float) else 'a huge integer'}")
+            out.append(xf)
         return np.array(out)
 
     def extents(self, fieldname: str, value: Any, strict: bool) -> tuple[np.ndarray, np.ndarray]:

@@ -11,10 +11,9 @@ import json
 import sys
 from pathlib import Path
 
-__all__ = ["register"]
+from quadopt.cli import EXIT_FAILED, EXIT_OK
 
-EXIT_OK = 0
-EXIT_FAILED = 4
+__all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -10,10 +10,13 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+from quadopt.control import ControllerGains
+from quadopt.vehicle import crazyflie2
+
 __all__ = ["HardwarePlant", "HARDWARE_PLANT", "REPORT_KP_Z"]
 
-#: The report's altitude gain K_p,z (equation 6), 1/s^2.
-REPORT_KP_Z = 11.0
+#: The report's altitude gain K_p,z (equation 6), 1/s^2: the controller's default.
+REPORT_KP_Z = float(ControllerGains().kp[2])
 
 
 @dataclass(frozen=True)
@@ -45,9 +48,15 @@ class HardwarePlant:
         """The plant overrides (keys of :data:`quadopt.vehicle.PLANT_KEYS`)."""
         return asdict(self)
 
-    def altitude_offset_m(self, kp_z: float = REPORT_KP_Z, gravity: float = 9.81) -> float:
-        """The hover altitude offset the mass error causes under the PD law, m (positive: sags)."""
-        return gravity * (self.mass_scale - 1.0) / kp_z
+    def altitude_offset_m(self, kp_z: float = REPORT_KP_Z, gravity: float | None = None) -> float:
+        """The hover altitude offset the mass error causes under the PD law, m (positive: sags).
+
+        Args:
+            kp_z: altitude gain, 1/s^2.
+            gravity: m/s^2 (None: the vehicle model's).
+        """
+        g = crazyflie2().gravity if gravity is None else gravity
+        return g * (self.mass_scale - 1.0) / kp_z
 
 
 #: The plant ``quadopt report`` flies as "hardware".

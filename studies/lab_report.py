@@ -29,13 +29,15 @@ import numpy as np
 
 from quadopt.control import ControllerGains
 from quadopt.errors import StudyError
+from quadopt.generation import REPORT_ACCEL_M_S2
 from quadopt.metrics import StepInfo, TrackingErrors, tracking_errors
 from quadopt.pipeline import FlyConfig, FlyResult, fly
+from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 from quadopt.vehicle import crazyflie2, make_plant
 from studies.hardware import HARDWARE_PLANT, REPORT_KP_Z, HardwarePlant
-from studies.records import read_records
+from studies.records import RunRecord, read_records
 from studies.runner import extra_metrics, run_study
-from studies.spec import spec_from_mapping
+from studies.spec import StudySpec, spec_from_mapping
 
 __all__ = ["LabReportOptions", "LabReport", "MazeComparison", "MarginRow", "REPORT_TABLE1", "REPORT_STEP",
            "write_lab_report", "compare_maze", "table1"]
@@ -78,13 +80,25 @@ class LabReportOptions:
     margins: tuple[float, ...] = (0.3, 0.2, 0.15)
     repeats: int = 3
     workers: int | None = None
-    accel: float = 1.5
-    margin: float = 0.3
-    resolution: float = 0.125
+    accel: float = REPORT_ACCEL_M_S2
+    margin: float = REPORT_MARGIN_M
+    resolution: float = REPORT_RESOLUTION_M
     hardware: HardwarePlant = HARDWARE_PLANT
     hardware_seed: int = 1
     preroll_s: float = 3.0
     progress: bool = True
+
+    def __post_init__(self) -> None:
+        """Refuse options the flights would only reject later (after minutes of work)."""
+        if not self.mazes:
+            raise StudyError("report: mazes: need at least one maze")
+        if not self.margins or len(set(self.margins)) != len(self.margins) or not all(
+                math.isfinite(m) and m >= 0 for m in self.margins):
+            raise StudyError(f"report: margins must be distinct numbers >= 0 (m), got {list(self.margins)}")
+        if isinstance(self.repeats, bool) or not isinstance(self.repeats, int) or self.repeats < 1:
+            raise StudyError(f"report: repeats must be an integer >= 1, got {self.repeats!r}")
+        if self.workers is not None and self.workers < 0:
+            raise StudyError(f"report: workers must be >= 0 (0: in this process), got {self.workers}")
 
     @classmethod
     def from_args(cls, mazes: list[str] | None = None, margins: list[float] | None = None, repeats: int = 3,
@@ -293,6 +307,13 @@ def _step_figure(nominal: Any, hardware: Any, path: Path) -> Path:
 # ---------------------------------------------------------------- margin study
 
 
+def _spec_records(spec: StudySpec, study_dir: Path) -> dict[str, RunRecord]:
+    """The records of ``spec``'s runs in ``study_dir``, by run id: a folder reused by an earlier
+    ``quadopt report`` with other options (repeats, margins, plant) also holds runs of that spec."""
+    ids = {r.run_id for r in spec.runs()}
+    return {rid: rec for rid, rec in read_records(study_dir).items() if rid in ids}
+
+
 def _margin_study(opts: LabReportOptions, out_dir: Path) -> tuple[list[MarginRow], Path]:
     data = {"study": {"name": "lab_margins", "description": "The discussion's claim: the mazes at smaller "
                       "margins (A*, bang-bang at the report's acceleration, hardware-like plant).",
@@ -303,7 +324,7 @@ def _margin_study(opts: LabReportOptions, out_dir: Path) -> tuple[list[MarginRow
     spec = spec_from_mapping(data, source="quadopt report (margin study)")
     study_dir = out_dir / "margin_study"
     run_study(spec, study_dir, workers=opts.workers, progress=opts.progress)
-    records = read_records(study_dir)
+    records = _spec_records(spec, study_dir)
     rows = []
     for world in opts.mazes:
         for m in opts.margins:
@@ -339,7 +360,7 @@ def _latency_study(opts: LabReportOptions, out_dir: Path, latencies: tuple[float
     study_dir = out_dir / "latency_study"
     run_study(spec, study_dir, workers=opts.workers, progress=opts.progress)
     out: dict[float, list[float]] = {lat: [] for lat in latencies}
-    for r in read_records(study_dir).values():
+    for r in _spec_records(spec, study_dir).values():
         v = r.metrics.get("max_horizontal_error_m")
         if v is not None:
             out[r.params["plant.mocap_latency_s"]].append(float(v))
@@ -446,7 +467,7 @@ def _discussion_margins(rows: list[MarginRow], base: float, nominal_xy: float, l
     req_hw, req_nom = worst_xy + BODY_RADIUS_M, nominal_xy + BODY_RADIUS_M
     return (
         f"**The claim tested.** {'; '.join(parts).capitalize()}. "
-        + (f"Every run succeeded (no collision); " if ok else "Not every run succeeded (see the table); ")
+        + ("Every run succeeded (no collision); " if ok else "Not every run succeeded (see the table); ")
         + f"the smallest clearance of the vehicle's centre was {tight.min_clearance_m:.3f} m ({tight.world}, "
         f"{tight.margin_m:g} m margin), against a body half-span of about {BODY_RADIUS_M:.3f} m to the propeller tips. "
         f"The premise, x/y tracking under 0.10 m at this speed, {premise} in the nominal simulation (largest x/y error "
@@ -476,8 +497,6 @@ def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions())
     out_dir = Path(out_dir)
     fig_dir = out_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    if not opts.mazes:
-        raise StudyError("report: no mazes to fly")
     hw_plant = make_plant(**opts.hardware.as_plant())
     figures: list[Path] = []
     md: list[str] = []

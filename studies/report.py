@@ -273,7 +273,7 @@ def _markdown(rows: list[dict[str, Any]], info: dict[str, Any], keys: list[str],
               f"- statuses: {', '.join(f'{k} {v}' for k, v in sorted(counts.items()))}",
               f"- spec: `{info.get('source', '?')}`; quadopt {', '.join(sorted({str(r['quadopt_version']) for r in rows}))}; "
               f"hosts: {', '.join(sorted({str(r['host']) for r in rows}))}",
-              f"- per-run table: [runs.csv](runs.csv)", ""]
+              "- per-run table: [runs.csv](runs.csv)", ""]
     for fig in figures:
         lines += [f"![{fig.stem}]({fig.name})", ""]
     lines += ["## Per parameter point", "",

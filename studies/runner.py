@@ -256,7 +256,7 @@ def _dask(address: str, trajectories: tuple[str, ...], timeout_s: float) -> _Bac
         raise StudyError("--scheduler needs Dask distributed: pip install 'quadopt[cluster]'") from None
     try:
         client = Client(address, timeout=f"{timeout_s}s")
-    except (OSError, TimeoutError) as exc:
+    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a malformed address
         raise StudyError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
     info = client.scheduler_info().get("workers", {})
     n = sum(int(w.get("nthreads", 1)) for w in info.values()) or 1  # worker threads: runs in parallel
@@ -355,10 +355,14 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     Returns:
         What was done, with timings.
     Raises:
-        StudyError: bad ``workers``, Dask missing or unreachable, or another sweep running in ``out_dir``.
+        StudyError: bad ``workers``, Dask missing or unreachable, ``out_dir`` not a folder we can
+            create, or another sweep running in it.
     """
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise StudyError(f"{out}: cannot create the output folder: {exc.strerror or exc}") from None
     with _exclusive(out):
         return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, mp_context,
                            max_pool_restarts, on_record, connect_timeout_s)

@@ -102,6 +102,12 @@ def _times(value: Any) -> str:
     return value
 
 
+def _bool(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError("must be true or false")
+    return value
+
+
 #: FlyConfig fields a study can fix or sweep, with the check that converts each value.
 #: A FlyConfig field not listed here (added later) is passed through and checked by FlyConfig.
 SWEEPABLE: dict[str, Callable[[Any], Any]] = {
@@ -114,7 +120,15 @@ SWEEPABLE: dict[str, Callable[[Any], Any]] = {
     "goal_tolerance_m": _positive,
     "start": _point3,
     "goal": _point3,
+    "preroll_s": _nonnegative,
+    "feedforward": _bool,
 }
+
+#: Plugin parameters a study sets through FlyConfig fields instead (one parameter, one place):
+#: the pipeline overrides them, and the records name them by the FlyConfig field.
+_PLUGIN_RESERVED = {("trajectory_params", "accel"): "the accel key of [study] or [sweep]",
+                    ("trajectory_params", "times"): "the times key of [study] or [sweep]",
+                    ("planner_params", "seed"): "[study] seed and repeats"}
 
 
 def _fly_fields() -> list[str]:
@@ -342,8 +356,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         if key not in _STUDY_OWN and key not in fly_fields:
             raise c.fail("study", key, f"unknown key; known: {', '.join(_STUDY_OWN + tuple(fly_fields))}")
     name = study.get("name")
-    if not isinstance(name, str) or not name.strip() or any(ch in name for ch in "/\\"):
-        raise c.fail("study", "name", f"must be a non-empty string without slashes, got {name!r}")
+    if not isinstance(name, str) or not name.strip() or any(ch in name for ch in "/\\") or name in (".", ".."):
+        raise c.fail("study", "name", f"must be a non-empty string without slashes (not . or ..), got {name!r}")
     description = study.get("description", "")
     if not isinstance(description, str):
         raise c.fail("study", "description", f"must be a string, got {description!r}")
@@ -369,6 +383,10 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     plant = tuple((k, c.value("plant", k, v, _plant_value(k))) for k, v in data.get("plant", {}).items())
     p_params = tuple(data.get("planner_params", {}).items())
     t_params = tuple(data.get("trajectory_params", {}).items())
+    for table, params in (("planner_params", p_params), ("trajectory_params", t_params)):
+        for k, _ in params:
+            if (table, k) in _PLUGIN_RESERVED:
+                raise c.fail(table, k, f"use {_PLUGIN_RESERVED[table, k]} instead (one parameter, one place)")
 
     sweep: list[tuple[str, tuple[Any, ...]]] = []
     fixed_keys = ({k for k, _ in fixed} | {f"plant.{k}" for k, _ in plant}
@@ -382,6 +400,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                 raise c.fail("sweep", key, f"unknown plant key {sub!r}; known: {', '.join(PLANT_KEYS)}")
             check = _plant_value(sub)
         elif dot and group in ("planner_params", "trajectory_params") and sub:
+            if (group, sub) in _PLUGIN_RESERVED:
+                raise c.fail("sweep", key, f"use {_PLUGIN_RESERVED[group, sub]} instead (one parameter, one place)")
             check = lambda v: v  # noqa: E731 - checked against every plugin below
         elif not dot and key in fly_fields:
             check = SWEEPABLE.get(key, lambda v: v)

@@ -23,7 +23,6 @@ def reference_derivative(x: np.ndarray, ncmd: np.ndarray, v=CF) -> np.ndarray:
     J = np.diag(v.inertia)
     dv = (R @ np.array([0, 0, u[0]]) - np.array(v.drag) * x[3:6]) / v.mass - np.array([0, 0, v.gravity])
     dw = np.linalg.solve(J, u[1:] - np.cross(w, J @ w))
-    qx, qy, qz, qw = x[6:10]
     # q' = 0.5 * q (x) (w, 0), Hamilton product, scalar last
     Omega = np.array([[0, w[2], -w[1], w[0]], [-w[2], 0, w[0], w[1]], [w[1], -w[0], 0, w[2]],
                       [-w[0], -w[1], -w[2], 0]])

@@ -160,6 +160,23 @@ def test_anisotropic_resolution_costs_scale_per_axis():
     assert r.pruned_length_m == pytest.approx(np.linalg.norm(goal - start), rel=1e-12)
 
 
+@pytest.mark.parametrize("name, start, goal", [
+    ("double_pillar", [-1.1, -3.0, 1.0], [-1.1, 3.0, 1.0]),
+    ("custom_pillars", [0.0, -4.0, 1.0], [0.0, 4.0, 2.0]),
+    ("2d_vortex_shedding", [21.0, 12.0, 1.0], [23.0, 28.0, 1.0]),
+])
+def test_rotorpy_worlds_with_negative_or_offset_bounds(peer_worlds, name, start, goal):
+    """RotorPy's own worlds (lower bounds below zero or far from it): optimal and collision-free."""
+    w = World.from_file(peer_worlds / "rotorpy" / f"{name}.json")
+    prob = PlanningProblem.from_world(w, start=start, goal=goal, resolution=0.25, margin=0.25)
+    r = GridAStar().solve(prob)
+    assert r.success, r.message
+    assert r.path_length_m == pytest.approx(dijkstra_cost(prob), rel=1e-12)
+    assert not prob.grid.polyline_in_collision(r.path) and not prob.grid.polyline_in_collision(r.waypoints)
+    assert prob.grid.segments_in_collision(prob.start, prob.goal)  # it had to go round an obstacle
+    assert r.waypoints.shape[0] >= 3
+
+
 def test_unreachable_goal_is_no_path_quickly():
     # a full wall splits the room
     w = World.from_dict({"bounds": {"extents": [0, 6, 0, 4, 0, 2]},

@@ -73,3 +73,31 @@ def test_cli_report_command(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     assert "| Z | 18.84 %" in r.stdout and (tmp_path / "report.md").is_file()
     assert (tmp_path / "figures" / "fig04_maze2_3d.png").is_file()
+
+
+def test_a_reused_folder_reports_only_the_runs_asked_for(tmp_path: Path) -> None:
+    """Records left by an earlier ``quadopt report`` with more repeats are not counted again."""
+    from dataclasses import replace
+
+    from studies.lab_report import _margin_study
+
+    more, _ = _margin_study(replace(OPTS, repeats=2), tmp_path)
+    assert all(r.n == 2 for r in more)
+    fewer, _ = _margin_study(OPTS, tmp_path)
+    assert all(r.n == r.n_success == 1 for r in fewer) and len(fewer) == len(OPTS.margins)
+
+
+@pytest.mark.parametrize("kw, needle", [
+    (dict(mazes=()), "at least one maze"),
+    (dict(margins=(0.3, 0.3)), "distinct"),
+    (dict(margins=(-0.1,)), ">= 0"),
+    (dict(repeats=0), "repeats"),
+    (dict(workers=-1), "workers"),
+])
+def test_bad_options_are_refused_before_any_flight(kw, needle) -> None:
+    from dataclasses import replace
+
+    from quadopt.errors import StudyError
+
+    with pytest.raises(StudyError, match=needle):
+        replace(OPTS, **kw)

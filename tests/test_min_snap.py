@@ -19,6 +19,7 @@ from quadopt.trajectory import Trajectory
 from quadopt.world import load_world
 from trajectories import _corridor_qp
 from trajectories._common import with_yaw
+from trajectories.collision import chords_in_collision, default_step, sample_path
 from trajectories.min_snap_qp import MinimumJerk, MinimumSnap, fixed_time_coefficients
 from trajectories.synthetic import corner_world, random_walk
 from trajectories.time_allocation import heuristic_durations, optimise_durations, segment_cost, trapezoid_time
@@ -239,6 +240,30 @@ def maze_problems():
         assert res.success
         out[name] = (prob, res.waypoints)
     return out
+
+
+def test_verification_samples_are_step_apart_and_chords_match_the_exact_test(maze_problems):
+    """The verification's two shortcuts against brute force: the sample spacing it claims (samples
+    are uniform in time, so the fastest stretch decides), and the voxel pre-filter of the chords
+    against the exact slab test on every chord."""
+    rng = np.random.default_rng(0)
+    for prob, w in maze_problems.values():
+        tr = MinimumSnap(collision="none").generate(w).trajectory
+        step = default_step(prob.grid)
+        pts, piece = sample_path(tr, step)
+        assert np.linalg.norm(np.diff(pts, axis=0), axis=1).max() <= step
+        assert piece.size == pts.shape[0] - 1 and np.all(np.diff(piece) >= 0)
+        np.testing.assert_allclose(pts[[0, -1]], tr(np.array([tr.t_start, tr.t_end]))[:, :3])
+        np.testing.assert_array_equal(chords_in_collision(prob.grid, pts),
+                                      prob.grid.segments_in_collision(pts[:-1], pts[1:]))
+        # random short and long chords anywhere in the room, free and not
+        lo, hi = prob.world.bounds_lower, prob.world.bounds_upper
+        a = rng.uniform(lo, hi, size=(4000, 3))
+        b = a + rng.normal(scale=rng.choice([0.02, 0.2, 2.0], size=(4000, 1)), size=(4000, 3))
+        pts = np.stack([a, b], axis=1).reshape(-1, 3)
+        exact = prob.grid.segments_in_collision(pts[:-1], pts[1:])
+        assert 0 < exact.sum() < exact.size
+        np.testing.assert_array_equal(chords_in_collision(prob.grid, pts), exact)
 
 
 @pytest.mark.parametrize("collision", ["corridor", "repair"])

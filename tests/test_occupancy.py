@@ -67,6 +67,11 @@ def test_bad_resolution_and_margin() -> None:
             OccupancyGrid.build(w, bad, 0.1)
     with pytest.raises(ParameterError, match="margin"):
         OccupancyGrid.build(w, 0.1, -0.1)
+    # counts beyond int64 (a tiny resolution on one axis, or huge bounds) are refused, not wrapped
+    with pytest.raises(ParameterError, match=r"gives 1e\+300 voxels"):
+        OccupancyGrid.build(w, [0.1, 0.1, 1e-298], 0.0)
+    with pytest.raises(ParameterError, match="gives inf voxels"):
+        OccupancyGrid.build(World.empty([0, 1, 0, 1, 0, 1e308]), 0.1, 0.0)
 
 
 def _segment_box_interval(a, b, lo, hi):

@@ -92,6 +92,20 @@ def test_anytime_planner_uses_its_time_and_first_solution_planner_does_not(probl
     assert r.success and r.planning_time_s < 1.0
 
 
+def test_unbounded_time_limit_still_plans(problems):
+    # OMPL's own timer overflows on inf (it would time out at once); the plugin caps the limit
+    r = O.RRTConnect(seed=0).solve(problems["maze1"], float("inf"))
+    assert r.success and r.planning_time_s < 1.0
+
+
+@pytest.mark.parametrize("cls", PLANNERS, ids=lambda c: c.spec.name)
+def test_start_equal_to_goal_is_a_zero_length_path(cls):
+    # Informed RRT* used to throw from OMPL (a zero-size informed ellipsoid); FMT* gave one point
+    prob = PlanningProblem.from_world(load_world("maze1"), start=[0.6, 0.6, 1.0], goal=[0.6, 0.6, 1.0])
+    r = cls(seed=0).solve(prob, 0.2)
+    assert r.success and r.path_length_m == 0.0 and r.path.shape == (2, 3)
+
+
 def test_no_path_is_a_status():
     w = World.from_dict({"bounds": {"extents": [0, 4, 0, 2, 0, 2]},
                          "blocks": [{"extents": [1.9, 2.1, 0, 2, 0, 2]}]})

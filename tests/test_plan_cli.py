@@ -94,6 +94,10 @@ def test_no_path_exits_3_with_one_line(capsys, tmp_path):
     (["--param", "connect_radius"], "--param takes KEY=VALUE"),
     (["--param", "bogus=1"], "unknown parameter(s) ['bogus']"),
     (["--planner", "ompl-rrtconnect", "--param", "range=-2"], "range must lie in"),
+    (["--param", "connect_radius=2.5"], "connect_radius must be an integer, got 2.5"),
+    (["--param", "connect_radius=true"], "connect_radius must be a number, got True"),
+    (["--plot", "/nonexistent-dir/maze.png"], "does not exist"),
+    (["--plot", "maze.foo"], "unknown figure format 'foo'"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, needle):
     code, out, err = _run(capsys, *argv)

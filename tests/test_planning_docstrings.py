@@ -1,4 +1,4 @@
-"""Every public function of the planning modules has a docstring naming each of its arguments."""
+"""Every public function of the core and planning modules has a docstring naming each of its arguments."""
 
 from __future__ import annotations
 
@@ -8,7 +8,11 @@ import inspect
 import pytest
 
 MODULES = ["planners", "planners.pruning", "planners.grid_astar", "planners.python_astar",
-           "planners.ompl_planners", "planners._voxel_graph", "quadopt.plots", "quadopt.cli.plan"]
+           "planners.ompl_planners", "planners._voxel_graph", "quadopt.plots", "quadopt.cli.plan",
+           "quadopt.world", "quadopt.occupancy", "quadopt.vehicle", "quadopt.dynamics", "quadopt.control",
+           "quadopt.sim", "quadopt.metrics", "quadopt.linear", "quadopt.step", "quadopt.trajectory",
+           "quadopt.plugin", "quadopt.planning", "quadopt.errors", "quadopt.cli", "quadopt.cli._common",
+           "quadopt.cli.step", "quadopt.cli.listing"]
 
 
 def _public_callables(mod):
@@ -39,7 +43,7 @@ def test_public_functions_document_their_arguments(modname):
         if inspect.isclass(obj):
             continue
         for p in inspect.signature(obj).parameters.values():
-            if p.name in ("self", "cls", "args") or p.kind is p.VAR_POSITIONAL:
+            if p.name in ("self", "cls", "args", "kwargs") or p.kind is p.VAR_POSITIONAL:
                 continue
             if p.name not in doc:
                 missing.append(f"{name}: argument {p.name!r} undocumented")

@@ -49,6 +49,39 @@ def test_heavier_plant_altitude_offset() -> None:
     assert offset == pytest.approx(0.098, abs=0.005)
 
 
+def test_weaker_rotors_altitude_offset() -> None:
+    """Rotors giving k times the modelled thrust: k (m g + m Kp e) = m g, so e = g (1/k - 1) / Kp_z."""
+    k = 0.92
+    f = simulate(hover([0, 0, 1], 10.0), plant=make_plant(thrust_scale=k), config=SimConfig(settle_time_s=0))
+    offset = 1.0 - f.position[f.t > 9.0, 2].mean()
+    assert offset == pytest.approx(CF.gravity * (1 / k - 1) / ControllerGains().kp[2], rel=0.02)
+
+
+def test_linear_drag_lag_at_constant_speed() -> None:
+    """Unmodelled drag D at speed v is balanced by the position loop alone: lag = D v / (m Kp)."""
+    drag, speed = 0.01, 0.5
+    traj = line([0, 0, 1], [speed * 8.0, 0, 1], 8.0)
+    f = simulate(traj, plant=make_plant(drag_xy=drag), config=SimConfig(settle_time_s=0))
+    late = (f.t > 5.0) & (f.t < 8.0)
+    lag = f.position_error[late, 0]
+    assert lag.mean() == pytest.approx(drag * speed / (CF.mass * ControllerGains().kp[0]), rel=0.02)
+    assert np.ptp(lag) < 1e-3  # steady
+    no_drag = simulate(traj, config=SimConfig(settle_time_s=0))
+    assert np.abs(no_drag.position_error[late, 0]).max() < 1e-3
+
+
+def test_plant_keys_are_checked() -> None:
+    with pytest.raises(ParameterError, match="unknown plant key"):
+        make_plant(mas_scale=1.1)
+    with pytest.raises(ParameterError, match="exclusive"):
+        make_plant(mass=0.03, mass_scale=1.1)
+    with pytest.raises(ParameterError, match="thrust_scale"):
+        make_plant(thrust_scale=0.0)
+    p = make_plant(mass=0.033, drag_xy=0.01, drag_z=0.02, mocap_latency_s=0.004)
+    assert p.vehicle.mass == 0.033 and p.vehicle.drag == (0.01, 0.01, 0.02) and p.mocap.latency_s == 0.004
+    assert make_plant().vehicle.mass == CF.mass  # the model itself is unchanged
+
+
 def test_rate_invariance() -> None:
     """Physics at 1 kHz and 4 kHz fly the same trajectory (the controller rates are unchanged)."""
     traj = line([0, 0, 1], [1.0, 0.5, 1.2], 3.0)
@@ -64,6 +97,16 @@ def test_collision_with_a_wall() -> None:
     assert "obstacle" in f.message
     assert f.position[-1, 0] < 2.0 + 1e-9
     assert f.end_time_s == pytest.approx(2.0, abs=0.15)  # the reference reaches x = 2 m at t = 2 s
+
+
+def test_a_zero_thickness_wall_is_not_skipped() -> None:
+    """The planner treats a flat block as solid; so does the simulator, whatever the step length."""
+    w = World.from_dict({"bounds": {"extents": [-1, 5, -1, 1, 0, 2]}, "blocks": [{"extents": [2, 2, -1, 1, 0, 2]}]})
+    for rate in (1000.0, 100.0):  # at 100 Hz physics the vehicle moves centimetres per step
+        f = simulate(line([0, 0, 1], [4, 0, 1], 2.0), world=w,
+                     config=SimConfig(physics_rate_hz=rate, attitude_rate_hz=100.0))
+        assert f.status is FlightStatus.COLLISION and "obstacle" in f.message
+        assert f.position[-1, 0] <= 2.0
 
 
 def test_leaving_the_bounds_is_a_collision() -> None:
@@ -114,3 +157,5 @@ def test_bad_config_and_initial_state() -> None:
         SimConfig(physics_rate_hz=1000, attitude_rate_hz=300)
     with pytest.raises(ParameterError, match="x0"):
         simulate(hover([0, 0, 1], 1.0), x0=np.full(17, np.nan))
+    with pytest.raises(ParameterError, match="seeds must be integers >= 0"):
+        simulate(hover([0, 0, 1], 1.0), plant=make_plant(mocap_noise_m=0.01), seed=-1)

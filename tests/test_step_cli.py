@@ -31,6 +31,14 @@ def test_heavier_plant_offset_through_cli() -> None:
     assert out["steady_state_error_m"] == pytest.approx(9.81 * 0.11 / 11, rel=0.05)
 
 
+def test_failed_flight_reports_no_step_metrics() -> None:
+    """A 100 m step saturates the tilt and the flight runs away: exit 4 and no made-up metrics."""
+    r = run("step", "--axis", "y", "--size", "100", "--json")
+    out = json.loads(r.stdout)
+    assert r.returncode == 4 and out["status"] == "diverged"
+    assert out["rise_time_s"] is None and out["steady_state_error_m"] is None  # NaN -> null
+
+
 @pytest.mark.parametrize("args, needle", [
     (["step", "--axis", "w"], "invalid choice"),
     (["step", "--size", "abc"], "invalid float"),
@@ -39,6 +47,8 @@ def test_heavier_plant_offset_through_cli() -> None:
     (["step", "--plant", "mass_scale"], "KEY=VALUE"),
     (["step", "--plant", "mass_scale=-2"], "mass_scale"),
     (["step", "--duration", "1"], "duration"),
+    (["step", "--plot", "/nonexistent-dir/step.png"], "does not exist"),
+    (["step", "--seed", "-1", "--plant", "mocap_noise_m=0.01"], "seeds must be integers >= 0"),
 ])
 def test_bad_input_is_one_line(args: list[str], needle: str) -> None:
     r = run(*args)

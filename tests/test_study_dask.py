@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -46,7 +47,9 @@ def test_dask_cluster_gives_the_process_pool_metrics(tmp_path: Path, cluster) ->
     dm, pm = _metrics(tmp_path / "dask"), _metrics(tmp_path / "pool")
     assert dm.keys() == pm.keys() and dm == pm
     pids = {r.pid for r in read_records(tmp_path / "dask").values()}
-    assert len(pids) >= 1 and all(isinstance(x, int) for x in pids)
+    with distributed.Client(cluster) as client:
+        worker_pids = set(client.run(os.getpid).values())
+    assert pids and pids <= worker_pids and os.getpid() not in pids  # flown by the cluster's workers
     # resuming on the cluster skips everything
     assert run_study(spec, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False).n_skipped == 16
 
@@ -69,3 +72,5 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
     spec = spec_from_mapping({"study": {"name": "x"}}, source="<test>")
     with pytest.raises(StudyError, match="cannot connect to the Dask scheduler at tcp://127.0.0.1:9"):
         run_study(spec, tmp_path, scheduler="tcp://127.0.0.1:9", progress=False, connect_timeout_s=1.0)
+    with pytest.raises(StudyError, match="at foo: missing port"):
+        run_study(spec, tmp_path, scheduler="foo", progress=False, connect_timeout_s=1.0)

@@ -279,3 +279,25 @@ def test_a_second_sweep_in_the_same_folder_is_refused(tmp_path: Path) -> None:
         with pytest.raises(StudyError, match="another sweep is running"):
             run_study(small_spec(), tmp_path, workers=0, progress=False)
     assert run_study(small_spec(), tmp_path, workers=0, progress=False).n_recorded == 4
+
+
+def test_an_output_path_that_is_a_file_is_a_clear_error(tmp_path: Path) -> None:
+    from quadopt.errors import StudyError
+
+    (tmp_path / "taken").write_text("not a folder")
+    with pytest.raises(StudyError, match="taken: cannot create the output folder"):
+        run_study(small_spec(), tmp_path / "taken", workers=0, progress=False)
+
+
+def test_planner_figure_from_rows() -> None:
+    """plot_planners on hand-made rows: one box per planner per panel; no figure for one planner."""
+    from studies.report import plot_planners
+
+    rows = [{"planner": p, "status": "success", "path_length_m": 10.0 + k, "planning_time_s": 0.01 * (k + 1),
+             "flight_time_s": 15.0 + k} for k, p in enumerate(["astar", "ompl-rrtconnect"]) for _ in range(3)]
+    fig = plot_planners(rows)
+    assert fig is not None and len(fig.axes) == 3
+    ax = fig.axes[0]
+    assert dict(zip(ax.get_yticks(), (t.get_text() for t in ax.get_yticklabels()))) == {1: "astar",
+                                                                                         2: "ompl-rrtconnect"}
+    assert plot_planners([r for r in rows if r["planner"] == "astar"]) is None

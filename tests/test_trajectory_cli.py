@@ -1,8 +1,9 @@
-"""``quadopt trajectory``: output, export, and one-line errors with exit 2 on bad input."""
+"""``quadopt trajectory`` and ``quadopt fly``: output, export, plots, one-line errors with exit 2 on bad input."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -49,6 +50,12 @@ def test_world_collision_exit_4(capsys, tmp_path):
     ("[[0, 0], [1, 0]]", "shape"),
     ('[["a", 0, 1], [1, 0, 1]]', "list of"),
     ("[[0, 0, 1]]", "at least 2"),
+    ("[[0, 0, 1], [1, 0]]", "different lengths"),
+    ('[[true, 0, 1], [1, 0, 1]]', "item 0 is [true, 0, 1]"),
+    ('[[null, 0, 1], [1, 0, 1]]', "item 0 is [null, 0, 1]"),
+    ('{"waypoints": [[0, 0, 1], [1, 0, 1]]}', "list of"),
+    ("[[0, 0, 1], [1, 0, 1], [1, 0, 1]]", "waypoints 1 and 2 coincide"),
+    ("[[0, 0, 1], [1e300, 0, 1]]", "too far apart"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, tmp_path, content, match):
     p = tmp_path / "bad.json"
@@ -66,3 +73,38 @@ def test_bad_options_exit_2(capsys, waypoints_file):
     assert main(["trajectory", "--waypoints", w, "--generator", "nope"]) == 2
     err = capsys.readouterr().err
     assert "times" in err and "solver" in err and "available" in err
+
+
+FLY_KEYS = ("status", "reached_goal", "collided", "flight_time_s", "min_clearance_m", "position_rmse_m",
+            "max_position_error_m", "mae_pct", "velocity_mae_pct", "planning_time_s", "trajectory_time_s",
+            "sim_wall_time_s", "n_waypoints")
+
+
+@pytest.mark.parametrize("gen", ["bangbang", "minsnap"])
+@pytest.mark.parametrize("maze", ["maze1", "maze2", "maze3"])
+def test_fly_reaches_the_goal_of_every_maze_without_collision(capsys, maze, gen):
+    """Issue 4: both generators fly the whole pipeline to the goal, collision-free, at --accel peak."""
+    assert main(["fly", "--world", maze, "--trajectory", gen, "--accel", "1.5", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for k in FLY_KEYS:
+        assert k in out, k
+    assert out["status"] == "success" and out["reached_goal"] is True and out["collided"] is False
+    assert out["world"] == maze and out["trajectory"] == gen
+    assert out["min_clearance_m"] > 0 and out["max_position_error_m"] < 0.2
+    assert out["peak_acceleration_m_s2"] == pytest.approx(1.5, rel=1e-3)
+    assert set(out["mae_pct"]) == set(out["velocity_mae_pct"]) == {"x", "y", "z"}
+    assert out["n_waypoints"] >= 2 and out["flight_time_s"] > 0
+
+
+def test_fly_defaults_export_and_plot(capsys, tmp_path):
+    from quadopt.crazyflie import read_crazyflie_csv
+
+    csv, plots = tmp_path / "cf.csv", tmp_path / "plots"
+    assert main(["fly", "--json", "--export-crazyflie", str(csv), "--plot", str(plots)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (out["world"], out["planner"], out["trajectory"]) == ("maze1", "astar", "minsnap")
+    back = read_crazyflie_csv(csv)
+    assert back.n_segments == out["n_segments"] and back.duration == pytest.approx(out["flight_time_s"], rel=1e-12)
+    assert len(out["figures"]) == 5
+    for fig in map(Path, out["figures"]):
+        assert fig.parent == plots and fig.is_file() and fig.stat().st_size > 5_000

@@ -79,6 +79,7 @@ def test_unknown_world_lists_shipped() -> None:
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 0]}}', "zmin >= zmax"),
     ('{"bounds": {"extents": [0, NaN, 0, 1, 0, 1]}}', "must be finite"),
     ('{"bounds": {"extents": [0, Infinity, 0, 1, 0, 1]}}', "must be finite"),
+    ('{"bounds": {"extents": [0, 1' + '0' * 400 + ', 0, 1, 0, 1]}}', "must be finite, got a huge integer"),
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [0, 1, 0, 1, 0]}]}', "'blocks[0].extents'"),
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [1, 0, 0, 1, 0, 1]}]}', "xmin > xmax"),
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"color": [1, 0, 0]}]}', "'blocks[0]'"),
@@ -102,6 +103,15 @@ def test_bad_world_files_name_file_and_field(tmp_path: Path, text: str, field: s
     msg = str(exc.value)
     assert str(p) in msg
     assert field in msg
+
+
+def test_binary_file_and_byte_order_mark(tmp_path: Path) -> None:
+    p = tmp_path / "w.json"
+    p.write_bytes(b"\xff\xfe{}")
+    with pytest.raises(WorldError, match=r"w\.json: not a UTF-8 text file"):
+        World.from_file(p)
+    p.write_bytes(b"\xef\xbb\xbf" + b'{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}}')  # BOM, as some editors write
+    assert World.from_file(p).extents.tolist() == [0, 1, 0, 1, 0, 1]
 
 
 def test_missing_file() -> None:

@@ -159,12 +159,6 @@ class SplineSystem:
         cols = (np.arange(nb)[:, None, None] * b + np.arange(b)[None, None, :]).repeat(b, axis=1)
         return sp.csc_matrix((s_blocks.ravel(), (rows.ravel(), cols.ravel())), shape=(self.n_free, self.n_free))
 
-    def hessian_scaled(self) -> sp.csc_matrix:
-        """The Jacobi-scaled free-free matrix (one axis), sparse, unit diagonal."""
-        vals = self.ff_vals * self.jacobi[self.ff_rows] * self.jacobi[self.ff_cols]
-        h = sp.coo_matrix((vals, (self.ff_rows, self.ff_cols)), shape=(self.n_free, self.n_free))
-        return h.tocsc()
-
 
 def build_system(waypoints: np.ndarray, durations: np.ndarray, order: int) -> SplineSystem:
     """Assemble the reduced problem: free knot derivatives 1..r-1 at interior knots.

@@ -21,7 +21,7 @@ import numpy as np
 
 from quadopt.errors import ParameterError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.generation import GenerationResult, GenerationStatus, check_waypoints
+from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
@@ -75,7 +75,7 @@ class BangBang:
         name="bangbang",
         description="the report's baseline: +a then -a along each straight segment, rest at every waypoint",
         params=(
-            ParamSpec("accel", 1.5, 1e-3, 1e3,
+            ParamSpec("accel", REPORT_ACCEL_M_S2, 1e-3, 1e3,
                       description="nominal acceleration a, m/s^2 (segment time sqrt(4 L / a))"),
             ParamSpec("times", "heuristic", choices=("heuristic",),
                       description="only its own physics timing sqrt(4 L / a); 'optimised' is not supported"),
@@ -86,7 +86,7 @@ class BangBang:
         capabilities=frozenset({"deterministic", "collision-safe", "rest-at-waypoints"}),
     )
 
-    def __init__(self, accel: float = 1.5, times: str = "heuristic", check_feasibility: bool = True,
+    def __init__(self, accel: float = REPORT_ACCEL_M_S2, times: str = "heuristic", check_feasibility: bool = True,
                  enforce_feasibility: bool = False, vehicle: VehicleParams | None = None,
                  limits: FeasibilityLimits | None = None):
         if times != "heuristic":

@@ -1,13 +1,15 @@
 """Collision checks of trajectories against an occupancy grid's inflated obstacles.
 
 The verification is geometric (it does not depend on the timing, so a trajectory checked
-here stays collision-free under any time scaling): every piece is sampled at most
-``step`` metres of arc length apart (default a quarter of the finest grid resolution, at
-least 8 samples a piece) and consecutive samples are joined by straight chords, each tested
-with the grid's exact slab test :meth:`~quadopt.occupancy.OccupancyGrid.segments_in_collision`
-(chords inside free voxels are cleared first by the voxel occupancy, which is conservative).
-A chord of arc length ``h`` strays from the curve by at most ``kappa h^2 / 8`` (``kappa`` the
-curvature), which is far below the margin at these steps.
+here stays collision-free under any time scaling): every piece is sampled uniformly in time,
+densely enough that its fastest stretch has samples about ``step`` metres of arc length apart
+or closer (default a quarter of the finest grid resolution, at least 8 samples a piece), and
+consecutive samples are joined by straight chords, each tested with the grid's exact slab
+test :meth:`~quadopt.occupancy.OccupancyGrid.segments_in_collision` (chords inside free
+voxels are cleared first by the voxel occupancy, which is conservative). Between two samples
+``dt`` apart in time the curve strays from its chord by at most ``dt^2 max|p''| / 8`` (the
+linear-interpolation error bound, invariant under time scaling): under half a millimetre on
+the shipped mazes at the default step, so the guarantee holds up to that, far below any margin.
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ def default_step(grid: OccupancyGrid) -> float:
 
 
 def sample_path(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Positions at most ``step`` (m) of arc length apart on every piece.
+    """Positions about ``step`` (m) of arc length apart or closer on every piece (uniform in time,
+    sized by the piece's longest coarse chord, i.e. its peak speed).
 
     Returns:
         points, m, shape (M, 3), in order (each piece's ends included), and the piece of
@@ -57,8 +60,11 @@ def sample_path(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
     n = dur.size
     s = np.linspace(0.0, 1.0, _COARSE + 1)
     coarse = traj.ppoly((t0[:, None] + s[None, :] * dur[:, None]).ravel())[:, :3].reshape(n, s.size, 3)
-    length = np.linalg.norm(np.diff(coarse, axis=1), axis=2).sum(axis=1)
-    counts = np.maximum(np.ceil(1.05 * length / step).astype(np.int64), _MIN_SAMPLES)
+    # Samples are uniform in time, so their spacing follows the speed: size each piece by its
+    # longest coarse chord (about its peak speed), not its mean, or the fastest stretch of a
+    # rest-to-rest piece is sampled about twice as coarsely as ``step``.
+    longest = np.linalg.norm(np.diff(coarse, axis=1), axis=2).max(axis=1) * _COARSE
+    counts = np.maximum(np.ceil(1.1 * longest / step).astype(np.int64), _MIN_SAMPLES)
     total = int(counts.sum())
     piece = np.repeat(np.arange(n), counts)
     first = np.repeat(np.cumsum(counts) - counts, counts)

@@ -45,7 +45,7 @@ import qpsolvers
 
 from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.generation import GenerationResult, GenerationStatus, check_waypoints
+from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
@@ -66,7 +66,7 @@ COLLISION_MODES = ("repair", "corridor", "none")
 
 def _params() -> tuple[ParamSpec, ...]:
     return (
-        ParamSpec("accel", 1.5, 1e-3, 1e3,
+        ParamSpec("accel", REPORT_ACCEL_M_S2, 1e-3, 1e3,
                   description="acceleration limit, m/s^2: the trajectory is time-scaled so its peak "
                               "|acceleration| equals it (the report's 1.5)"),
         ParamSpec("times", "heuristic", choices=("heuristic", "optimised"),
@@ -105,7 +105,7 @@ class MinimumDerivative:
     spec: ClassVar[PluginSpec]
     order: ClassVar[int]
 
-    def __init__(self, accel: float = 1.5, times: str = "heuristic", max_speed: float = 10.0,
+    def __init__(self, accel: float = REPORT_ACCEL_M_S2, times: str = "heuristic", max_speed: float = 10.0,
                  collision: str = "corridor", solver: str = "osqp", fast_path: bool = True,
                  max_iterations: int = 40, max_repairs: int = 2000,
                  time_limit: float = 10.0, check_feasibility: bool = True, enforce_feasibility: bool = False,

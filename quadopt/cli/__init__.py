@@ -53,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit code."""
+    """Run the CLI on ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
@@ -62,6 +62,10 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except QuadoptError as exc:
         sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
+        return EXIT_BAD_INPUT
+    except MemoryError:  # a grid or a flight too large for this machine: bad input, not a crash
+        sys.stderr.write(f"quadopt {args.command}: error: out of memory; choose a coarser resolution, "
+                         "a smaller world or a shorter duration\n")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         sys.stderr.write(f"quadopt {args.command}: interrupted\n")

@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from enum import Enum
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,7 +17,7 @@ from quadopt.errors import ParameterError
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Convert numpy arrays and scalars, enums and non-finite floats (to null) for JSON."""
+    """Convert ``obj``'s numpy arrays and scalars, enums and non-finite floats (to null) for JSON."""
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -37,7 +39,8 @@ def print_json(obj: Any) -> None:
 
 
 def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, Any]:
-    """Parse ``KEY=VALUE`` plugin parameters; values are JSON (numbers, true/false, lists), else strings.
+    """Parse ``items``, ``KEY=VALUE`` plugin parameters of ``option``; values are JSON (numbers,
+    true/false, lists), else strings.
 
     Raises:
         ParameterError: an item without ``=``.
@@ -54,8 +57,30 @@ def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, 
     return out
 
 
+def check_output_file(path: str | None, option: str = "--plot") -> None:
+    """Refuse, before any work, a figure file ``path`` that cannot be written.
+
+    Args:
+        path: the file named on the command line, or None (nothing to check).
+        option: the option's name for the message.
+    Raises:
+        ParameterError: its folder is missing or not writable, or matplotlib lacks its format.
+    """
+    if path is None:
+        return
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    folder = Path(path).resolve().parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise ParameterError(f"{option} {path}: folder {folder} does not exist or is not writable")
+    fmt = Path(path).suffix[1:].lower()
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if fmt and fmt not in formats:
+        raise ParameterError(f"{option} {path}: unknown figure format {fmt!r}; use one of {', '.join(sorted(formats))}")
+
+
 def add_plant_option(p: argparse.ArgumentParser) -> None:
-    """``--plant KEY=VALUE ...``."""
+    """Add ``--plant KEY=VALUE ...`` to the parser ``p``."""
     from quadopt.vehicle import PLANT_KEYS
 
     p.add_argument("--plant", nargs="+", metavar="KEY=VALUE", default=[],
@@ -63,7 +88,7 @@ def add_plant_option(p: argparse.ArgumentParser) -> None:
 
 
 def resolution_arg(values: list[float] | None) -> float | list[float] | None:
-    """``--resolution R`` or ``--resolution RX RY RZ``."""
+    """The parsed ``values`` of ``--resolution R`` or ``--resolution RX RY RZ``, m (None: not given)."""
     if values is None:
         return None
     if len(values) not in (1, 3):
@@ -72,7 +97,7 @@ def resolution_arg(values: list[float] | None) -> float | list[float] | None:
 
 
 def add_world_options(p: argparse.ArgumentParser, default_world: str | None = "maze1") -> None:
-    """``--world --resolution --margin --start --goal``."""
+    """Add ``--world`` (default ``default_world``) ``--resolution --margin --start --goal`` to ``p``."""
     p.add_argument("--world", default=default_world, help="shipped world name or JSON file "
                    f"(default: {default_world}; `quadopt worlds` lists them)")
     p.add_argument("--resolution", type=float, nargs="+", metavar="R",

@@ -7,7 +7,7 @@ import logging
 import sys
 
 from quadopt.cli import EXIT_NO_PATH
-from quadopt.cli._common import add_world_options, parse_params, print_json, resolution_arg
+from quadopt.cli._common import add_world_options, check_output_file, parse_params, print_json, resolution_arg
 
 logger = logging.getLogger(__name__)
 
@@ -38,6 +38,7 @@ def _plan(args: argparse.Namespace) -> int:
     from quadopt.planning import PlanningProblem
     from quadopt.world import load_world
 
+    check_output_file(args.plot)
     world = load_world(args.world)
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError(f"--time-limit must be > 0 s, got {args.time_limit}")

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from quadopt.cli._common import add_plant_option, print_json
+from quadopt.cli import EXIT_FAILED
+from quadopt.cli._common import add_plant_option, check_output_file, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,6 +31,7 @@ def run(args: argparse.Namespace) -> int:
     from quadopt.step import step_response
     from quadopt.vehicle import make_plant, parse_key_values
 
+    check_output_file(args.plot)
     plant = make_plant(**parse_key_values(args.plant))
     r = step_response(axis=args.axis, size=args.size, duration=args.duration, plant=plant,
                       start=tuple(args.start), seed=args.seed)
@@ -62,5 +64,5 @@ def run(args: argparse.Namespace) -> int:
             f"{r.linear.settling_time_s:.3f} s\n")
     if not r.flight.success:
         sys.stderr.write(f"quadopt step: {r.flight.message}\n")
-        return 4
+        return EXIT_FAILED
     return 0

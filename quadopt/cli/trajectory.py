@@ -21,11 +21,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "n_segments. Exit 0 success, 4 generation failed (collision, infeasible), 2 bad input.")
     p.add_argument("--waypoints", required=True, metavar="FILE.json", help="JSON list of [x, y, z], m")
     p.add_argument("--generator", default="minsnap", help="registered generator name (default: minsnap)")
-    p.add_argument("--accel", type=float, default=1.5,
+    p.add_argument("--accel", type=float,
                    help="m/s^2: bang-bang's nominal acceleration, minimum snap/jerk's acceleration limit "
-                        "(default: 1.5, the report's)")
-    p.add_argument("--times", choices=("heuristic", "optimised"), default="heuristic",
-                   help="segment time allocation (default: heuristic)")
+                        "(default: the generator's, the report's 1.5)")
+    p.add_argument("--times", choices=("heuristic", "optimised"),
+                   help="segment time allocation (default: the generator's, heuristic)")
     p.add_argument("--yaw", type=float, default=0.0, help="constant yaw, rad (default: 0)")
     p.add_argument("--param", nargs="+", default=[], metavar="KEY=VALUE",
                    help="other generator parameters (`quadopt trajectories` lists them), e.g. collision=repair")
@@ -57,10 +57,17 @@ def load_waypoints(path: str) -> Any:
         raise TrajectoryError(f"--waypoints {path}: cannot read the file ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise TrajectoryError(f"--waypoints {path}: not valid JSON ({exc})") from None
+    rule = f"--waypoints {path}: must be a JSON list of [x, y, z] numbers"
+    if not isinstance(data, list):
+        raise TrajectoryError(f"{rule}, got {json.dumps(data)[:60]}")
+    for i, item in enumerate(data):
+        if not isinstance(item, list) or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                                 for v in item):
+            raise TrajectoryError(f"{rule}; item {i} is {json.dumps(item)[:60]}")
     try:
-        w = np.asarray(data, dtype=float)
-    except (TypeError, ValueError):
-        raise TrajectoryError(f"--waypoints {path}: must be a JSON list of [x, y, z] numbers") from None
+        w = np.asarray(data, dtype=float) if data else np.zeros((0, 3))
+    except ValueError:  # rows of different lengths
+        raise TrajectoryError(f"{rule}; its items have different lengths") from None
     try:
         return check_waypoints(w)
     except TrajectoryError as exc:
@@ -75,7 +82,7 @@ def _trajectory(args: argparse.Namespace) -> int:
 
     waypoints = load_waypoints(args.waypoints)
     params = parse_params(args.param)
-    params.update(accel=args.accel, times=args.times)
+    params.update({k: v for k, v in (("accel", args.accel), ("times", args.times)) if v is not None})
     generator = plugin.create(plugin.TRAJECTORIES, args.generator, **params)
     grid = None
     if args.world is not None:
@@ -89,8 +96,8 @@ def _trajectory(args: argparse.Namespace) -> int:
         margin = args.margin if args.margin is not None else (world.margin if world.margin is not None
                                                                else REPORT_MARGIN_M)
         grid = OccupancyGrid.build(world, res, margin)
-        grid.segments_in_collision(waypoints[:1], waypoints[:1])  # load the compiled kernel
-    # one-time work (lazy imports, kernel loading) before the timed call
+    # one-time work (lazy imports, first calls) before the timed call; generators load the grid's
+    # compiled kernels themselves before their clock starts
     generator.generate(waypoints[:2], grid=None, yaw=args.yaw)
     result = generator.generate(waypoints, grid=grid, yaw=args.yaw)
 
