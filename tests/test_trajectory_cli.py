@@ -26,6 +26,16 @@ def test_json_output(capsys, waypoints_file, gen):
     assert out["peak_acceleration_m_s2"] == pytest.approx(1.5, rel=1e-3)
 
 
+@pytest.mark.parametrize("gen", ["bangbang", "minsnap"])
+def test_peak_acceleration_of_a_short_flight_is_the_accel(capsys, tmp_path, gen):
+    """Waypoints millimetres apart: a 0.3 s flight still reports --accel as its peak (dense sampling)."""
+    p = tmp_path / "mm.json"
+    p.write_text(json.dumps([[0, 0, 1], [0.005, 0, 1], [0.01, 0, 1], [0.012, 0.003, 1]]))
+    assert main(["trajectory", "--waypoints", str(p), "--generator", gen, "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["duration_s"] < 0.5 and out["peak_acceleration_m_s2"] == pytest.approx(1.5, rel=1e-4)
+
+
 def test_text_output_times_and_export(capsys, waypoints_file, tmp_path):
     csv = tmp_path / "cf.csv"
     args = ["trajectory", "--waypoints", str(waypoints_file), "--accel", "2.0", "--times", "optimised",

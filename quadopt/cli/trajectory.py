@@ -114,7 +114,7 @@ def _trajectory(args: argparse.Namespace) -> int:
         report = check_feasibility(traj)
         out.update(duration_s=traj.duration, n_pieces=traj.n_segments, degree=traj.degree,
                    peak_speed_m_s=float(np.linalg.norm(traj(t, 1)[:, :3], axis=1).max()),
-                   peak_acceleration_m_s2=report.max_acceleration_m_s2,
+                   peak_acceleration_m_s2=float(np.linalg.norm(traj(t, 2)[:, :3], axis=1).max()),
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
         if args.export_crazyflie:
