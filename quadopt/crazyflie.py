@@ -2,7 +2,7 @@
 
 It lives in the core because it reads and writes the one
 :class:`~quadopt.trajectory.Trajectory` type whatever generator made it (``quadopt fly``
-and ``quadopt trajectory`` use it); :mod:`trajectories.crazyflie_export` re-exports it.
+and ``quadopt trajectory`` use it).
 
 One row per piece: ``Duration,x^0,...,x^7,y^0,...,y^7,z^0,...,z^7,yaw^0,...,yaw^7`` with
 ascending powers of the piece's local time (s), positions in m and yaw in rad, the format

@@ -173,10 +173,10 @@ class FlyResult:
             "world": self.world.name,
             "planner": self.config.planner,
             "trajectory": self.config.trajectory,
-            "accel": self.config.accel,
+            "accel": _used(self.config.trajectory, "accel", self.config.accel, self.config.trajectory_params),
             "margin": self.problem.grid.margin,
             "resolution": self.problem.grid.resolution.tolist(),
-            "times": self.config.times,
+            "times": _used(self.config.trajectory, "times", self.config.times, self.config.trajectory_params),
             "feedforward": self.config.feedforward,
             "preroll_s": self.config.preroll_s,
             "seed": self.config.seed,
@@ -208,6 +208,16 @@ class FlyResult:
             "flight_status": self.flight.status.value if self.flight is not None else None,
         }
         return out
+
+
+def _used(generator: str, key: str, given: Any, params: dict[str, Any]) -> Any:
+    """The value of generator parameter ``key`` a mission used: given, else in params, else the default."""
+    if given is not None:
+        return given
+    if key in params:
+        return params[key]
+    spec = plugin.load(plugin.TRAJECTORIES, generator).spec
+    return next((p.default for p in spec.params if p.name == key), None)
 
 
 def plan(config: FlyConfig, world: World | None = None) -> tuple[PlanningProblem, PlanResult]:

@@ -12,15 +12,14 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import tempfile
 from dataclasses import asdict, dataclass, field
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+
+from quadopt.jsonable import to_jsonable
 
 __all__ = ["RunRecord", "RUNS_DIR", "STUDY_FILE", "to_jsonable", "write_json_atomic", "write_record",
            "read_records", "record_path", "TIMING_METRICS"]
@@ -92,23 +91,6 @@ class RunRecord:
         extra = dict(known.pop("extra", None) or {})
         extra.update({k: v for k, v in d.items() if k not in names})
         return cls(**known, extra=extra)
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Convert numpy arrays and scalars, tuples, enums and non-finite floats (to None) for JSON."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, Enum):
-        return obj.value
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:

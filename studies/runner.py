@@ -115,6 +115,17 @@ def run_point(run: RunSpec) -> RunRecord:
                      quadopt_version=package_version(), python_version=platform.python_version())
 
 
+def crash_record(run: RunSpec) -> RunRecord:
+    """The error record of a run whose worker process died while flying it (alone in its pool)."""
+    now = _now()
+    return RunRecord(run_id=run.run_id, study=run.study, repeat=run.repeat, seed=run.seed,
+                     params=dict(run.params), config={}, status="error",
+                     message="the worker process died while flying this run (it ran alone, so it is the cause)",
+                     error=None, metrics={}, wall_time_s=0.0, host=socket.gethostname(), pid=os.getpid(),
+                     started_at=now, finished_at=now, quadopt_version=package_version(),
+                     python_version=platform.python_version())
+
+
 def warm_up(trajectories: tuple[str, ...] = ("bangbang",)) -> float:
     """Load the compiled kernels in this process by flying maze 1 once per generator; returns s.
 
@@ -395,6 +406,21 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
         bar = tqdm(total=len(runs), initial=n_skipped, desc=spec.name, unit="run", file=sys.stderr,
                    disable=not progress, dynamic_ncols=True, mininterval=0.25, smoothing=0.05)
         restarts = 0
+
+        def record(rec: RunRecord) -> None:
+            nonlocal t_first, t_last, compute
+            write_record(out, rec)
+            now = time.perf_counter()
+            t_first = now if t_first is None else t_first
+            t_last = now
+            compute += rec.wall_time_s
+            counts[rec.status] += 1
+            if on_record is not None:
+                on_record(rec)
+            bar.update(1)
+            if any(k != "success" for k in counts):
+                bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in sorted(counts.items())), refresh=False)
+
         try:
             while pending:
                 broken: list[RunSpec] = []
@@ -410,18 +436,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         logger.warning("studies: run %s was lost by its worker (%s: %s); a re-run will do it",
                                        run.run_id, type(exc).__name__, exc)
                         continue
-                    write_record(out, rec)
-                    now = time.perf_counter()
-                    t_first = now if t_first is None else t_first
-                    t_last = now
-                    compute += rec.wall_time_s
-                    counts[rec.status] += 1
-                    if on_record is not None:
-                        on_record(rec)
-                    bar.update(1)
-                    bad = sum(v for k, v in counts.items() if k != "success")
-                    if bad:
-                        bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in sorted(counts.items())), refresh=False)
+                    record(rec)
                 pending = []
                 if broken:
                     if backend.restartable and restarts < max_pool_restarts:
@@ -431,6 +446,21 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         backend.close()
                         backend = _process_pool(backend.workers, spec.trajectories, mp_context)
                         pending = broken
+                    elif backend.restartable:
+                        # the pool keeps breaking: fly the rest one at a time, so that a run which kills
+                        # its worker is recorded as an error and the runs beside it are not lost
+                        logger.warning("studies: the pool broke %d times; flying the %d unfinished runs one "
+                                       "at a time", restarts + 1, len(broken))
+                        backend.close()
+                        backend = _process_pool(1, spec.trajectories, mp_context)
+                        for run in broken:
+                            try:
+                                rec = backend.executor.submit(run_fn, run).result()
+                            except cf.BrokenExecutor:
+                                rec = crash_record(run)
+                                backend.close()
+                                backend = _process_pool(1, spec.trajectories, mp_context)
+                            record(rec)
                     else:
                         n_lost += len(broken)
                         logger.warning("studies: %d runs were lost with their workers; a re-run will do them",

@@ -11,7 +11,10 @@ from quadopt import plugin
 from quadopt.crazyflie import read_crazyflie_csv, write_crazyflie_csv
 from quadopt.errors import TrajectoryError
 from quadopt.trajectory import Trajectory
-from trajectories.crazyflie_export import HEADER, MAX_PIECES, read_csv, to_rows, write_csv
+from quadopt.crazyflie import HEADER, MAX_PIECES
+from quadopt.crazyflie import crazyflie_rows as to_rows
+from quadopt.crazyflie import read_crazyflie_csv as read_csv
+from quadopt.crazyflie import write_crazyflie_csv as write_csv
 from trajectories.synthetic import random_walk
 
 EXPECTED_HEADER = ("Duration,x^0,x^1,x^2,x^3,x^4,x^5,x^6,x^7,y^0,y^1,y^2,y^3,y^4,y^5,y^6,y^7,"

@@ -183,7 +183,7 @@ def test_unreachable_goal_is_no_path_quickly():
                          "blocks": [{"extents": [2.9, 3.1, 0, 4, 0, 2]}]})
     prob = PlanningProblem.from_world(w, start=[1, 2, 1], goal=[5, 2, 1], resolution=0.1, margin=0.2)
     r = GridAStar().solve(prob)
-    assert r.planning_time_s < 1.0  # (compilation excluded)
+    assert r.planning_time_s < 1.0  # a hang guard: the search ends when the reachable set is exhausted
     assert r.status is PlanStatus.NO_PATH and not r.success
     assert "no path" in r.message and r.expansions > 0
     assert r.path.shape == (0, 3) and np.isnan(r.path_length_m)

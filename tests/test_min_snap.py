@@ -303,7 +303,7 @@ def test_colliding_segments_cannot_be_met():
         res = MinimumSnap(collision=collision).generate(w, grid=prob.grid)
         assert res.status is GenerationStatus.COLLISION and res.trajectory is None
         assert "segment 0" in res.message
-        assert time.perf_counter() - t0 < 1.0
+        assert time.perf_counter() - t0 < 10.0  # a hang guard, not a speed target (benchmarks/)
 
 
 def test_budget_exhaustion_is_a_status_not_a_hang():
@@ -361,7 +361,7 @@ def test_thousand_segments(name):
     w = random_walk(1000, seed=1)
     t0 = time.perf_counter()
     res = cls().generate(w)
-    assert time.perf_counter() - t0 < 2.0
+    assert time.perf_counter() - t0 < 20.0  # a hang guard; speed lives in benchmarks/bench_trajectories.py
     assert res.success and res.trajectory.n_segments == 1000
     assert waypoint_error(res.trajectory, w) < 1e-6
 

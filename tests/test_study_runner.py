@@ -175,6 +175,24 @@ def test_a_dead_worker_restarts_the_pool_and_loses_nothing(tmp_path: Path, monke
     assert sorted(read_records(tmp_path / "out")) == sorted(r.run_id for r in spec.runs())
 
 
+def always_die_on_repeat_1_of_first_point(run):
+    """A poison run: kills its worker process every time it is flown."""
+    if run.repeat == 1 and run.params == small_spec().runs()[0].params:
+        os._exit(1)
+    return run_point(run)
+
+
+def test_a_run_that_always_kills_its_worker_is_recorded_and_costs_no_other_run(tmp_path: Path) -> None:
+    spec = small_spec()
+    s = run_study(spec, tmp_path / "out", workers=2, progress=False, run_fn=always_die_on_repeat_1_of_first_point,
+                  max_pool_restarts=1)
+    recs = read_records(tmp_path / "out")
+    assert sorted(recs) == sorted(r.run_id for r in spec.runs())  # every run has exactly one record
+    bad = [r for r in recs.values() if r.status == "error"]
+    assert len(bad) == 1 and bad[0].repeat == 1 and "worker process died" in bad[0].message
+    assert s.n_lost == 0 and s.status_counts == {"success": len(recs) - 1, "error": 1}
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)

@@ -41,5 +41,5 @@ A generator is a class registered in ``pyproject.toml``::
 7. No printing; log through ``logging.getLogger(__name__)`` with messages led by the
    generator's name. Generators import :mod:`quadopt`; :mod:`quadopt` never imports them.
 
-Crazyflie export of any generator's result: :mod:`trajectories.crazyflie_export`.
+Crazyflie export of any generator's result: :mod:`quadopt.crazyflie`.
 """

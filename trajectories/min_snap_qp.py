@@ -163,22 +163,31 @@ class MinimumDerivative:
                             f"inflated obstacle or leaves the bounds; waypoints must be joined by "
                             f"collision-free segments ({bad.size} are not)")
         durations = heuristic_durations(w, self.accel, self.max_speed)
+        candidates = [durations]
         iterations = 0
         if self.times == "optimised":
+            # Collision handling bends the curve and the acceleration limit stretches it after the
+            # allocation; solve the heuristic timing too and keep the faster result, so the
+            # optimised allocation is never slower than the heuristic one.
             alloc = optimise_durations(w, durations, self.order)
-            durations, iterations = alloc.durations, alloc.iterations
-
-        out = self._solve_safe(w, durations, grid, t_start)
-        iterations += out.iterations
-        if out.status is not GenerationStatus.SUCCESS:
-            return fail(out.status, out.message, iterations, out.repairs)
-
-        traj = Trajectory.from_local_coefficients(out.durations, with_yaw(out.coeffs, yaw),
-                                                  waypoints=out.waypoints, name=name)
-        peak_acc = peak_norm(traj, 2)
-        peak_speed = peak_norm(traj, 1)
-        k = max(np.sqrt(peak_acc / self.accel), peak_speed / self.max_speed)
-        traj = traj.time_scaled(k)
+            candidates.insert(0, alloc.durations)
+            iterations = alloc.iterations
+        best = None
+        for cand in candidates:
+            out = self._solve_safe(w, cand, grid, t_start)
+            iterations += out.iterations
+            if out.status is not GenerationStatus.SUCCESS:
+                if best is None and cand is candidates[-1]:
+                    return fail(out.status, out.message, iterations, out.repairs)
+                continue
+            raw = Trajectory.from_local_coefficients(out.durations, with_yaw(out.coeffs, yaw),
+                                                     waypoints=out.waypoints, name=name)
+            peak_acc = peak_norm(raw, 2)
+            k = max(np.sqrt(peak_acc / self.accel), peak_norm(raw, 1) / self.max_speed)
+            if best is None or raw.duration * k < best[0].duration * best[1]:
+                best = (raw, k, peak_acc, out)
+        raw, k, peak_acc, out = best
+        traj = raw.time_scaled(k)
         done = finish_feasibility(traj, name, self.check_feasibility, self.enforce_feasibility,
                                   self.vehicle, self.limits)
         msg = (f"{traj.n_segments} pieces through {w.shape[0]} waypoints"

@@ -4,33 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import sys
-from enum import Enum
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from quadopt.errors import ParameterError
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Convert ``obj``'s numpy arrays and scalars, enums and non-finite floats (to null) for JSON."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return to_jsonable(obj.item())
-    if isinstance(obj, Enum):
-        return obj.value
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+from quadopt.jsonable import to_jsonable
 
 
 def print_json(obj: Any) -> None:

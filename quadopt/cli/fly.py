@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from quadopt.cli import EXIT_FAILED, EXIT_NO_PATH
-from quadopt.cli._common import add_plant_option, add_world_options, print_json, resolution_arg
+from quadopt.cli._common import add_plant_option, add_world_options, parse_params, print_json, resolution_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +22,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--accel", type=float, help="bang-bang's nominal acceleration / minimum snap's "
                    "acceleration limit, m/s^2 (default 1.5, the report's)")
     p.add_argument("--times", choices=("heuristic", "optimised"), help="time allocation (default: heuristic)")
+    p.add_argument("--planner-param", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="planner parameters (`quadopt planners` lists them), e.g. range=0.5")
+    p.add_argument("--trajectory-param", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="generator parameters (`quadopt trajectories` lists them), e.g. collision=repair "
+                        "enforce_feasibility=true")
     p.add_argument("--feedforward", action="store_true",
                    help="add the body-rate feed-forward from the reference jerk (off in the report)")
     p.add_argument("--time-limit", type=float, default=1.0, metavar="S", help="planner time budget, s (default 1)")
@@ -44,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
                        times=args.times, plant=parse_key_values(args.plant), seed=args.seed,
                        start=None if args.start is None else tuple(args.start),
                        goal=None if args.goal is None else tuple(args.goal), time_limit_s=args.time_limit,
-                       feedforward=args.feedforward)
+                       feedforward=args.feedforward,
+                       planner_params=parse_params(args.planner_param, "--planner-param"),
+                       trajectory_params=parse_params(args.trajectory_param, "--trajectory-param"))
     result = fly(config)
     summary = result.summary()
     if args.export_crazyflie and result.trajectory is not None:
