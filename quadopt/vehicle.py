@@ -13,14 +13,12 @@ import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any
 
 import numpy as np
 
 from quadopt.errors import ParameterError
 
-__all__ = ["VehicleParams", "MocapParams", "Plant", "crazyflie2", "make_plant", "PLANT_KEYS",
-           "parse_key_values"]
+__all__ = ["VehicleParams", "MocapParams", "Plant", "crazyflie2", "make_plant", "PLANT_KEYS"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -182,6 +180,8 @@ def make_plant(model: VehicleParams | None = None, **overrides: float) -> Plant:
     o: dict[str, float] = {}
     for k, v in overrides.items():
         try:
+            if isinstance(v, bool):
+                raise TypeError
             x = float(v)
         except (TypeError, ValueError):
             raise ParameterError(f"plant key {k} must be a number, got {v!r}") from None
@@ -213,22 +213,3 @@ def make_plant(model: VehicleParams | None = None, **overrides: float) -> Plant:
                         velocity_noise_m_s=o.get("mocap_velocity_noise_m_s", 0.0),
                         latency_s=o.get("mocap_latency_s", 0.0))
     return Plant(vehicle=vehicle, mocap=mocap)
-
-
-def parse_key_values(items: list[str] | None, what: str = "--plant") -> dict[str, Any]:
-    """Parse ``items`` ``["k=v", ...]`` into a dict of floats (CLI helper); ``what`` names the
-    option in messages.
-
-    Raises:
-        ParameterError: an item without ``=`` or a value that is not a number.
-    """
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ParameterError(f"{what} expects KEY=VALUE, got {item!r}")
-        try:
-            out[key.strip()] = float(value)
-        except ValueError:
-            raise ParameterError(f"{what} {key}: value must be a number, got {value!r}") from None
-    return out

@@ -46,6 +46,7 @@ def test_failed_flight_reports_no_step_metrics() -> None:
     (["step", "--plant", "bogus=1"], "unknown plant key"),
     (["step", "--plant", "mass_scale"], "KEY=VALUE"),
     (["step", "--plant", "mass_scale=-2"], "mass_scale"),
+    (["step", "--plant", "mass_scale=true"], "must be a number"),
     (["step", "--duration", "1"], "duration"),
     (["step", "--plot", "/nonexistent-dir/step.png"], "does not exist"),
     (["step", "--seed", "-1", "--plant", "mocap_noise_m=0.01"], "seeds must be integers >= 0"),

@@ -41,12 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Fly the mission and print its summary."""
     from quadopt.pipeline import FlyConfig, FlyStatus, fly
-    from quadopt.vehicle import parse_key_values
 
     res = resolution_arg(args.resolution)
     config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, accel=args.accel,
                        margin=args.margin, resolution=tuple(res) if isinstance(res, list) else res,
-                       times=args.times, plant=parse_key_values(args.plant), seed=args.seed,
+                       times=args.times, plant=parse_params(args.plant, "--plant"), seed=args.seed,
                        start=None if args.start is None else tuple(args.start),
                        goal=None if args.goal is None else tuple(args.goal), time_limit_s=args.time_limit,
                        feedforward=args.feedforward,

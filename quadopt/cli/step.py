@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from quadopt.cli import EXIT_FAILED
-from quadopt.cli._common import add_plant_option, check_output_file, print_json
+from quadopt.cli._common import add_plant_option, check_output_file, parse_params, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,10 +29,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the step experiment and print its characteristics."""
     from quadopt.step import step_response
-    from quadopt.vehicle import make_plant, parse_key_values
+    from quadopt.vehicle import make_plant
 
     check_output_file(args.plot)
-    plant = make_plant(**parse_key_values(args.plant))
+    overrides = parse_params(args.plant, "--plant")
+    plant = make_plant(**overrides)
     r = step_response(axis=args.axis, size=args.size, duration=args.duration, plant=plant,
                       start=tuple(args.start), seed=args.seed)
     i = r.info
@@ -45,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
                   "overshoot_pct": r.ideal.overshoot_pct},
         "linearised": {"rise_time_s": r.linear.rise_time_s, "settling_time_s": r.linear.settling_time_s,
                        "overshoot_pct": r.linear.overshoot_pct},
-        "plant": dict(parse_key_values(args.plant)),
+        "plant": overrides,
     }
     if args.plot:
         from quadopt.flight_plots import plot_step_response
