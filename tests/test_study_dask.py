@@ -25,7 +25,7 @@ SPEC = {"study": {"name": "dask_small", "worlds": ["maze1", "maze2"], "planners"
 @pytest.fixture(scope="module")
 def cluster():
     c = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                 dashboard_address=None)
+                                 dashboard_address=":0")  # any free port: never clash with 8787
     try:
         yield c
     finally:
