@@ -10,7 +10,16 @@ from quadopt.planning import PlanningProblem, PlanResult, PlanStatus, path_lengt
 
 from planners.pruning import prune
 
-__all__ = ["solved_result", "no_path_result"]
+__all__ = ["solved_result", "no_path_result", "coincident_result"]
+
+
+def coincident_result(problem: PlanningProblem, planner: str, grid_search: bool) -> PlanResult | None:
+    """The zero-length solved result when start and goal coincide, else None (then plan as usual)."""
+    if not np.array_equal(problem.start, problem.goal):
+        return None
+    path = np.vstack([problem.start, problem.goal])
+    return solved_result(problem, planner, path, 0.0, f"{planner}: start and goal coincide",
+                         expansions=0 if grid_search else None)
 
 
 def solved_result(problem: PlanningProblem, planner: str, path: np.ndarray, planning_time_s: float,

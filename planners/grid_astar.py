@@ -27,7 +27,7 @@ from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.world import World
 
 from planners import _astar_kernel as K
-from planners._results import no_path_result, solved_result
+from planners._results import coincident_result, no_path_result, solved_result
 from planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 
 __all__ = ["GridAStar", "SearchOutcome", "search"]
@@ -136,10 +136,9 @@ class GridAStar:
             raise PlanningError(f"astar: time_limit must be > 0 s or None, got {time_limit!r}")
         warm_up()
         t0 = time.perf_counter()
-        if np.array_equal(problem.start, problem.goal):
-            path = np.vstack([problem.start, problem.goal])
-            return solved_result(problem, self.spec.name, path, time.perf_counter() - t0,
-                                 "astar: start and goal coincide", expansions=0)
+        same = coincident_result(problem, self.spec.name, grid_search=True)
+        if same is not None:
+            return same
         graph = build_graph(problem, self.connect_radius)
         deadline = None if time_limit is None else t0 + float(time_limit)
         out = search(graph, problem.goal, deadline)

@@ -31,7 +31,7 @@ from quadopt.planning import PlanningProblem, PlanResult
 from quadopt.plugin import ParamSpec, PluginSpec
 
 from planners._exact_kernel import point_free, segment_free
-from planners._results import no_path_result, solved_result
+from planners._results import coincident_result, no_path_result, solved_result
 
 __all__ = ["OMPLPlanner", "RRTConnect", "RRTstar", "InformedRRTstar", "BITstar", "PRMstar", "FMTstar"]
 
@@ -139,10 +139,9 @@ class OMPLPlanner:
         checker.motions = 0
 
         t0 = time.perf_counter()
-        if np.array_equal(problem.start, problem.goal):  # Informed RRT* would throw on a zero-size ellipsoid
-            path = np.vstack([problem.start, problem.goal])
-            return solved_result(problem, self.spec.name, path, time.perf_counter() - t0,
-                                 f"{self.spec.name}: start and goal coincide")
+        same = coincident_result(problem, self.spec.name, grid_search=False)  # Informed RRT* would throw
+        if same is not None:
+            return same
         space = ob.RealVectorStateSpace(3)
         bounds = ob.RealVectorBounds(3)
         for a in range(3):

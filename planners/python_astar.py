@@ -18,7 +18,7 @@ import numpy as np
 from quadopt.planning import PlanningProblem, PlanResult
 from quadopt.plugin import PluginSpec
 
-from planners._results import no_path_result, solved_result
+from planners._results import coincident_result, no_path_result, solved_result
 from planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 from planners.grid_astar import GridAStar
 
@@ -112,10 +112,9 @@ class PythonAStar:
         """Plan from ``problem.start`` to ``problem.goal``; ``time_limit`` (s) is ignored (the
         search runs to the end)."""
         t0 = time.perf_counter()
-        if np.array_equal(problem.start, problem.goal):
-            path = np.vstack([problem.start, problem.goal])
-            return solved_result(problem, self.spec.name, path, time.perf_counter() - t0,
-                                 "astar-python: start and goal coincide", expansions=0)
+        same = coincident_result(problem, self.spec.name, grid_search=True)
+        if same is not None:
+            return same
         graph = build_graph(problem, self.connect_radius)
         nodes, cost, expansions = python_search(graph, problem.goal)
         elapsed = time.perf_counter() - t0
