@@ -159,3 +159,16 @@ def test_bad_config_and_initial_state() -> None:
         simulate(hover([0, 0, 1], 1.0), x0=np.full(17, np.nan))
     with pytest.raises(ParameterError, match="seeds must be integers >= 0"):
         simulate(hover([0, 0, 1], 1.0), plant=make_plant(mocap_noise_m=0.01), seed=-1)
+
+
+def test_preroll_starts_a_heavier_plant_at_its_steady_offset() -> None:
+    """After a pre-roll hover the mission starts g (m_p/m_m - 1)/Kp_z low, not at the start point."""
+    from quadopt.pipeline import FlyConfig, fly
+
+    offset = CF.gravity * 0.13 / ControllerGains().kp[2]
+    without = fly(FlyConfig(trajectory="bangbang", plant={"mass_scale": 1.13}))
+    rolled = fly(FlyConfig(trajectory="bangbang", plant={"mass_scale": 1.13}, preroll_s=4.0))
+    start_z = without.problem.start[2]
+    assert without.flight.position[0, 2] == pytest.approx(start_z, abs=1e-12)
+    assert start_z - rolled.flight.position[0, 2] == pytest.approx(offset, rel=0.02)
+    assert np.abs(rolled.flight.velocity[0]).max() < 0.01  # settled, not falling

@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "enforce_feasibility=true")
     p.add_argument("--feedforward", action="store_true",
                    help="add the body-rate feed-forward from the reference jerk (off in the report)")
+    p.add_argument("--preroll", type=float, default=0.0, metavar="S",
+                   help="hover this long at the start before the mission, s (a plant heavier than the model "
+                        "then starts at its steady offset; default 0)")
     p.add_argument("--time-limit", type=float, default=1.0, metavar="S", help="planner time budget, s (default 1)")
     add_plant_option(p)
     p.add_argument("--seed", type=int, default=0, help="seed of sampling planners and motion-capture noise")
@@ -48,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
                        times=args.times, plant=parse_params(args.plant, "--plant"), seed=args.seed,
                        start=None if args.start is None else tuple(args.start),
                        goal=None if args.goal is None else tuple(args.goal), time_limit_s=args.time_limit,
-                       feedforward=args.feedforward,
+                       feedforward=args.feedforward, preroll_s=args.preroll,
                        planner_params=parse_params(args.planner_param, "--planner-param"),
                        trajectory_params=parse_params(args.trajectory_param, "--trajectory-param"))
     result = fly(config)
