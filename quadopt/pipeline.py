@@ -163,9 +163,7 @@ class FlyResult:
         traj = self.trajectory
         peak_acc = peak_speed = nan
         if traj is not None:
-            ts = np.linspace(traj.t_start, traj.t_end, max(200, int(traj.duration * 200)))
-            peak_acc = float(np.linalg.norm(traj.position(ts, 2), axis=1).max())
-            peak_speed = float(np.linalg.norm(traj.position(ts, 1), axis=1).max())
+            peak_acc, peak_speed = traj.peak_norm(2), traj.peak_norm(1)
         g = self.generation
         out: dict[str, Any] = {
             "status": self.status.value,

@@ -8,7 +8,8 @@ steps. Rates are integer multiples: physics (default 1 kHz) of attitude (500 Hz)
 position (100 Hz). Each physics step checks collision, exactly: the straight step from the
 previous position against the world's un-inflated closed boxes (so a thin or zero-thickness
 wall cannot be skipped) and the new position against the bounds; and divergence (NaN, runaway
-speed or body rate); either ends the flight with a status. :func:`simulate_batch` runs many flights in one parallel call.
+speed or body rate); either ends the flight with a status. :func:`simulate_batch` runs many
+flights in one parallel call.
 """
 
 from __future__ import annotations

@@ -8,6 +8,7 @@ Outside ``[t_start, t_end]`` the trajectory holds its end value and its derivati
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,6 +148,39 @@ class Trajectory:
         """The ``nu``-th derivative of yaw, rad/s^nu, shape ``np.shape(t)``."""
         return self(t, nu)[..., 3]
 
+    def peak_norm(self, nu: int, samples_per_piece: int = 24, refine: int = 8) -> float:
+        """Largest Euclidean norm of the ``nu``-th position derivative over the trajectory, m/s^nu.
+
+        Samples every piece (both ends included, from the inside), then zooms twice (33 points
+        over the two sample intervals around the best sample) into the ``refine`` best pieces:
+        the result is within about ``1e-6`` (relative) below the true maximum.
+
+        Args:
+            nu: derivative order (1: speed, 2: acceleration, ...).
+            samples_per_piece: first-pass samples per piece.
+            refine: how many of the best pieces are zoomed into.
+        """
+        c = self.local_coefficients()[:, :, :3]
+        dur = self.durations
+        n = dur.size
+        s = np.linspace(0.0, 1.0, samples_per_piece + 1)
+        piece = np.repeat(np.arange(n), s.size)
+        val = np.linalg.norm(_piece_derivative(c, piece, np.tile(s, n) * dur[piece], nu), axis=1)
+        val = val.reshape(n, s.size)
+        best = float(val.max())
+        top = np.argsort(val.max(axis=1))[::-1][:refine]
+        centre = s[np.argmax(val[top], axis=1)]  # normalised time of each top piece's best sample
+        half = 1.0 / samples_per_piece
+        zoom = np.linspace(-1.0, 1.0, 33)
+        for _ in range(2):
+            x = np.clip(centre[:, None] + half * zoom[None, :], 0.0, 1.0)  # (K, 33)
+            pk = np.repeat(top, zoom.size)
+            v = np.linalg.norm(_piece_derivative(c, pk, x.ravel() * dur[pk], nu), axis=1).reshape(x.shape)
+            best = max(best, float(v.max()))
+            centre = x[np.arange(top.size), np.argmax(v, axis=1)]
+            half = half / 16.0
+        return best
+
     def sample(self, t: np.ndarray) -> ReferenceSamples:
         """Flat outputs and their derivatives up to snap at times ``t`` (s), shape (N,)."""
         t = np.asarray(t, dtype=float).ravel()
@@ -167,6 +201,19 @@ class Trajectory:
     def __repr__(self) -> str:
         return (f"Trajectory(name={self.name!r}, n_segments={self.n_segments}, degree={self.degree}, "
                 f"duration={self.duration:.3f} s)")
+
+
+def _piece_derivative(coeffs: np.ndarray, piece: np.ndarray, tau: np.ndarray, nu: int) -> np.ndarray:
+    """The ``nu``-th derivative of pieces ``piece`` at local times ``tau`` (s), exact on both
+    sides of a breakpoint. ``coeffs`` ascending local-time coefficients, (n, k+1, d) -> (M, d)."""
+    k1 = coeffs.shape[1]
+    if nu >= k1:
+        return np.zeros((piece.size, coeffs.shape[2]))
+    p = np.arange(nu, k1)
+    fall = np.array([math.prod(range(j - nu + 1, j + 1)) for j in p], dtype=float)
+    c = coeffs[piece][:, nu:, :] * fall[None, :, None]
+    powers = tau[:, None] ** np.arange(k1 - nu)[None, :]
+    return np.einsum("mp,mpd->md", powers, c)
 
 
 def _point(name: str, p: np.ndarray | list[float]) -> np.ndarray:

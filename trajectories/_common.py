@@ -1,4 +1,4 @@
-"""Helpers shared by the generators: input checks, exact piecewise evaluation, peaks, feasibility."""
+"""Helpers shared by the generators: input checks, yaw column, feasibility."""
 
 from __future__ import annotations
 
@@ -33,47 +33,6 @@ def with_yaw(coeffs: np.ndarray, yaw: float) -> np.ndarray:
     out[:, :, :3] = coeffs
     out[:, 0, 3] = yaw
     return out
-
-
-def piece_derivative(coeffs: np.ndarray, piece: np.ndarray, tau: np.ndarray, nu: int) -> np.ndarray:
-    """The ``nu``-th derivative of pieces ``piece`` at local times ``tau`` (s), exact on both
-    sides of a breakpoint. ``coeffs`` ascending local-time coefficients, (n, k+1, d) -> (M, d)."""
-    k1 = coeffs.shape[1]
-    if nu >= k1:
-        return np.zeros((piece.size, coeffs.shape[2]))
-    p = np.arange(nu, k1)
-    fall = np.array([math.prod(range(j - nu + 1, j + 1)) for j in p], dtype=float)
-    c = coeffs[piece][:, nu:, :] * fall[None, :, None]
-    powers = tau[:, None] ** np.arange(k1 - nu)[None, :]
-    return np.einsum("mp,mpd->md", powers, c)
-
-
-def peak_norm(traj: Trajectory, nu: int, samples_per_piece: int = 24, refine: int = 8) -> float:
-    """Largest Euclidean norm of the ``nu``-th position derivative over ``traj``, m/s^nu.
-
-    Samples every piece (both ends included, from the inside), then zooms twice (33 points
-    over the two sample intervals around the best sample) into the ``refine`` best pieces:
-    the result is within about ``1e-6`` (relative) below the true maximum.
-    """
-    c = traj.local_coefficients()[:, :, :3]
-    dur = traj.durations
-    n = dur.size
-    s = np.linspace(0.0, 1.0, samples_per_piece + 1)
-    piece = np.repeat(np.arange(n), s.size)
-    val = np.linalg.norm(piece_derivative(c, piece, np.tile(s, n) * dur[piece], nu), axis=1).reshape(n, s.size)
-    best = float(val.max())
-    top = np.argsort(val.max(axis=1))[::-1][:refine]
-    centre = s[np.argmax(val[top], axis=1)]  # normalised time of each top piece's best sample
-    half = 1.0 / samples_per_piece
-    zoom = np.linspace(-1.0, 1.0, 33)
-    for _ in range(2):
-        x = np.clip(centre[:, None] + half * zoom[None, :], 0.0, 1.0)  # (K, 33)
-        pk = np.repeat(top, zoom.size)
-        v = np.linalg.norm(piece_derivative(c, pk, x.ravel() * dur[pk], nu), axis=1).reshape(x.shape)
-        best = max(best, float(v.max()))
-        centre = x[np.arange(top.size), np.argmax(v, axis=1)]
-        half = half / 16.0
-    return best
 
 
 @dataclass(frozen=True, slots=True)

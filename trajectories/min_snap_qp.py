@@ -50,7 +50,7 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams
-from trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, peak_norm, with_yaw
+from trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, with_yaw
 from trajectories._corridor_qp import solve_qp
 from trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from trajectories.collision import colliding_pieces, default_step, polyline_collisions, warm_up
@@ -182,8 +182,8 @@ class MinimumDerivative:
                 continue
             raw = Trajectory.from_local_coefficients(out.durations, with_yaw(out.coeffs, yaw),
                                                      waypoints=out.waypoints, name=name)
-            peak_acc = peak_norm(raw, 2)
-            k = max(np.sqrt(peak_acc / self.accel), peak_norm(raw, 1) / self.max_speed)
+            peak_acc = raw.peak_norm(2)
+            k = max(np.sqrt(peak_acc / self.accel), raw.peak_norm(1) / self.max_speed)
             if best is None or raw.duration * k < best[0].duration * best[1]:
                 best = (raw, k, peak_acc, out)
         raw, k, peak_acc, out = best

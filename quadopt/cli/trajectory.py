@@ -75,7 +75,6 @@ def load_waypoints(path: str) -> Any:
 
 
 def _trajectory(args: argparse.Namespace) -> int:
-    import numpy as np
 
     from quadopt import plugin
     from quadopt.flatness import check_feasibility
@@ -110,11 +109,9 @@ def _trajectory(args: argparse.Namespace) -> int:
     }
     traj = result.trajectory
     if traj is not None:
-        t = np.linspace(traj.t_start, traj.t_end, max(2001, int(traj.duration / 0.005) + 1))
         report = check_feasibility(traj)
         out.update(duration_s=traj.duration, n_pieces=traj.n_segments, degree=traj.degree,
-                   peak_speed_m_s=float(np.linalg.norm(traj(t, 1)[:, :3], axis=1).max()),
-                   peak_acceleration_m_s2=float(np.linalg.norm(traj(t, 2)[:, :3], axis=1).max()),
+                   peak_speed_m_s=traj.peak_norm(1), peak_acceleration_m_s2=traj.peak_norm(2),
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
         if args.export_crazyflie:
