@@ -4,7 +4,7 @@ Two sections:
 
 ``suite``
     Each registered planner (``quadopt.plugin.names(PLANNERS)``) plus the plain-Python heapq
-    A* baseline (:mod:`planners.python_astar`, same graph as ``astar``) on each world, over
+    A* baseline (:mod:`quadopt.planners.python_astar`, same graph as ``astar``) on each world, over
     ``--seeds`` seeds (deterministic planners run ``min(seeds, 3)`` times, the Python baseline
     once). Per planner and world: success rate, planning time, dense and pruned path length,
     waypoints, the pruned length relative to A*'s, the share of runs whose dense path and
@@ -91,7 +91,7 @@ def _problem(world: str, resolution: float | None, margin: float | None) -> Plan
 
 def _make_planner(name: str, seed: int) -> Any:
     if name == BASELINE:
-        from planners.python_astar import PythonAStar
+        from quadopt.planners.python_astar import PythonAStar
 
         return PythonAStar()
     cls = plugin.load(plugin.PLANNERS, name)
@@ -190,7 +190,7 @@ def _write(out: Path, name: str, rows: list[dict[str, Any]]) -> None:
 
 def suite(worlds: list[str], planners: list[str], seeds: int, time_limit: float, out: Path) -> None:
     """Run the planners on the worlds and write runs.* and summary.*."""
-    from planners.grid_astar import warm_up
+    from quadopt.planners.grid_astar import warm_up
 
     warm_up()
     configs = []
@@ -219,7 +219,7 @@ _CHILD = r"""
 import json, resource, sys, time
 from quadopt.planning import PlanningProblem
 from quadopt.world import load_world
-from planners.grid_astar import GridAStar, warm_up
+from quadopt.planners.grid_astar import GridAStar, warm_up
 
 def peak_rss_kb():
     # VmHWM: peak resident set of this process image (ru_maxrss would carry the parent's over exec)
@@ -244,8 +244,8 @@ print(json.dumps({"resolution_m": float(sys.argv[1]), "shape": list(p.grid.shape
 
 def scale(out: Path, repeats: int = 5) -> dict[str, Any]:
     """Office at 0.1 m: compiled vs Python A*; peak memory of a fresh process at 0.1 and 0.05 m."""
-    from planners.grid_astar import GridAStar, warm_up
-    from planners.python_astar import PythonAStar
+    from quadopt.planners.grid_astar import GridAStar, warm_up
+    from quadopt.planners.python_astar import PythonAStar
 
     warm_up()
     prob = _problem("office", 0.1, 0.3)

@@ -12,7 +12,7 @@ loads the compiled kernels):
 - ``generate``: the full ``minsnap`` generator with heuristic times (allocation, solve,
   peak-acceleration time scaling and the flatness feasibility check).
 - ``collision``: the full ``minsnap`` generator on a 100-segment corner world
-  (:func:`trajectories.synthetic.corner_world`: a box 5 cm inside every corner, 94 boxes),
+  (:func:`quadopt.trajectories.synthetic.corner_world`: a box 5 cm inside every corner, 94 boxes),
   with ``collision="repair"`` and ``collision="corridor"``; the result is verified with the
   exact occupancy test. Target: 50 ms.
 - ``maze1..3_repair`` / ``_corridor``: the same on the shipped mazes with A* waypoints (when
@@ -31,11 +31,11 @@ import numpy as np
 
 from quadopt import plugin
 from quadopt.trajectory import Trajectory
-from trajectories._common import with_yaw
-from trajectories.collision import colliding_pieces
-from trajectories.min_snap_qp import fixed_time_coefficients
-from trajectories.synthetic import corner_world, random_walk
-from trajectories.time_allocation import heuristic_durations
+from quadopt.trajectories._common import with_yaw
+from quadopt.trajectories.collision import colliding_pieces
+from quadopt.trajectories.min_snap_qp import fixed_time_coefficients
+from quadopt.trajectories.synthetic import corner_world, random_walk
+from quadopt.trajectories.time_allocation import heuristic_durations
 
 TARGETS_MS = {10: 2.0, 100: 10.0, 1000: 100.0}
 COLLISION_TARGET_MS = 50.0

@@ -1,9 +1,9 @@
 """Planner plugins for quadopt, and the contract every planner follows.
 
-Built-in planners: ``astar`` (:mod:`planners.grid_astar`, the optimal grid reference) and
+Built-in planners: ``astar`` (:mod:`quadopt.planners.grid_astar`, the optimal grid reference) and
 OMPL's sampling planners ``ompl-rrtconnect``, ``ompl-rrtstar``, ``ompl-informedrrtstar``,
-``ompl-bitstar``, ``ompl-prmstar`` and ``ompl-fmtstar`` (:mod:`planners.ompl_planners`).
-:mod:`planners.python_astar` is the plain-Python twin of ``astar``, a baseline, not a plugin.
+``ompl-bitstar``, ``ompl-prmstar`` and ``ompl-fmtstar`` (:mod:`quadopt.planners.ompl_planners`).
+:mod:`quadopt.planners.python_astar` is the plain-Python twin of ``astar``, a baseline, not a plugin.
 The full contract, with a minimal example, is in ``planners/README.md``; in short:
 
 1. **Register** a class under the entry-point group ``quadopt.planners`` of your
@@ -20,7 +20,7 @@ The full contract, with a minimal example, is in ``planners/README.md``; in shor
 4. **Return** a :class:`~quadopt.planning.PlanResult`: ``path`` from exactly ``problem.start``
    to exactly ``problem.goal``, collision-free under the exact segment test
    ``problem.grid.segments_in_collision`` (obstacles inflated by the margin, no sampling), and
-   ``waypoints = planners.pruning.prune(path, problem.grid)`` so that every planner's waypoints
+   ``waypoints = quadopt.planners.pruning.prune(path, problem.grid)`` so that every planner's waypoints
    mean the same thing. Fill the counters you have (``expansions``, ``graph_vertices``) and
    time the search in ``planning_time_s``, excluding one-time costs such as compilation.
 5. **Fail softly**: no path found (search exhausted, time out) is ``PlanStatus.NO_PATH`` with a
@@ -32,7 +32,7 @@ The full contract, with a minimal example, is in ``planners/README.md``; in shor
 from quadopt.planning import Planner, PlanningProblem, PlanResult, PlanStatus, path_length
 from quadopt.plugin import ParamSpec, PluginSpec
 
-from planners.pruning import prune
+from quadopt.planners.pruning import prune
 
 __all__ = ["Planner", "PlanningProblem", "PlanResult", "PlanStatus", "ParamSpec", "PluginSpec",
            "path_length", "prune"]

@@ -1,4 +1,4 @@
-"""Compiled A* kernel on the padded voxel graph of :mod:`planners._voxel_graph` (private).
+"""Compiled A* kernel on the padded voxel graph of :mod:`quadopt.planners._voxel_graph` (private).
 
 The kernel takes contiguous arrays allocated by the caller and never allocates. State lives
 in those arrays, so a search can run in slices of ``max_expansions`` and resume (the caller

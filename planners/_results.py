@@ -8,7 +8,7 @@ import numpy as np
 
 from quadopt.planning import PlanningProblem, PlanResult, PlanStatus, path_length
 
-from planners.pruning import prune
+from quadopt.planners.pruning import prune
 
 __all__ = ["solved_result", "no_path_result", "coincident_result"]
 

@@ -1,6 +1,6 @@
 """The 26-connected voxel graph searched by both grid A* implementations.
 
-One definition, two searches (:mod:`planners.grid_astar` compiled, :mod:`planners.python_astar`
+One definition, two searches (:mod:`quadopt.planners.grid_astar` compiled, :mod:`quadopt.planners.python_astar`
 plain Python), so their costs are comparable exactly.
 
 Graph:

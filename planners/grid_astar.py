@@ -1,12 +1,12 @@
 """Grid A*, the reference planner (the report's section 3): optimal on the 26-connected voxel graph.
 
-The graph is the one of :mod:`planners._voxel_graph`: free voxels of the occupancy grid,
+The graph is the one of :mod:`quadopt.planners._voxel_graph`: free voxels of the occupancy grid,
 26 moves with Euclidean step costs scaled by the per-axis resolution, no corner cutting
 (a move needs every voxel of its bounding box free), and the start and goal points joined
 to the nearest visible free voxel centres. The heuristic, the Euclidean distance to the goal
 point in metres, is consistent, so the first time the best goal connection leaves the open
 list its cost is optimal. The search runs in the compiled kernel of
-:mod:`planners._astar_kernel`; compilation is cached on disk and done before the clock starts.
+:mod:`quadopt.planners._astar_kernel`; compilation is cached on disk and done before the clock starts.
 With a time limit the kernel runs in slices of expansions and the clock is read between them;
 a search cut short is ``no_path`` ("time limit reached"). A start equal to the goal is a
 zero-length path.
@@ -26,9 +26,9 @@ from quadopt.planning import PlanningProblem, PlanResult
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.world import World
 
-from planners import _astar_kernel as K
-from planners._results import coincident_result, no_path_result, solved_result
-from planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
+from quadopt.planners import _astar_kernel as K
+from quadopt.planners._results import coincident_result, no_path_result, solved_result
+from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 
 __all__ = ["GridAStar", "SearchOutcome", "search"]
 

@@ -3,14 +3,14 @@
 Every planner plans in ``RealVectorStateSpace(3)`` over the grid's free bounds
 (``grid.free_lower .. grid.free_upper``). A state is valid when the exact point test finds it
 outside every inflated obstacle, and a motion when the exact segment test does
-(:mod:`planners._exact_kernel`, the same tests as the occupancy grid's): OMPL's default
+(:mod:`quadopt.planners._exact_kernel`, the same tests as the occupancy grid's): OMPL's default
 discrete motion checking at a resolution would let segments clip obstacle corners.
 
 The objective is the path length. RRT-Connect returns its first solution; the asymptotically
 optimal planners (RRT*, Informed RRT*, BIT*, PRM*) improve theirs until the time limit; FMT*
 stops when its batch of samples is processed. The solution may be shortened with OMPL's
 ``PathSimplifier``; that (simplified) path is the dense path of the result, pruned like every
-planner's by :func:`planners.pruning.prune`.
+planner's by :func:`quadopt.planners.pruning.prune`.
 
 OMPL's console output is off unless this module's logger is enabled for DEBUG. The random
 seed is OMPL's global seed (``ompl.util.RNG.setSeed``), set before each query: OMPL ignores a
@@ -30,8 +30,8 @@ from quadopt.errors import PlanningError
 from quadopt.planning import PlanningProblem, PlanResult
 from quadopt.plugin import ParamSpec, PluginSpec
 
-from planners._exact_kernel import point_free, segment_free
-from planners._results import coincident_result, no_path_result, solved_result
+from quadopt.planners._exact_kernel import point_free, segment_free
+from quadopt.planners._results import coincident_result, no_path_result, solved_result
 
 __all__ = ["OMPLPlanner", "RRTConnect", "RRTstar", "InformedRRTstar", "BITstar", "PRMstar", "FMTstar"]
 

@@ -1,7 +1,7 @@
-"""Plain-Python grid A* (heapq) on exactly the graph of :mod:`planners.grid_astar`.
+"""Plain-Python grid A* (heapq) on exactly the graph of :mod:`quadopt.planners.grid_astar`.
 
 Same nodes, moves, corner rule, step costs, start/goal connections and heuristic
-(:mod:`planners._voxel_graph`), no compiled code: the benchmark's baseline for the compiled
+(:mod:`quadopt.planners._voxel_graph`), no compiled code: the benchmark's baseline for the compiled
 kernel's speed and an independent check of its cost. Not registered as a plugin.
 """
 
@@ -18,9 +18,9 @@ import numpy as np
 from quadopt.planning import PlanningProblem, PlanResult
 from quadopt.plugin import PluginSpec
 
-from planners._results import coincident_result, no_path_result, solved_result
-from planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
-from planners.grid_astar import GridAStar
+from quadopt.planners._results import coincident_result, no_path_result, solved_result
+from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
+from quadopt.planners.grid_astar import GridAStar
 
 __all__ = ["PythonAStar", "python_search"]
 
@@ -92,7 +92,7 @@ def python_search(graph: VoxelGraph, goal: np.ndarray) -> tuple[list[int], float
 
 
 class PythonAStar:
-    """The plain-Python twin of :class:`planners.grid_astar.GridAStar` (benchmark baseline).
+    """The plain-Python twin of :class:`quadopt.planners.grid_astar.GridAStar` (benchmark baseline).
 
     Args:
         connect_radius: how far (voxels) to look for the start/goal connection.

@@ -1,25 +1,23 @@
 """Figures of flights: the step response (report Figure 1), the maze views (Figures 2, 4, 6) and
 time histories (Figures 3, 5, 7-10).
 
-Functions take result objects and return matplotlib figures; callers save them. The Agg
-backend is used, so no screen is needed.
+Functions take result objects and return :class:`matplotlib.figure.Figure` objects built
+without pyplot, so importing this module changes no global matplotlib state (a notebook's
+backend stays as it is) and no screen is needed; callers save or show them.
 """
 
 from __future__ import annotations
 
-import matplotlib
+from pathlib import Path
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
+from scipy.spatial.transform import Rotation
 
-from pathlib import Path  # noqa: E402
-
-from quadopt.pipeline import FlyResult  # noqa: E402
-from quadopt.plots import plot_plan  # noqa: E402
-from quadopt.sim import Flight  # noqa: E402
-from quadopt.step import AXES, StepResponse  # noqa: E402
+from quadopt.pipeline import FlyResult
+from quadopt.plots import plot_plan
+from quadopt.sim import Flight
+from quadopt.step import AXES, StepResponse
 
 __all__ = ["plot_step_response", "plot_mission", "plot_positions", "plot_velocities", "plot_attitude",
            "plot_body_rates", "write_flight_figures"]
@@ -27,11 +25,12 @@ __all__ = ["plot_step_response", "plot_mission", "plot_positions", "plot_velocit
 _AXIS_NAMES = ("x", "y", "z")
 
 
-def plot_step_response(resp: StepResponse) -> plt.Figure:
+def plot_step_response(resp: StepResponse) -> Figure:
     """The step response with the reference, the ideal second-order and the linearised responses."""
     f = resp.flight
     a = AXES[resp.axis]
-    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    fig = Figure(figsize=(7, 4), constrained_layout=True)
+    ax = fig.subplots()
     ax.plot(f.t, f.ref_position[:, a], "k--", lw=1, label="reference")
     ax.plot(f.t, f.position[:, a], "C0", lw=2, label="simulated")
     ax.plot(f.t, resp.ideal_response, "C2:", lw=1.5, label=r"ideal $s^2 + K_d s + K_p$")
@@ -49,8 +48,9 @@ def plot_step_response(resp: StepResponse) -> plt.Figure:
 
 def _three_axes(t: np.ndarray, actual: np.ndarray, ref: np.ndarray | None, ylabel: str, title: str,
                 labels: tuple[str, str] = ("flown", "reference"), extra: list[tuple[np.ndarray, str]] | None = None
-                ) -> plt.Figure:
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+                ) -> Figure:
+    fig = Figure(figsize=(8, 7), constrained_layout=True)
+    axes = fig.subplots(3, 1, sharex=True)
     for k, ax in enumerate(axes):
         if ref is not None:
             ax.plot(t, ref[:, k], "r--", lw=1, label=labels[1])
@@ -66,20 +66,20 @@ def _three_axes(t: np.ndarray, actual: np.ndarray, ref: np.ndarray | None, ylabe
 
 
 def plot_positions(flight: Flight, title: str = "Position", other: Flight | None = None,
-                   other_label: str = "simulation") -> plt.Figure:
+                   other_label: str = "simulation") -> Figure:
     """x, y, z against the reference (and against a second flight, e.g. simulation vs hardware)."""
     extra = [(_resampled(other, flight.t, other.position), other_label)] if other is not None else None
     return _three_axes(flight.t, flight.position, flight.ref_position, "[m]", title, extra=extra)
 
 
 def plot_velocities(flight: Flight, title: str = "Linear velocity", other: Flight | None = None,
-                    other_label: str = "simulation") -> plt.Figure:
+                    other_label: str = "simulation") -> Figure:
     """Velocity per axis against the reference's."""
     extra = [(_resampled(other, flight.t, other.velocity), other_label)] if other is not None else None
     return _three_axes(flight.t, flight.velocity, flight.ref_velocity, "[m/s]", title, extra=extra)
 
 
-def plot_attitude(flight: Flight, title: str = "Orientation") -> plt.Figure:
+def plot_attitude(flight: Flight, title: str = "Orientation") -> Figure:
     """Roll, pitch, yaw (rad) flown and commanded."""
     flown = Rotation.from_quat(flight.attitude).as_euler("xyz")
     cmd = Rotation.from_quat(flight.attitude_cmd).as_euler("xyz")
@@ -89,7 +89,7 @@ def plot_attitude(flight: Flight, title: str = "Orientation") -> plt.Figure:
     return fig
 
 
-def plot_body_rates(flight: Flight, title: str = "Angular velocity") -> plt.Figure:
+def plot_body_rates(flight: Flight, title: str = "Angular velocity") -> Figure:
     """Body rates (rad/s) flown and commanded."""
     fig = _three_axes(flight.t, flight.body_rates, flight.body_rate_cmd, "[rad/s]", title,
                       labels=("flown", "commanded"))
@@ -103,7 +103,7 @@ def _resampled(flight: Flight, t: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 def plot_mission(result: FlyResult, other: Flight | None = None, flown_label: str = "flown",
-                 other_label: str = "simulation") -> plt.Figure:
+                 other_label: str = "simulation") -> Figure:
     """3D maze view: boxes, dense path (red), pruned waypoints (purple), flown path (black; a second
     flight, e.g. the simulation beside hardware, in green)."""
     fig = plot_plan(result.world, result.plan, grid=result.problem.grid)
@@ -137,6 +137,5 @@ def write_flight_figures(result: FlyResult, out_dir: Path | str, prefix: str = "
     for kind, fig in figs.items():
         p = out / f"{name}_{kind}.png"
         fig.savefig(p, dpi=110)
-        plt.close(fig)
         paths.append(p)
     return paths

@@ -177,7 +177,7 @@ class Planner(Protocol):
     tunable parameters (declared in ``spec.params``) as keyword arguments, and answers
     :meth:`solve` for any :class:`PlanningProblem`. It must return ``no_path`` rather than
     raise when no path is found, and prune its dense path with
-    :func:`planners.pruning.prune` so every planner's waypoints mean the same thing.
+    :func:`quadopt.planners.pruning.prune` so every planner's waypoints mean the same thing.
     """
 
     spec: ClassVar[PluginSpec]

@@ -1,12 +1,12 @@
 """Studies: parameter sweeps of whole missions and the reproduction of the lab report.
 
-- :mod:`studies.spec`: a TOML study spec -> a validated :class:`~studies.spec.StudySpec` -> its runs.
-- :mod:`studies.runner`: runs them on a process pool or a Dask cluster, resumably, one record per run.
-- :mod:`studies.records`: the records and their atomic storage.
-- :mod:`studies.report`: ``quadopt study report``: runs.csv, summary.md, figures.
-- :mod:`studies.lab_report`: ``quadopt report``: the lab report's figures and tables from simulation.
-- :mod:`studies.hardware`: the hardware-like plant, with its reasons.
-- :mod:`studies.cli`: the ``study`` and ``report`` commands (entry point ``quadopt.commands``).
+- :mod:`quadopt.studies.spec`: a TOML study spec -> a validated :class:`~quadopt.studies.spec.StudySpec` -> its runs.
+- :mod:`quadopt.studies.runner`: runs them on a process pool or a Dask cluster, resumably, one record per run.
+- :mod:`quadopt.studies.records`: the records and their atomic storage.
+- :mod:`quadopt.studies.report`: ``quadopt study report``: runs.csv, summary.md, figures.
+- :mod:`quadopt.studies.lab_report`: ``quadopt report``: the lab report's figures and tables from simulation.
+- :mod:`quadopt.studies.hardware`: the hardware-like plant, with its reasons.
+- :mod:`quadopt.studies.cli`: the ``study`` and ``report`` commands (entry point ``quadopt.commands``).
 
 Shipped specs (``quadopt study list``): ``margin_vs_accel``, ``generator_comparison``,
 ``planner_comparison``. studies imports quadopt; quadopt never imports studies.

@@ -1,6 +1,6 @@
 """``quadopt study run|report|list`` and ``quadopt report``: thin argparse shells over :mod:`studies`.
 
-Registered through the entry-point group ``quadopt.commands`` (``study = "studies.cli:register"``);
+Registered through the entry-point group ``quadopt.commands`` (``study = "quadopt.studies.cli:register"``);
 :func:`register` adds both top-level commands.
 """
 
@@ -63,8 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from studies.runner import run_study
-    from studies.spec import load_spec
+    from quadopt.studies.runner import run_study
+    from quadopt.studies.spec import load_spec
 
     spec = load_spec(args.spec)
     out = Path(args.out) if args.out else Path(spec.name)
@@ -88,7 +88,7 @@ def _run(args: argparse.Namespace) -> int:
                 f"warm: {s.steady_flights_per_s_per_worker:.1f} flights/s per worker, "
                 f"{s.compute_flights_per_s:.1f} flights/s of worker time\n")
     if args.report:
-        from studies.report import write_study_report
+        from quadopt.studies.report import write_study_report
 
         for path in write_study_report(out):
             sys.stdout.write(f"wrote {path}\n")
@@ -96,7 +96,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from studies.report import write_study_report
+    from quadopt.studies.report import write_study_report
 
     for path in write_study_report(Path(args.dir)):
         sys.stdout.write(f"wrote {path}\n")
@@ -104,7 +104,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from studies.spec import load_spec, shipped_specs
+    from quadopt.studies.spec import load_spec, shipped_specs
 
     for name in shipped_specs():
         s = load_spec(name, check_problems=False)
@@ -113,7 +113,7 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _lab_report(args: argparse.Namespace) -> int:
-    from studies.lab_report import LabReportOptions, write_lab_report
+    from quadopt.studies.lab_report import LabReportOptions, write_lab_report
 
     opts = LabReportOptions.from_args(mazes=args.mazes, margins=args.margins, repeats=args.repeats,
                                       workers=args.workers)

@@ -13,7 +13,7 @@ averaged over the mazes, beside the report's numbers.
 0.15-0.2 m; each maze flown (by the study runner, on its process pool) at each margin.
 (e) report.md linking every figure and holding every table.
 
-The "hardware" is :data:`studies.hardware.HARDWARE_PLANT`.
+The "hardware" is :data:`quadopt.studies.hardware.HARDWARE_PLANT`.
 """
 
 from __future__ import annotations
@@ -34,10 +34,10 @@ from quadopt.metrics import StepInfo, TrackingErrors, tracking_errors
 from quadopt.pipeline import FlyConfig, FlyResult, fly
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 from quadopt.vehicle import crazyflie2, make_plant
-from studies.hardware import HARDWARE_PLANT, REPORT_KP_Z, HardwarePlant
-from studies.records import RunRecord, read_records
-from studies.runner import extra_metrics, run_study
-from studies.spec import StudySpec, spec_from_mapping
+from quadopt.studies.hardware import HARDWARE_PLANT, REPORT_KP_Z, HardwarePlant
+from quadopt.studies.records import RunRecord, read_records
+from quadopt.studies.runner import extra_metrics, run_study
+from quadopt.studies.spec import StudySpec, spec_from_mapping
 
 __all__ = ["LabReportOptions", "LabReport", "MazeComparison", "MarginRow", "REPORT_TABLE1", "REPORT_STEP",
            "write_lab_report", "compare_maze", "table1"]
@@ -241,10 +241,7 @@ def _table1_text(ours: dict[str, tuple[float, float]], logged: dict[str, tuple[f
 
 
 def _save(fig: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -520,7 +517,7 @@ def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions())
     # (d) margins
     rows, study_dir = _margin_study(opts, out_dir)
     latency, latency_dir = _latency_study(opts, out_dir, (0.0, 0.01, 0.02, 0.03))
-    from studies.report import write_study_report
+    from quadopt.studies.report import write_study_report
 
     study_files = write_study_report(study_dir)
     write_study_report(latency_dir)

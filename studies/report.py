@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from quadopt.errors import StudyError
-from studies.records import STUDY_FILE, RunRecord, read_records
+from quadopt.studies.records import STUDY_FILE, RunRecord, read_records
 
 __all__ = ["load_rows", "PointStats", "summarise", "write_study_report", "plot_error_over_margin_accel",
            "plot_time_vs_error", "plot_planners"]

@@ -2,12 +2,12 @@
 
 Each run is one full mission, :func:`quadopt.pipeline.fly` (plan -> prune -> trajectory ->
 closed-loop flight -> metrics), executed by :func:`run_point`, a module-level function that
-takes one picklable :class:`~studies.spec.RunSpec` and returns one
-:class:`~studies.records.RunRecord`, so a local process pool and a Dask cluster run the same
+takes one picklable :class:`~quadopt.studies.spec.RunSpec` and returns one
+:class:`~quadopt.studies.records.RunRecord`, so a local process pool and a Dask cluster run the same
 code. A run that raises becomes a record with status ``"error"`` and its message; it never
 stops the sweep.
 
-The parent process writes each record atomically (:mod:`studies.records`) the moment its
+The parent process writes each record atomically (:mod:`quadopt.studies.records`) the moment its
 future completes, so remote workers need no shared disk. Running the same study into the same
 folder again skips every run whose record exists: after a crash, a SIGKILL or Ctrl-C the sweep
 resumes, and no finished run is lost or run twice. Seeds derive from the study seed and the
@@ -38,9 +38,9 @@ import numpy as np
 
 from quadopt.errors import StudyError
 from quadopt.pipeline import FlyConfig, FlyResult, config_to_dict, fly
-from studies.records import (STUDY_FILE, RunRecord, read_records, to_jsonable, write_json_atomic,
+from quadopt.studies.records import (STUDY_FILE, RunRecord, read_records, to_jsonable, write_json_atomic,
                              write_record)
-from studies.spec import RunSpec, StudySpec
+from quadopt.studies.spec import RunSpec, StudySpec
 
 __all__ = ["run_point", "run_study", "SweepSummary", "warm_up", "extra_metrics", "package_version",
            "InlineExecutor"]

@@ -492,7 +492,7 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
 
 def shipped_specs() -> list[str]:
     """Names of the study specs shipped in the ``studies`` package, sorted."""
-    root = resources.files("studies")
+    root = resources.files("quadopt.studies")
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
@@ -511,7 +511,7 @@ def load_spec(name_or_path: str | Path, check_problems: bool = True) -> StudySpe
         if "/" in stem or stem not in shipped_specs():
             raise StudyError(f"{name}: no such study file, and not a shipped study "
                              f"(shipped: {', '.join(shipped_specs())})")
-        text = resources.files("studies").joinpath(f"{stem}.toml").read_text(encoding="utf-8")
+        text = resources.files("quadopt.studies").joinpath(f"{stem}.toml").read_text(encoding="utf-8")
         source, folder = f"studies/{stem}.toml", None
     try:
         data = tomllib.loads(text)

@@ -8,7 +8,7 @@ from quadopt.errors import PlanningError
 from quadopt.planning import PlanningProblem
 from quadopt.world import World
 
-from planners._voxel_graph import connectors
+from quadopt.planners._voxel_graph import connectors
 
 
 def random_world(rng: np.random.Generator, name: str = "random") -> World:

@@ -10,7 +10,7 @@ from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.generation import GenerationStatus
 from quadopt.planning import PlanningProblem
 from quadopt.world import load_world
-from trajectories.bangbang import BangBang
+from quadopt.trajectories.bangbang import BangBang
 
 from _trajectory_checks import jumps
 

@@ -15,7 +15,7 @@ from quadopt.crazyflie import HEADER, MAX_PIECES
 from quadopt.crazyflie import crazyflie_rows as to_rows
 from quadopt.crazyflie import read_crazyflie_csv as read_csv
 from quadopt.crazyflie import write_crazyflie_csv as write_csv
-from trajectories.synthetic import random_walk
+from quadopt.trajectories.synthetic import random_walk
 
 EXPECTED_HEADER = ("Duration,x^0,x^1,x^2,x^3,x^4,x^5,x^6,x^7,y^0,y^1,y^2,y^3,y^4,y^5,y^6,y^7,"
                    "z^0,z^1,z^2,z^3,z^4,z^5,z^6,z^7,yaw^0,yaw^1,yaw^2,yaw^3,yaw^4,yaw^5,yaw^6,yaw^7")

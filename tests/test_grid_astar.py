@@ -13,9 +13,9 @@ from quadopt.errors import PlanningError
 from quadopt.planning import PlanningProblem, PlanStatus
 from quadopt.world import World, load_world
 
-from planners._voxel_graph import build_graph
-from planners.grid_astar import GridAStar, search
-from planners.python_astar import PythonAStar
+from quadopt.planners._voxel_graph import build_graph
+from quadopt.planners.grid_astar import GridAStar, search
+from quadopt.planners.python_astar import PythonAStar
 
 from _planning_worlds import random_problem
 

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from studies.hardware import HARDWARE_PLANT
-from studies.lab_report import REPORT_TABLE1, LabReportOptions, write_lab_report
+from quadopt.studies.hardware import HARDWARE_PLANT
+from quadopt.studies.lab_report import REPORT_TABLE1, LabReportOptions, write_lab_report
 
 OPTS = LabReportOptions(mazes=("maze1",), margins=(0.3, 0.15), repeats=1, workers=0, progress=False)
 
@@ -79,7 +79,7 @@ def test_a_reused_folder_reports_only_the_runs_asked_for(tmp_path: Path) -> None
     """Records left by an earlier ``quadopt report`` with more repeats are not counted again."""
     from dataclasses import replace
 
-    from studies.lab_report import _margin_study
+    from quadopt.studies.lab_report import _margin_study
 
     more, _ = _margin_study(replace(OPTS, repeats=2), tmp_path)
     assert all(r.n == 2 for r in more)

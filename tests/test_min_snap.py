@@ -17,12 +17,12 @@ from quadopt.generation import GenerationStatus
 from quadopt.planning import PlanningProblem
 from quadopt.trajectory import Trajectory
 from quadopt.world import load_world
-from trajectories import _corridor_qp
-from trajectories._common import with_yaw
-from trajectories.collision import chords_in_collision, default_step, sample_path
-from trajectories.min_snap_qp import MinimumJerk, MinimumSnap, fixed_time_coefficients
-from trajectories.synthetic import corner_world, random_walk
-from trajectories.time_allocation import heuristic_durations, optimise_durations, segment_cost, trapezoid_time
+from quadopt.trajectories import _corridor_qp
+from quadopt.trajectories._common import with_yaw
+from quadopt.trajectories.collision import chords_in_collision, default_step, sample_path
+from quadopt.trajectories.min_snap_qp import MinimumJerk, MinimumSnap, fixed_time_coefficients
+from quadopt.trajectories.synthetic import corner_world, random_walk
+from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, segment_cost, trapezoid_time
 
 from _trajectory_checks import end_derivative, jumps, start_derivative
 

@@ -12,8 +12,8 @@ from quadopt.errors import ParameterError, PlanningError
 from quadopt.planning import PlanningProblem, PlanStatus
 from quadopt.world import World, load_world, shipped_worlds
 
-from planners import ompl_planners as O
-from planners._exact_kernel import point_free, segment_free
+from quadopt.planners import ompl_planners as O
+from quadopt.planners._exact_kernel import point_free, segment_free
 
 from _planning_worlds import random_problem
 
@@ -122,7 +122,7 @@ def test_console_is_quiet_unless_debug(capfd, problems):
     O.BITstar(seed=1).solve(prob, 0.1)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
-    log = logging.getLogger("planners.ompl_planners")
+    log = logging.getLogger("quadopt.planners.ompl_planners")
     old = log.level
     log.setLevel(logging.DEBUG)
     try:

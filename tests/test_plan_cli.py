@@ -16,8 +16,8 @@ from quadopt.cli import main
 from quadopt.planning import PlanningProblem
 from quadopt.world import World
 
-from planners._voxel_graph import build_graph
-from planners.grid_astar import search
+from quadopt.planners._voxel_graph import build_graph
+from quadopt.planners.grid_astar import search
 
 from conftest import PEER_WORLDS
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from quadopt.planning import PlanningProblem, PlanResult, PlanStatus, path_length
 from quadopt.plugin import ParamSpec, PluginSpec
-from planners.pruning import prune
+from quadopt.planners.pruning import prune
 
 
 class StraightLine:

@@ -7,8 +7,8 @@ import inspect
 
 import pytest
 
-MODULES = ["planners", "planners.pruning", "planners.grid_astar", "planners.python_astar",
-           "planners.ompl_planners", "planners._voxel_graph", "quadopt.plots", "quadopt.cli.plan",
+MODULES = ["quadopt.planners", "quadopt.planners.pruning", "quadopt.planners.grid_astar", "quadopt.planners.python_astar",
+           "quadopt.planners.ompl_planners", "quadopt.planners._voxel_graph", "quadopt.plots", "quadopt.cli.plan",
            "quadopt.world", "quadopt.occupancy", "quadopt.vehicle", "quadopt.dynamics", "quadopt.control",
            "quadopt.sim", "quadopt.metrics", "quadopt.linear", "quadopt.step", "quadopt.trajectory",
            "quadopt.plugin", "quadopt.planning", "quadopt.errors", "quadopt.cli", "quadopt.cli._common",

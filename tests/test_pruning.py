@@ -9,8 +9,8 @@ from quadopt.errors import PlanningError
 from quadopt.planning import PlanningProblem, path_length
 from quadopt.world import World, load_world, shipped_worlds
 
-from planners.grid_astar import GridAStar
-from planners.pruning import prune
+from quadopt.planners.grid_astar import GridAStar
+from quadopt.planners.pruning import prune
 
 from _planning_worlds import random_problem
 

@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from studies.records import TIMING_METRICS, read_records
-from studies.runner import run_study
-from studies.spec import spec_from_mapping
+from quadopt.studies.records import TIMING_METRICS, read_records
+from quadopt.studies.runner import run_study
+from quadopt.studies.spec import spec_from_mapping
 
 distributed = pytest.importorskip("distributed")
 

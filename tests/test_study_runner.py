@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-import studies.runner as runner
+import quadopt.studies.runner as runner
 from quadopt.pipeline import FlyConfig, fly
-from studies.records import RUNS_DIR, TIMING_METRICS, read_records, write_json_atomic
-from studies.runner import run_point, run_study
-from studies.spec import load_spec, spec_from_mapping
+from quadopt.studies.records import RUNS_DIR, TIMING_METRICS, read_records, write_json_atomic
+from quadopt.studies.runner import run_point, run_study
+from quadopt.studies.spec import load_spec, spec_from_mapping
 
 SMALL = {"study": {"name": "small", "worlds": ["maze1"], "planners": ["astar"], "trajectories": ["bangbang"],
                    "repeats": 2, "seed": 7},
@@ -248,7 +248,7 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_one_record_per_run(tmp_path
 def test_study_report_writes_csv_summary_and_figures(tmp_path: Path) -> None:
     import csv
 
-    from studies.report import write_study_report
+    from quadopt.studies.report import write_study_report
 
     data = json.loads(json.dumps(SMALL))
     data["study"].update(trajectories=["bangbang", "minsnap"])
@@ -309,7 +309,7 @@ def test_an_output_path_that_is_a_file_is_a_clear_error(tmp_path: Path) -> None:
 
 def test_planner_figure_from_rows() -> None:
     """plot_planners on hand-made rows: one box per planner per panel; no figure for one planner."""
-    from studies.report import plot_planners
+    from quadopt.studies.report import plot_planners
 
     rows = [{"planner": p, "status": "success", "path_length_m": 10.0 + k, "planning_time_s": 0.01 * (k + 1),
              "flight_time_s": 15.0 + k} for k, p in enumerate(["astar", "ompl-rrtconnect"]) for _ in range(3)]

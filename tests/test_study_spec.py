@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from quadopt.errors import QuadoptError, StudyError
-from studies.spec import load_spec, shipped_specs, spec_from_mapping
+from quadopt.studies.spec import load_spec, shipped_specs, spec_from_mapping
 
 BASE = """
 [study]

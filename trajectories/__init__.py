@@ -1,7 +1,7 @@
 """Trajectory generators: the plugins of the entry-point group ``quadopt.trajectories``.
 
-Built-in: ``bangbang`` (:mod:`trajectories.bangbang`, the report's baseline), ``minsnap`` and
-``minjerk`` (:mod:`trajectories.min_snap_qp`). ``quadopt trajectories`` lists what is installed.
+Built-in: ``bangbang`` (:mod:`quadopt.trajectories.bangbang`, the report's baseline), ``minsnap`` and
+``minjerk`` (:mod:`quadopt.trajectories.min_snap_qp`). ``quadopt trajectories`` lists what is installed.
 
 The generator contract (:class:`quadopt.generation.TrajectoryGenerator`)
 -------------------------------------------------------------------------
@@ -31,7 +31,7 @@ A generator is a class registered in ``pyproject.toml``::
    time, starting at t = 0, at rest at both ends), passing every waypoint in order.
 4. With a grid, the trajectory must stay outside the inflated obstacles and inside the
    shrunk bounds, verified with the grid's exact tests before returning
-   (:mod:`trajectories.collision`); if it cannot, the status is ``COLLISION``.
+   (:mod:`quadopt.trajectories.collision`); if it cannot, the status is ``COLLISION``.
 5. Expected failures are statuses (``INFEASIBLE``, ``COLLISION``) with a message, never
    exceptions; bad input raises :class:`quadopt.errors.TrajectoryError`. Work is bounded
    (iterations, repairs, wall time): a generator never hangs.

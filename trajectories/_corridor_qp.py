@@ -1,12 +1,12 @@
 """The sparse QP of minimum-derivative splines with corridor inequalities, via qpsolvers.
 
-Variables are the free knot derivatives of the three axes (see :mod:`trajectories._spline_kernel`),
-whitened per knot (:meth:`~trajectories._spline_kernel.SplineSystem.block_preconditioner`)
+Variables are the free knot derivatives of the three axes (see :mod:`quadopt.trajectories._spline_kernel`),
+whitened per knot (:meth:`~quadopt.trajectories._spline_kernel.SplineSystem.block_preconditioner`)
 and divided by a length scale, so that they are of order one and the Hessian has identity
 diagonal blocks. Waypoints and
 rest ends are not variables, so they hold exactly whatever the solver tolerance. Each
 constrained piece keeps its Bezier control points inside its convex corridor
-(:mod:`trajectories.corridor`), hence the whole piece in continuous time (convex-hull
+(:mod:`quadopt.trajectories.corridor`), hence the whole piece in continuous time (convex-hull
 property): one-sided rows ``n . b_j <= c``, the ``G x <= h`` form of qpsolvers (two-sided
 rows would have to be stacked, which stalls OSQP's ADMM).
 """
@@ -23,7 +23,7 @@ import qpsolvers
 import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
-from trajectories._spline_kernel import SplineSystem, control_point_rows
+from quadopt.trajectories._spline_kernel import SplineSystem, control_point_rows
 
 __all__ = ["QPOutcome", "solve_qp"]
 

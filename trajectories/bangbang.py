@@ -26,8 +26,8 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams
-from trajectories._common import check_vehicle_args, check_yaw, finish_feasibility
-from trajectories.collision import polyline_collisions, warm_up
+from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility
+from quadopt.trajectories.collision import polyline_collisions, warm_up
 
 __all__ = ["BangBang", "bangbang_coefficients"]
 

@@ -5,7 +5,7 @@ jerk 3 with 5th-order pieces; degree ``2r - 1``, the natural spline degree).
 
 Pipeline of :meth:`MinimumSnap.generate`:
 
-1. Time allocation (:mod:`trajectories.time_allocation`): trapezoidal heuristic, or that
+1. Time allocation (:mod:`quadopt.trajectories.time_allocation`): trapezoidal heuristic, or that
    refined by Mellinger and Kumar's gradient on the segment times (``times="optimised"``).
 2. Solve. Pieces share the physical derivatives 0..r-1 at each knot (continuity up to
    derivative 3 for snap, 2 for jerk, by construction), the waypoints are met exactly and the
@@ -14,11 +14,11 @@ Pipeline of :meth:`MinimumSnap.generate`:
    an exact banded Cholesky solve (the fast path). Inequality constraints (corridors) go to a
    sparse QP through qpsolvers (OSQP by default, any installed backend by name).
 3. Collision safety, with a grid: the pieces are verified with the exact occupancy test at
-   fine arc-length sampling (:mod:`trajectories.collision`). ``collision="repair"`` inserts
+   fine arc-length sampling (:mod:`quadopt.trajectories.collision`). ``collision="repair"`` inserts
    the midpoint of each colliding piece's straight segment as a waypoint and re-solves
    (Richter, Bry and Roy 2013) with the exact solve; ``"corridor"`` instead confines each
    colliding piece to a collision-free convex corridor around its segment
-   (:mod:`trajectories.corridor`) through QP inequalities on its Bezier control points,
+   (:mod:`quadopt.trajectories.corridor`) through QP inequalities on its Bezier control points,
    which holds the whole piece in continuous time (convex-hull property), and splits a
    piece only if the verification still finds it colliding; ``"none"`` only verifies. The
    straight segments must themselves be collision-free (checked first: the planner's
@@ -50,12 +50,12 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams
-from trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, with_yaw
-from trajectories._corridor_qp import solve_qp
-from trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
-from trajectories.collision import colliding_pieces, default_step, polyline_collisions, warm_up
-from trajectories.corridor import safe_corridors
-from trajectories.time_allocation import heuristic_durations, optimise_durations, trapezoid_time
+from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, with_yaw
+from quadopt.trajectories._corridor_qp import solve_qp
+from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
+from quadopt.trajectories.collision import colliding_pieces, default_step, polyline_collisions, warm_up
+from quadopt.trajectories.corridor import safe_corridors
+from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, trapezoid_time
 
 __all__ = ["MinimumSnap", "MinimumJerk", "MinimumDerivative", "fixed_time_coefficients", "COLLISION_MODES"]
 

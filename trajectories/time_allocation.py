@@ -26,7 +26,7 @@ import numpy as np
 import scipy.optimize
 
 from quadopt.errors import ParameterError
-from trajectories._spline_kernel import build_system, cost_and_gradient, knot_values, solve_exact
+from quadopt.trajectories._spline_kernel import build_system, cost_and_gradient, knot_values, solve_exact
 
 __all__ = ["trapezoid_time", "heuristic_durations", "optimise_durations", "AllocationResult", "segment_cost"]
 
