@@ -17,7 +17,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -110,8 +110,9 @@ class GridAStar:
     """Optimal 26-connected grid A* with no corner cutting (compiled).
 
     Args:
-        connect_radius: largest Chebyshev radius (voxels) around the voxel containing the start
-            (goal) searched for free voxel centres it sees; the smallest radius with any is used.
+        **params: the parameters of ``spec``: ``connect_radius``, the largest Chebyshev radius
+            (voxels) around the voxel containing the start (goal) searched for free voxel
+            centres it sees; the smallest radius with any is used.
     """
 
     spec: ClassVar[PluginSpec] = PluginSpec(
@@ -122,8 +123,8 @@ class GridAStar:
         capabilities=frozenset({"optimal", "complete", "deterministic", "grid"}),
     )
 
-    def __init__(self, connect_radius: int = 3):
-        self.connect_radius = int(connect_radius)
+    def __init__(self, **params: Any):
+        self.params = self.spec.bind(params)
 
     def solve(self, problem: PlanningProblem, time_limit: float | None = None) -> PlanResult:
         """Plan from ``problem.start`` to ``problem.goal``; ``time_limit`` in s (None: none).
@@ -139,7 +140,7 @@ class GridAStar:
         same = coincident_result(problem, self.spec.name, grid_search=True)
         if same is not None:
             return same
-        graph = build_graph(problem, self.connect_radius)
+        graph = build_graph(problem, self.params.connect_radius)
         deadline = None if time_limit is None else t0 + float(time_limit)
         out = search(graph, problem.goal, deadline)
         elapsed = time.perf_counter() - t0

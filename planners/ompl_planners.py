@@ -95,10 +95,9 @@ class OMPLPlanner:
     ``_setters`` (parameter name -> OMPL setter name).
 
     Args:
-        seed: random seed; the same seed gives the same path.
-        simplify: shorten the solution with ``og.PathSimplifier``.
-        simplify_time: simplification budget, s.
-        **tunables: the planner's own parameters, declared in its ``spec``.
+        **params: the parameters of ``spec``: ``seed`` (the same seed gives the same path for the
+            planners that stop at a solution), ``simplify`` (shorten the solution with
+            ``og.PathSimplifier``), ``simplify_time`` (its budget, s) and the planner's own.
     """
 
     spec: ClassVar[PluginSpec]
@@ -107,14 +106,8 @@ class OMPLPlanner:
     #: Whether to count the graph's vertices with ``PlannerData`` after the query.
     _planner_data: ClassVar[bool] = True
 
-    def __init__(self, seed: int = 0, simplify: bool = True, simplify_time: float = 0.1, **tunables: Any):
-        known = {p.name: p for p in self.spec.params}
-        checked = self.spec.check_params({"seed": seed, "simplify": simplify,
-                                          "simplify_time": simplify_time, **tunables})
-        self.seed = int(checked["seed"])
-        self.simplify = bool(checked["simplify"])
-        self.simplify_time = float(checked["simplify_time"])
-        self.tunables = {k: checked.get(k, known[k].default) for k in self._setters}
+    def __init__(self, **params: Any):
+        self.params = self.spec.bind(params)
 
     def solve(self, problem: PlanningProblem, time_limit: float | None = None) -> PlanResult:
         """Plan from ``problem.start`` to ``problem.goal`` within ``time_limit`` s (default 1 s).
@@ -133,7 +126,7 @@ class OMPLPlanner:
                                 f"{grid.free_upper.tolist()} have no volume")
         ob, og, ou = _ompl_modules()
         ou.setLogLevel(ou.LogLevel.LOG_DEBUG if logger.isEnabledFor(logging.DEBUG) else ou.LogLevel.LOG_NONE)
-        ou.RNG.setSeed(self.seed + 1)
+        ou.RNG.setSeed(self.params.seed + 1)
         checker = _Checker(problem)
         checker.motion_valid(problem.start, problem.goal)  # compile or load the kernels off the clock
         checker.motions = 0
@@ -180,7 +173,7 @@ class OMPLPlanner:
             pdef.setOptimizationObjective(objective)
             planner = getattr(og, self._algorithm)(si)
             for name, setter in self._setters.items():
-                getattr(planner, setter)(self.tunables[name])
+                getattr(planner, setter)(self.params[name])
             planner.setProblemDefinition(pdef)
             planner.setup()
             try:
@@ -189,8 +182,8 @@ class OMPLPlanner:
                 raise PlanningError(f"{self.spec.name}: OMPL failed: {exc}") from None
             if pdef.hasExactSolution():
                 sol = pdef.getSolutionPath()
-                if self.simplify:
-                    og.PathSimplifier(si, pdef.getGoal(), objective).simplify(sol, self.simplify_time)
+                if self.params.simplify:
+                    og.PathSimplifier(si, pdef.getGoal(), objective).simplify(sol, self.params.simplify_time)
                 path = np.array([[sol.getState(i)[a] for a in range(3)] for i in range(sol.getStateCount())])
                 del sol
             elapsed = time.perf_counter() - t0

@@ -11,7 +11,7 @@ import heapq
 import logging
 import math
 import time
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -95,7 +95,7 @@ class PythonAStar:
     """The plain-Python twin of :class:`quadopt.planners.grid_astar.GridAStar` (benchmark baseline).
 
     Args:
-        connect_radius: how far (voxels) to look for the start/goal connection.
+        **params: those of ``astar`` (``connect_radius``, voxels).
     """
 
     spec: ClassVar[PluginSpec] = PluginSpec(
@@ -105,8 +105,8 @@ class PythonAStar:
         capabilities=GridAStar.spec.capabilities,
     )
 
-    def __init__(self, connect_radius: int = 3):
-        self.connect_radius = int(connect_radius)
+    def __init__(self, **params: Any):
+        self.params = self.spec.bind(params)
 
     def solve(self, problem: PlanningProblem, time_limit: float | None = None) -> PlanResult:
         """Plan from ``problem.start`` to ``problem.goal``; ``time_limit`` (s) is ignored (the
@@ -115,7 +115,7 @@ class PythonAStar:
         same = coincident_result(problem, self.spec.name, grid_search=True)
         if same is not None:
             return same
-        graph = build_graph(problem, self.connect_radius)
+        graph = build_graph(problem, self.params.connect_radius)
         nodes, cost, expansions = python_search(graph, problem.goal)
         elapsed = time.perf_counter() - t0
         if not nodes:

@@ -18,10 +18,20 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import PluginSpec
 from quadopt.trajectory import Trajectory
 
-__all__ = ["REPORT_ACCEL_M_S2", "GenerationStatus", "GenerationResult", "TrajectoryGenerator", "check_waypoints"]
+__all__ = ["REPORT_ACCEL_M_S2", "TimeAllocation", "GenerationStatus", "GenerationResult", "TrajectoryGenerator",
+           "check_waypoints"]
 
 #: The report's nominal acceleration (section 3.2), m/s^2: every generator's default ``accel``.
 REPORT_ACCEL_M_S2 = 1.5
+
+
+class TimeAllocation(enum.StrEnum):
+    """How a generator allocates time to the segments (its ``times`` parameter)."""
+
+    HEURISTIC = "heuristic"
+    """Each segment's rest-to-rest time under the acceleration (and speed) limit."""
+    OPTIMISED = "optimised"
+    """Segment times optimised for the generator's cost (Mellinger-Kumar for minimum snap)."""
 
 
 class GenerationStatus(enum.Enum):
@@ -99,8 +109,9 @@ class TrajectoryGenerator(Protocol):
 
     A generator class is registered in the entry-point group ``quadopt.trajectories``,
     takes its tunable parameters (declared in ``spec.params``; every generator accepts
-    ``accel``, its nominal or limiting acceleration in m/s^2) as keyword arguments, and
-    answers :meth:`generate`. Expected failures (infeasible QP, unrepairable collision) are
+    ``accel``, its nominal or limiting acceleration in m/s^2, and ``times``, a
+    :class:`TimeAllocation`) as keyword arguments, validated by ``spec.bind``, and answers
+    :meth:`generate`. Expected failures (infeasible QP, unrepairable collision) are
     statuses, not exceptions; bad input raises :class:`~quadopt.errors.TrajectoryError`.
     """
 

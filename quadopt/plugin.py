@@ -9,21 +9,27 @@ is skipped with a warning; an unknown name raises :class:`PluginError` listing t
 
 from __future__ import annotations
 
+import enum
 import functools
 import logging
 import warnings
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
 from quadopt.errors import ParameterError, PluginError
 
-__all__ = ["ParamSpec", "PluginSpec", "PLANNERS", "TRAJECTORIES", "names", "load", "create", "specs"]
+__all__ = ["ParamSpec", "PluginSpec", "Params", "PLANNERS", "TRAJECTORIES", "CONTROLLERS", "names", "load",
+           "create", "specs"]
 
 logger = logging.getLogger(__name__)
 
 PLANNERS = "quadopt.planners"
 TRAJECTORIES = "quadopt.trajectories"
+CONTROLLERS = "quadopt.controllers"
+
+_KINDS = {PLANNERS: "planner", TRAJECTORIES: "trajectory generator", CONTROLLERS: "controller"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,10 +38,10 @@ class ParamSpec:
 
     Attributes:
         name: keyword argument name.
-        default: default value.
+        default: default value (its type is the parameter's: bool, int, float, str or an Enum member).
         low: smallest admissible value (None: unbounded), for numbers.
         high: largest admissible value (None: unbounded), for numbers.
-        choices: admissible values, for enumerations (empty: any).
+        choices: admissible values, for enumerations (empty: any); with an Enum default, its members.
         description: meaning and unit.
     """
 
@@ -50,8 +56,9 @@ class ParamSpec:
         """Return ``value`` converted to the default's type, or raise ParameterError naming ``owner``."""
         if self.choices:
             if value not in self.choices:
-                raise ParameterError(f"{owner}: {self.name} must be one of {list(self.choices)}, got {value!r}")
-            return value
+                shown = [c.value if isinstance(c, enum.Enum) else c for c in self.choices]
+                raise ParameterError(f"{owner}: {self.name} must be one of {shown}, got {value!r}")
+            return type(self.default)(value) if isinstance(self.default, enum.Enum) else value
         if isinstance(self.default, bool):
             if not isinstance(value, bool):
                 raise ParameterError(f"{owner}: {self.name} must be true or false, got {value!r}")
@@ -91,7 +98,7 @@ class PluginSpec:
     params: tuple[ParamSpec, ...] = ()
     capabilities: frozenset[str] = field(default_factory=frozenset)
 
-    def check_params(self, params: dict[str, Any]) -> dict[str, Any]:
+    def check_params(self, params: Mapping[str, Any]) -> dict[str, Any]:
         """Validate the keyword ``params`` against the declared ones; unknown names are an error."""
         known = {p.name: p for p in self.params}
         unknown = sorted(set(params) - set(known))
@@ -99,6 +106,60 @@ class PluginSpec:
             raise ParameterError(f"{self.name}: unknown parameter(s) {unknown}; "
                                  f"known: {sorted(known) or 'none'}")
         return {k: known[k].check(v, self.name) for k, v in params.items()}
+
+    def defaults(self) -> dict[str, Any]:
+        """Every declared parameter's default, by name."""
+        return {p.name: p.default for p in self.params}
+
+    def bind(self, params: Mapping[str, Any]) -> Params:
+        """The validated ``params`` with every other declared parameter at its default.
+
+        The one place a plugin's parameters are checked and defaulted: a plugin's constructor
+        calls it with its keyword arguments and reads the result's attributes.
+
+        Raises:
+            ParameterError: an unknown name or a value outside its declared range or choices.
+        """
+        return Params({**self.defaults(), **self.check_params(params)})
+
+    def has_param(self, name: str) -> bool:
+        """True when the plugin declares a parameter ``name``."""
+        return any(p.name == name for p in self.params)
+
+
+class Params(Mapping[str, Any]):
+    """A plugin's validated parameters (from :meth:`PluginSpec.bind`): read-only, by attribute
+    (``params.accel``) or by name (``params["accel"]``).
+
+    Args:
+        values: parameter name -> validated value.
+    """
+
+    __slots__ = ("_values",)
+
+    def __init__(self, values: Mapping[str, Any]):
+        object.__setattr__(self, "_values", dict(values))
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self._values[name]
+        except KeyError:
+            raise AttributeError(f"no parameter {name!r}; parameters: {sorted(self._values)}") from None
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("plugin parameters are read-only")
+
+    def __getitem__(self, name: str) -> Any:
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __repr__(self) -> str:
+        return "Params(" + ", ".join(f"{k}={v!r}" for k, v in self._values.items()) + ")"
 
 
 @functools.cache
@@ -140,7 +201,7 @@ def load(group: str, name: str) -> Any:
         PluginError: no such name (the message lists the available ones), or it failed to load.
     """
     if name not in _entry_points(group):
-        kind = "planner" if group == PLANNERS else "trajectory generator"
+        kind = _KINDS.get(group, group)
         raise PluginError(f"unknown {kind} {name!r}; available: {', '.join(names(group)) or 'none'}")
     obj = _load(group, name)
     if obj is None:
@@ -154,9 +215,12 @@ def specs(group: str) -> list[PluginSpec]:
 
 
 def create(group: str, name: str, **params: Any) -> Any:
-    """Instantiate plugin ``name`` of ``group`` with the validated keyword ``params``."""
-    cls = load(group, name)
-    return cls(**cls.spec.check_params(params))
+    """Instantiate plugin ``name`` of ``group`` with the keyword ``params``.
+
+    The plugin's constructor validates them (:meth:`PluginSpec.bind`); the property suite of
+    :mod:`quadopt.testing` checks that every registered plugin refuses an unknown parameter.
+    """
+    return load(group, name)(**params)
 
 
 def clear_cache() -> None:

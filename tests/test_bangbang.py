@@ -19,7 +19,7 @@ W = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 2.0, 1.5], [-0.5, 2.0, 0.5
 
 def test_registered_with_report_default():
     gen = plugin.create(plugin.TRAJECTORIES, "bangbang")
-    assert gen.accel == 1.5
+    assert gen.params.accel == 1.5
     assert {p.name for p in gen.spec.params} >= {"accel", "times"}
 
 

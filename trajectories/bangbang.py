@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from quadopt.errors import ParameterError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, check_waypoints
+from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
@@ -62,13 +61,12 @@ class BangBang:
     """Constant +a then -a along each segment, rest at every waypoint (the report's baseline).
 
     Args:
-        accel: nominal acceleration a, m/s^2 (the report's 1.5).
-        times: only ``"heuristic"``, meaning bang-bang's own physics timing ``sqrt(4 L / a)``;
-            ``"optimised"`` is refused (ParameterError): there is nothing to optimise.
-        check_feasibility: report thrust, tilt and body-rate violations.
-        enforce_feasibility: stretch time until the limits hold (the effective acceleration
-            becomes ``a / k^2``).
         vehicle, limits: feasibility model and limits (constructor-only, not plugin parameters).
+        **params: the parameters of ``spec`` (``quadopt trajectories`` lists them): ``accel``,
+            the nominal acceleration a in m/s^2; ``times``, only ``"heuristic"`` (bang-bang's own
+            physics timing ``sqrt(4 L / a)``; there is nothing to optimise); ``check_feasibility``
+            and ``enforce_feasibility`` (stretch time until the limits hold: the effective
+            acceleration becomes ``a / k^2``).
     """
 
     spec: ClassVar[PluginSpec] = PluginSpec(
@@ -77,7 +75,7 @@ class BangBang:
         params=(
             ParamSpec("accel", REPORT_ACCEL_M_S2, 1e-3, 1e3,
                       description="nominal acceleration a, m/s^2 (segment time sqrt(4 L / a))"),
-            ParamSpec("times", "heuristic", choices=("heuristic",),
+            ParamSpec("times", TimeAllocation.HEURISTIC, choices=(TimeAllocation.HEURISTIC,),
                       description="only its own physics timing sqrt(4 L / a); 'optimised' is not supported"),
             ParamSpec("check_feasibility", True,
                       description="report thrust, tilt and body-rate violations (quadopt.flatness)"),
@@ -86,19 +84,10 @@ class BangBang:
         capabilities=frozenset({"deterministic", "collision-safe", "rest-at-waypoints"}),
     )
 
-    def __init__(self, accel: float = REPORT_ACCEL_M_S2, times: str = "heuristic", check_feasibility: bool = True,
-                 enforce_feasibility: bool = False, vehicle: VehicleParams | None = None,
-                 limits: FeasibilityLimits | None = None):
-        if times != "heuristic":
-            raise ParameterError(f"bangbang: times must be 'heuristic' (bang-bang's segment times are fixed by "
-                                 f"its physics, sqrt(4 L / a)), got {times!r}")
-        p = self.spec.check_params(dict(accel=accel, times=times, check_feasibility=check_feasibility,
-                                        enforce_feasibility=enforce_feasibility))
+    def __init__(self, *, vehicle: VehicleParams | None = None, limits: FeasibilityLimits | None = None,
+                 **params: Any):
+        self.params = self.spec.bind(params)
         check_vehicle_args("bangbang", vehicle, limits)
-        self.accel: float = p["accel"]
-        self.times: str = p["times"]
-        self.check_feasibility: bool = p["check_feasibility"]
-        self.enforce_feasibility: bool = p["enforce_feasibility"]
         self.vehicle = vehicle
         self.limits = limits
 
@@ -112,6 +101,7 @@ class BangBang:
         if grid is not None:
             warm_up(grid)
         t0 = time.perf_counter()
+        p = self.params
         w = check_waypoints(waypoints)
         yaw = check_yaw(yaw, "bangbang")
         if grid is not None:
@@ -122,12 +112,12 @@ class BangBang:
                        f"obstacle or leaves the bounds ({bad.size} segments do)")
                 logger.info("bangbang: %s", msg)
                 return GenerationResult(GenerationStatus.COLLISION, msg, "bangbang", None, time.perf_counter() - t0)
-        durations, coeffs = bangbang_coefficients(w, self.accel, yaw)
+        durations, coeffs = bangbang_coefficients(w, p.accel, yaw)
         traj = Trajectory.from_local_coefficients(durations, coeffs, waypoints=w, name="bangbang")
-        done = finish_feasibility(traj, "bangbang", self.check_feasibility, self.enforce_feasibility,
+        done = finish_feasibility(traj, "bangbang", p.check_feasibility, p.enforce_feasibility,
                                   self.vehicle, self.limits)
         msg = (f"{w.shape[0] - 1} segments, {done.trajectory.duration:.3f} s at "
-               f"{self.accel / done.time_scale**2:.3f} m/s^2"
+               f"{p.accel / done.time_scale**2:.3f} m/s^2"
                + ("" if grid is None else ", collision-free (exact)")
                + (f"; feasibility: {'; '.join(done.violations)}" if done.violations else ""))
         return GenerationResult(GenerationStatus.SUCCESS, msg, "bangbang", done.trajectory, time.perf_counter() - t0,

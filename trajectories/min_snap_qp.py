@@ -35,17 +35,18 @@ Pipeline of :meth:`MinimumSnap.generate`:
 
 from __future__ import annotations
 
+import enum
 import logging
 import time
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 import qpsolvers
 
 from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, check_waypoints
+from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
@@ -57,11 +58,20 @@ from quadopt.trajectories.collision import colliding_pieces, default_step, polyl
 from quadopt.trajectories.corridor import safe_corridors
 from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, trapezoid_time
 
-__all__ = ["MinimumSnap", "MinimumJerk", "MinimumDerivative", "fixed_time_coefficients", "COLLISION_MODES"]
+__all__ = ["MinimumSnap", "MinimumJerk", "MinimumDerivative", "fixed_time_coefficients", "CollisionHandling"]
 
 logger = logging.getLogger(__name__)
 
-COLLISION_MODES = ("repair", "corridor", "none")
+
+class CollisionHandling(enum.StrEnum):
+    """What a minimum-derivative generator does with a grid (its ``collision`` parameter)."""
+
+    CORRIDOR = "corridor"
+    """Confine colliding pieces to convex corridors (QP inequalities), then split if needed."""
+    REPAIR = "repair"
+    """Insert the midpoint of each colliding piece's segment and re-solve."""
+    NONE = "none"
+    """Only verify: a colliding trajectory is status COLLISION."""
 
 
 def _params() -> tuple[ParamSpec, ...]:
@@ -69,12 +79,12 @@ def _params() -> tuple[ParamSpec, ...]:
         ParamSpec("accel", REPORT_ACCEL_M_S2, 1e-3, 1e3,
                   description="acceleration limit, m/s^2: the trajectory is time-scaled so its peak "
                               "|acceleration| equals it (the report's 1.5)"),
-        ParamSpec("times", "heuristic", choices=("heuristic", "optimised"),
+        ParamSpec("times", TimeAllocation.HEURISTIC, choices=tuple(TimeAllocation),
                   description="segment time allocation: trapezoid heuristic, or optimised "
                               "(cost + weight * total time, Mellinger-Kumar gradient)"),
         ParamSpec("max_speed", 10.0, 1e-3, 1e3,
                   description="speed limit of the allocation, m/s (peak speed stays below it)"),
-        ParamSpec("collision", "corridor", choices=COLLISION_MODES,
+        ParamSpec("collision", CollisionHandling.CORRIDOR, choices=tuple(CollisionHandling),
                   description="with a grid: corridor (QP corridor constraints on colliding pieces, "
                               "then midpoints), repair (insert midpoints) or none (verify only)"),
         ParamSpec("solver", "osqp", choices=tuple(qpsolvers.available_solvers),
@@ -95,42 +105,21 @@ def _params() -> tuple[ParamSpec, ...]:
 class MinimumDerivative:
     """Minimum-derivative spline generator; subclasses fix ``order`` and ``spec``.
 
-    Args (keyword, validated against ``spec.params``; see ``quadopt trajectories``):
-        accel, times, max_speed, collision, solver, fast_path, max_iterations, max_repairs,
-        time_limit, check_feasibility, enforce_feasibility.
+    Args:
         vehicle: model for the feasibility check (default Crazyflie 2.0); not a plugin parameter.
         limits: feasibility limits (default :class:`~quadopt.flatness.FeasibilityLimits`).
+        **params: the parameters of ``spec`` (``quadopt trajectories`` lists them, with ranges):
+            accel, times, max_speed, collision, solver, fast_path, max_iterations, max_repairs,
+            time_limit, check_feasibility, enforce_feasibility.
     """
 
     spec: ClassVar[PluginSpec]
     order: ClassVar[int]
 
-    def __init__(self, accel: float = REPORT_ACCEL_M_S2, times: str = "heuristic", max_speed: float = 10.0,
-                 collision: str = "corridor", solver: str = "osqp", fast_path: bool = True,
-                 max_iterations: int = 40, max_repairs: int = 2000,
-                 time_limit: float = 10.0, check_feasibility: bool = True, enforce_feasibility: bool = False,
-                 vehicle: VehicleParams | None = None, limits: FeasibilityLimits | None = None):
-        name = self.spec.name
-        if solver not in qpsolvers.available_solvers:
-            raise ParameterError(f"{name}: solver must be an installed qpsolvers backend "
-                                 f"{list(qpsolvers.available_solvers)}, got {solver!r}")
-        p = self.spec.check_params(dict(
-            accel=accel, times=times, max_speed=max_speed, collision=collision, solver=solver,
-            fast_path=fast_path, max_iterations=max_iterations,
-            max_repairs=max_repairs, time_limit=time_limit, check_feasibility=check_feasibility,
-            enforce_feasibility=enforce_feasibility))
-        check_vehicle_args(name, vehicle, limits)
-        self.accel: float = p["accel"]
-        self.times: str = p["times"]
-        self.max_speed: float = p["max_speed"]
-        self.collision: str = p["collision"]
-        self.solver: str = p["solver"]
-        self.fast_path: bool = p["fast_path"]
-        self.max_iterations: int = p["max_iterations"]
-        self.max_repairs: int = p["max_repairs"]
-        self.time_limit: float = p["time_limit"]
-        self.check_feasibility: bool = p["check_feasibility"]
-        self.enforce_feasibility: bool = p["enforce_feasibility"]
+    def __init__(self, *, vehicle: VehicleParams | None = None, limits: FeasibilityLimits | None = None,
+                 **params: Any):
+        self.params = self.spec.bind(params)
+        check_vehicle_args(self.spec.name, vehicle, limits)
         self.vehicle = vehicle
         self.limits = limits
 
@@ -162,10 +151,10 @@ class MinimumDerivative:
                             f"straight segment {i} ({w[i].tolist()} -> {w[i + 1].tolist()}) itself touches an "
                             f"inflated obstacle or leaves the bounds; waypoints must be joined by "
                             f"collision-free segments ({bad.size} are not)")
-        durations = heuristic_durations(w, self.accel, self.max_speed)
+        durations = heuristic_durations(w, self.params.accel, self.params.max_speed)
         candidates = [durations]
         iterations = 0
-        if self.times == "optimised":
+        if self.params.times is TimeAllocation.OPTIMISED:
             # Collision handling bends the curve and the acceleration limit stretches it after the
             # allocation; solve the heuristic timing too and keep the faster result, so the
             # optimised allocation is never slower than the heuristic one.
@@ -183,12 +172,12 @@ class MinimumDerivative:
             raw = Trajectory.from_local_coefficients(out.durations, with_yaw(out.coeffs, yaw),
                                                      waypoints=out.waypoints, name=name)
             peak_acc = raw.peak_norm(2)
-            k = max(np.sqrt(peak_acc / self.accel), raw.peak_norm(1) / self.max_speed)
+            k = max(np.sqrt(peak_acc / self.params.accel), raw.peak_norm(1) / self.params.max_speed)
             if best is None or raw.duration * k < best[0].duration * best[1]:
                 best = (raw, k, peak_acc, out)
         raw, k, peak_acc, out = best
         traj = raw.time_scaled(k)
-        done = finish_feasibility(traj, name, self.check_feasibility, self.enforce_feasibility,
+        done = finish_feasibility(traj, name, self.params.check_feasibility, self.params.enforce_feasibility,
                                   self.vehicle, self.limits)
         msg = (f"{traj.n_segments} pieces through {w.shape[0]} waypoints"
                + (f" (+{out.repairs} inserted)" if out.repairs else "")
@@ -207,7 +196,7 @@ class MinimumDerivative:
         """Coefficients (n, 2r, 3) and free knot values for fixed times; the QP when any
         piece is constrained (warm-started from ``warm``, free values of the same system)."""
         system = build_system(w, durations, self.order)
-        if self.fast_path and not constrained.any():
+        if self.params.fast_path and not constrained.any():
             z_free = solve_exact(system)
             return coefficients(system, knot_values(system, z_free)), z_free, 1, "exact"
         pieces = np.flatnonzero(constrained)
@@ -218,7 +207,7 @@ class MinimumDerivative:
             cor = safe_corridors(grid, w[pieces], w[pieces + 1], leash=np.maximum(0.5 * length, 2.0 * res),
                                  buffer=0.25 * float(np.min(grid.resolution)))
             rows_piece, normals, offsets = pieces[cor.owner], cor.normals, cor.offsets
-        qp = solve_qp(system, rows_piece, normals, offsets, self.solver,
+        qp = solve_qp(system, rows_piece, normals, offsets, self.params.solver,
                       time_limit=max(deadline - time.perf_counter(), 1e-3), warm_start=warm)
         if not qp.found:
             return None, None, qp.iterations, qp.status
@@ -227,10 +216,10 @@ class MinimumDerivative:
     def _solve_safe(self, w: np.ndarray, durations: np.ndarray, grid: OccupancyGrid | None,
                     t_start: float) -> _Outcome:
         """Solve, verify against ``grid`` and repair until collision-free or out of budget."""
-        deadline = t_start + self.time_limit
+        deadline = t_start + self.params.time_limit
         constrained = np.zeros(durations.size, dtype=bool)
         iterations = repairs = 0
-        mode = self.collision
+        mode = self.params.collision
         note = ""
         step = None if grid is None else default_step(grid)
         warm = None
@@ -238,19 +227,19 @@ class MinimumDerivative:
         def failed(status: GenerationStatus, message: str) -> _Outcome:
             return _Outcome(status, message, iterations=iterations, repairs=repairs)
 
-        for round_ in range(self.max_iterations):
+        for round_ in range(self.params.max_iterations):
             coeffs, warm, its, status = self._solve(w, durations, constrained, grid, deadline, warm)
             iterations += its
             if coeffs is None:
-                if grid is None or mode != "corridor":
+                if grid is None or mode is not CollisionHandling.CORRIDOR:
                     return failed(GenerationStatus.INFEASIBLE,
-                                  f"QP solver {self.solver} found no solution ({status})")
+                                  f"QP solver {self.params.solver} found no solution ({status})")
                 # the corridor QP is always feasible (rest at the waypoints), so this is the
                 # solver giving up: fall back to repair by midpoints with the exact solve
                 logger.warning("%s: corridor QP (%s) failed (%s); falling back to repair",
-                               self.spec.name, self.solver, status)
+                               self.spec.name, self.params.solver, status)
                 note = f"; corridor QP failed ({status}), repaired by midpoints instead"
-                mode = "repair"
+                mode = CollisionHandling.REPAIR
                 constrained[:] = False
                 continue
             if grid is None:
@@ -259,30 +248,30 @@ class MinimumDerivative:
             bad = colliding_pieces(traj, grid, step)
             if bad.size == 0:
                 return _Outcome(GenerationStatus.SUCCESS, note, coeffs, durations, w, iterations, repairs)
-            if mode == "none":
+            if mode is CollisionHandling.NONE:
                 return failed(GenerationStatus.COLLISION,
                               f"{bad.size} pieces touch inflated obstacles (first: piece {int(bad[0])}); "
                               f"collision handling is off (collision='none')")
-            if mode == "corridor":
+            if mode is CollisionHandling.CORRIDOR:
                 split = bad[constrained[bad]]  # constrained and still colliding
                 constrained[bad] = True
             else:
                 split = bad
             if split.size:
-                if repairs + split.size > self.max_repairs:
+                if repairs + split.size > self.params.max_repairs:
                     return failed(GenerationStatus.COLLISION,
                                   f"{bad.size} pieces still collide after inserting {repairs} waypoints "
-                                  f"(max_repairs={self.max_repairs})")
-                w, durations, constrained = _split(w, durations, constrained, split, self.accel, self.max_speed)
+                                  f"(max_repairs={self.params.max_repairs})")
+                w, durations, constrained = _split(w, durations, constrained, split, self.params.accel, self.params.max_speed)
                 repairs += int(split.size)
                 warm = None  # a different system
             logger.debug("%s: round %d: %d colliding pieces, %d split", self.spec.name, round_, bad.size, split.size)
             if time.perf_counter() > deadline:
                 return failed(GenerationStatus.COLLISION,
-                              f"collision handling exceeded its time limit of {self.time_limit:g} s "
+                              f"collision handling exceeded its time limit of {self.params.time_limit:g} s "
                               f"with {bad.size} pieces still colliding")
         return failed(GenerationStatus.COLLISION,
-                      f"pieces still collide after {self.max_iterations} rounds ({repairs} waypoints inserted)")
+                      f"pieces still collide after {self.params.max_iterations} rounds ({repairs} waypoints inserted)")
 
 
 @dataclass(frozen=True, eq=False)
