@@ -38,7 +38,8 @@ class ParamSpec:
 
     Attributes:
         name: keyword argument name.
-        default: default value (its type is the parameter's: bool, int, float, str or an Enum member).
+        default: default value (its type is the parameter's: bool, int, float, str or an Enum member;
+            None for an optional number, meaning "not set", with ``low``/``high`` for its range).
         low: smallest admissible value (None: unbounded), for numbers.
         high: largest admissible value (None: unbounded), for numbers.
         choices: admissible values, for enumerations (empty: any); with an Enum default, its members.
@@ -59,6 +60,8 @@ class ParamSpec:
                 shown = [c.value if isinstance(c, enum.Enum) else c for c in self.choices]
                 raise ParameterError(f"{owner}: {self.name} must be one of {shown}, got {value!r}")
             return type(self.default)(value) if isinstance(self.default, enum.Enum) else value
+        if value is None and self.default is None:  # "not set" (e.g. no extra bound), where declared
+            return None
         if isinstance(self.default, bool):
             if not isinstance(value, bool):
                 raise ParameterError(f"{owner}: {self.name} must be true or false, got {value!r}")
