@@ -104,7 +104,7 @@ def run_one(cfg: RunConfig) -> RunRecord:
     host = platform.node()
     try:
         problem = _problem(cfg.world, cfg.resolution, cfg.margin)
-        r = _make_planner(cfg.planner, cfg.seed).solve(problem, cfg.time_limit_s)
+        r = _make_planner(cfg.planner, cfg.seed).solve(problem, cfg.time_limit_s).pruned(problem.grid)
         ok = r.success and not problem.grid.polyline_in_collision(r.path) \
             and not problem.grid.polyline_in_collision(r.waypoints) \
             and np.array_equal(r.path[0], problem.start) and np.array_equal(r.path[-1], problem.goal)

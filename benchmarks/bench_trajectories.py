@@ -84,7 +84,7 @@ def run(repeats: int) -> dict:
 
         for maze in ("maze1", "maze2", "maze3"):
             prob = PlanningProblem.from_world(load_world(maze))
-            wm = plugin.create(plugin.PLANNERS, "astar").solve(prob).waypoints
+            wm = plugin.create(plugin.PLANNERS, "astar").solve(prob).pruned(prob.grid).waypoints
             for mode in ("repair", "corridor"):
                 gen = plugin.create(plugin.TRAJECTORIES, "minsnap", collision=mode)
                 best, med = _timed(lambda: gen.generate(wm, grid=prob.grid), repeats)

@@ -22,7 +22,7 @@ import numpy as np
 from quadopt.pipeline import FlyConfig, fly
 
 GENERATORS = {"bangbang": FlyConfig(trajectory="bangbang"), "minsnap": FlyConfig(trajectory="minsnap"),
-              "minsnap+ff": FlyConfig(trajectory="minsnap", feedforward=True)}
+              "minsnap+ff": FlyConfig(trajectory="minsnap", controller_params={"feedforward": True})}
 ACCELS = [0.5, 0.75, 1.0, 1.25, 1.5, 1.6, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0, 3.5, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0,
           11.0, 12.0, 14.0, 16.0, 20.0]
 

@@ -22,12 +22,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from quadopt.errors import PlanningError
-from quadopt.planning import PlanningProblem, PlanResult
+from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.world import World
 
 from quadopt.planners import _astar_kernel as K
-from quadopt.planners._results import coincident_result, no_path_result, solved_result
 from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 
 __all__ = ["GridAStar", "SearchOutcome", "search"]
@@ -137,7 +136,7 @@ class GridAStar:
             raise PlanningError(f"astar: time_limit must be > 0 s or None, got {time_limit!r}")
         warm_up()
         t0 = time.perf_counter()
-        same = coincident_result(problem, self.spec.name, grid_search=True)
+        same = coincident(problem, self.spec.name, grid_search=True)
         if same is not None:
             return same
         graph = build_graph(problem, self.params.connect_radius)
@@ -149,7 +148,7 @@ class GridAStar:
             path = graph.dense_path(out.nodes, problem.start, problem.goal)
             msg = f"astar: path of {out.cost_m:.3f} m through {out.nodes.size} voxels, {out.expansions} expansions"
             logger.info(msg)
-            return solved_result(problem, name, path, elapsed, msg, expansions=out.expansions)
+            return solved(name, path, elapsed, msg, expansions=out.expansions)
         if out.code == K.EXHAUSTED:
             msg = (f"astar: no path from start {problem.start.tolist()} to goal {problem.goal.tolist()} "
                    f"at {graph.grid.resolution.tolist()} m resolution and {graph.grid.margin:g} m margin "
@@ -157,4 +156,4 @@ class GridAStar:
         else:
             msg = f"astar: time limit {time_limit:g} s reached after {out.expansions} expansions"
         logger.info(msg)
-        return no_path_result(name, elapsed, msg, expansions=out.expansions)
+        return no_path(name, elapsed, msg, expansions=out.expansions)

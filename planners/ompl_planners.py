@@ -27,11 +27,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from quadopt.errors import PlanningError
-from quadopt.planning import PlanningProblem, PlanResult
+from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
 from quadopt.plugin import ParamSpec, PluginSpec
 
 from quadopt.planners._exact_kernel import point_free, segment_free
-from quadopt.planners._results import coincident_result, no_path_result, solved_result
 
 __all__ = ["OMPLPlanner", "RRTConnect", "RRTstar", "InformedRRTstar", "BITstar", "PRMstar", "FMTstar"]
 
@@ -132,7 +131,7 @@ class OMPLPlanner:
         checker.motions = 0
 
         t0 = time.perf_counter()
-        same = coincident_result(problem, self.spec.name, grid_search=False)  # Informed RRT* would throw
+        same = coincident(problem, self.spec.name, grid_search=False)  # Informed RRT* would throw
         if same is not None:
             return same
         space = ob.RealVectorStateSpace(3)
@@ -206,11 +205,11 @@ class OMPLPlanner:
             msg = (f"{name}: no exact solution within {t_lim:g} s (OMPL: {status_text}; "
                    f"{checker.motions} motions checked)")
             logger.info(msg)
-            return no_path_result(name, elapsed, msg, graph_vertices=vertices)
+            return no_path(name, elapsed, msg, graph_vertices=vertices)
         path[0], path[-1] = problem.start, problem.goal  # OMPL's goal tolerance is machine epsilon
         msg = f"{name}: solved in {elapsed:.3f} s, {checker.motions} motions checked"
         logger.info(msg)
-        return solved_result(problem, name, path, elapsed, msg, graph_vertices=vertices)
+        return solved(name, path, elapsed, msg, graph_vertices=vertices)
 
 
 def _spec(name: str, description: str, extra: tuple[ParamSpec, ...], capabilities: set[str]) -> PluginSpec:

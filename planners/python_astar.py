@@ -15,10 +15,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quadopt.planning import PlanningProblem, PlanResult
+from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
 from quadopt.plugin import PluginSpec
 
-from quadopt.planners._results import coincident_result, no_path_result, solved_result
 from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 from quadopt.planners.grid_astar import GridAStar
 
@@ -112,7 +111,7 @@ class PythonAStar:
         """Plan from ``problem.start`` to ``problem.goal``; ``time_limit`` (s) is ignored (the
         search runs to the end)."""
         t0 = time.perf_counter()
-        same = coincident_result(problem, self.spec.name, grid_search=True)
+        same = coincident(problem, self.spec.name, grid_search=True)
         if same is not None:
             return same
         graph = build_graph(problem, self.params.connect_radius)
@@ -120,7 +119,7 @@ class PythonAStar:
         elapsed = time.perf_counter() - t0
         if not nodes:
             msg = f"astar-python: no path ({expansions} voxels reachable)"
-            return no_path_result(self.spec.name, elapsed, msg, expansions=expansions)
+            return no_path(self.spec.name, elapsed, msg, expansions=expansions)
         path = graph.dense_path(np.asarray(nodes, dtype=np.int64), problem.start, problem.goal)
         msg = f"astar-python: path of {cost:.3f} m, {expansions} expansions"
-        return solved_result(problem, self.spec.name, path, elapsed, msg, expansions=expansions)
+        return solved(self.spec.name, path, elapsed, msg, expansions=expansions)

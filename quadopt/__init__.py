@@ -1,17 +1,67 @@
 """quadopt: optimisation-centric quadrotor planning and control for a simulated Crazyflie 2.0.
 
-Data flows one way: world file -> :class:`~quadopt.world.World` -> occupancy grid ->
-planner -> pruned waypoints -> trajectory generator -> :class:`~quadopt.trajectory.Trajectory`
--> closed-loop simulation under the lab report's geometric controller -> flight log -> metrics.
-Planners and trajectory generators are plugins (entry-point groups ``quadopt.planners`` and
-``quadopt.trajectories``); :func:`quadopt.pipeline.fly` runs the whole mission.
+Data flows one way: world file -> :class:`World` -> occupancy grid -> planner -> dense path ->
+pruning -> waypoints -> trajectory generator -> :class:`Trajectory` -> closed-loop simulation
+(controller -> onboard attitude loop -> rigid body and rotors; motion capture) -> :class:`Flight`
+-> :class:`MissionMetrics`. Planners, trajectory generators and controllers are plugins
+(entry-point groups ``quadopt.planners``, ``quadopt.trajectories``, ``quadopt.controllers``).
+
+The Python API (names load on first use, so ``import quadopt`` is cheap)::
+
+    import quadopt
+    result = quadopt.fly(quadopt.FlyConfig(world="maze1", trajectory="minsnap"))
+    result.metrics.max_position_error_m
+
+or stage by stage: :func:`load_world`, :class:`PlanningProblem`, :func:`plan`, :func:`generate`,
+:func:`simulate`, :func:`mission_metrics`; figures from :func:`plot_mission` and the other
+``quadopt.flight_plots`` functions (matplotlib ``Figure`` objects; nothing global is changed).
 """
 
+from __future__ import annotations
+
+import importlib
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
 try:
     __version__ = version("quadopt")
-except PackageNotFoundError:  # running from a source tree that is not installed
-    __version__ = "0.0.0"
+except PackageNotFoundError:  # a source tree that is not installed
+    __version__ = "0+unknown"
 
-__all__ = ["__version__"]
+#: Public name -> the module that defines it.
+_API = {
+    "fly": "pipeline", "FlyConfig": "pipeline", "FlyResult": "pipeline", "FlyStatus": "pipeline",
+    "plan": "pipeline", "generate": "pipeline", "make_planner": "pipeline", "make_generator": "pipeline",
+    "make_controller": "pipeline",
+    "simulate": "sim", "simulate_batch": "sim", "SimConfig": "sim", "Flight": "sim", "FlightStatus": "sim",
+    "World": "world", "load_world": "world", "shipped_worlds": "world",
+    "PlanningProblem": "planning", "PlanResult": "planning", "PlanStatus": "planning",
+    "OccupancyGrid": "occupancy",
+    "Trajectory": "trajectory",
+    "GenerationResult": "generation", "GenerationStatus": "generation", "TimeAllocation": "generation",
+    "PruningMethod": "pruning",
+    "MissionMetrics": "metrics", "mission_metrics": "metrics", "tracking_errors": "metrics", "step_info": "metrics",
+    "FlightState": "dynamics",
+    "Command": "control", "Controller": "control",
+    "make_plant": "vehicle", "crazyflie2": "vehicle",
+    "step_response": "step",
+    "plot_mission": "flight_plots", "plot_positions": "flight_plots", "plot_velocities": "flight_plots",
+    "plot_attitude": "flight_plots", "plot_body_rates": "flight_plots", "plot_step_response": "flight_plots",
+    "plot_plan": "plots", "plot_world": "plots",
+    "QuadoptError": "errors",
+}
+
+__all__ = ["__version__", *sorted(_API)]
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'quadopt' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"quadopt.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_API))

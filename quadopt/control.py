@@ -1,130 +1,261 @@
-"""The lab report's geometric (SE(3)) controller, shared by every trajectory generator.
+"""The controller contract, the onboard attitude loop every controller flies on, and shared geometry.
 
-Position loop (offboard, eqs. 1-5), run at the position rate on motion-capture data::
+A *controller* is the offboard position loop: at the offboard rate (100 Hz by default) it
+reads the motion-capture estimate of the state and the reference, and sends the onboard
+loop a :class:`Command`: collective thrust and a desired attitude with body-rate
+feed-forward (:attr:`CommandMode.ATTITUDE`, the report's interface), or collective thrust and
+body rates only (:attr:`CommandMode.BODY_RATES`). Controllers are plugins of the entry-point
+group ``quadopt.controllers`` (the report's SE(3) controller, ``se3``, is the default) and
+follow :class:`Controller`; ``quadopt/controllers/README.md`` is the authors' page.
 
-    r_des''  = r_T'' - Kd (r' - r_T') - Kp (r - r_T)                  (1)
-    F_des    = m r_des'' + [0, 0, m g]                                (2)
-    u1       = b3^T F_des                                             (3)
-    b3_des   = F_des / |F_des|,  b2_des = b3_des x a_psi / |...|      (4)
-    b1_des   = b2_des x b3_des,  a_psi = [cos psi_T, sin psi_T, 0]    (5)
+Two execution paths (:mod:`quadopt.sim` runs either):
 
-It sends the collective thrust u1, the desired attitude R_des (as a quaternion) and the
-desired body rates (yaw rate; optionally a jerk feed-forward) to the onboard attitude loop,
-which runs faster (500 Hz) on the vehicle's own attitude and rate estimates::
+- **compiled**: :meth:`Controller.compiled` returns a :class:`CompiledController`, a numba
+  function with the signature :data:`CONTROLLER_SIGNATURE` and its parameter and state arrays;
+  the simulator's compiled kernel calls it at every offboard tick (Crazyflow's step-function
+  pattern: the kernel is built from the components it is given);
+- **Python**: :meth:`Controller.compiled` returns None and the simulator steps its compiled
+  attitude loop and physics to each offboard tick, then calls :meth:`Controller.step` with the
+  state estimate (for controllers that call solvers, such as the CasADi MPC).
+
+The onboard loop (the firmware's, on the vehicle's own attitude and rates, 500 Hz)::
 
     e_R = vee(R_des^T R - R^T R_des) / 2,   e_w = w - w_des
-    tau = J (-K_R e_R - K_w e_w) + w x J w
+    tau = J (-K_R e_R - K_w e_w) + w x J w          (rates mode: e_R = 0)
 
 The attitude gains multiply the model inertia J, so K_R is in s^-2 and K_w in s^-1 (the
-course convention the report's gains KR = 500, Kw = 70 come from): the linearised attitude
-error obeys e'' + K_w e' + K_R e = 0 on every axis, whatever the vehicle's inertia.
-The mixer inverts the allocation matrix and saturates each rotor speed to its limits.
+course convention of the report's K_R = 500, K_w = 70, eqs. 8-9): the linearised attitude error
+obeys e'' + K_w e' + K_R e = 0 on every axis. The mixer inverts the allocation matrix and
+saturates each rotor speed to its limits. The gains live in ``quadopt/data/crazyflie2.toml``.
 """
 
 from __future__ import annotations
 
+import enum
+import functools
 import math
-from dataclasses import dataclass
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numba
 import numpy as np
+from numba import types
 
+from quadopt.dynamics import FlightState
 from quadopt.errors import ParameterError
+from quadopt.flatness import FeasibilityLimits
+from quadopt.plugin import PluginSpec
 from quadopt.vehicle import VehicleParams
 
-__all__ = ["ControllerGains", "Command", "pack_model", "pack_gains", "position_control", "attitude_control"]
+__all__ = ["CommandMode", "Command", "AttitudeLoop", "attitude_loop", "ControlSetup", "CompiledController",
+           "Controller", "CONTROLLER_SIGNATURE", "MEAS_SIZE", "REF_SIZE", "CMD_SIZE", "MODEL_SIZE", "pack_model",
+           "pack_attitude_loop", "attitude_from_force", "attitude_control", "reference_row"]
+
+#: Measurement handed to a compiled controller: position (3), velocity (3), attitude (4, x y z w),
+#: body rates (3), from motion capture (delayed and noisy as the plant's mocap says).
+MEAS_SIZE = 13
+#: Reference row: position (3), velocity (3), acceleration (3), jerk (3), yaw, yaw rate.
+REF_SIZE = 14
+#: Command row: thrust u1 (N), attitude (4), body rates (3, rad/s), mode (a :class:`CommandMode`).
+CMD_SIZE = 9
+
+# Packed model indices (what the controller believes).
+M_MASS, M_IXX, M_IYY, M_IZZ, M_G = range(5)
+M_AINV = 5  # 16 entries of the inverse allocation matrix, row major
+M_WMIN, M_WMAX, M_KF = 21, 22, 23
+MODEL_SIZE = 24
+
+#: The signature of a compiled controller step, ``step(t, meas, ref, model, params, state, out)``:
+#: time (s), the measurement (:data:`MEAS_SIZE`), the reference row (:data:`REF_SIZE`), the
+#: packed model (:func:`pack_model`), the controller's parameters and its state (updated in
+#: place, carried from tick to tick), and the command to write (:data:`CMD_SIZE`). Compile it
+#: with ``numba.njit(CONTROLLER_SIGNATURE, cache=True)``.
+CONTROLLER_SIGNATURE = types.void(types.float64, types.float64[::1], types.float64[::1], types.float64[::1],
+                                  types.float64[::1], types.float64[::1], types.float64[::1])
 
 
-#: The report's position gains Kp (eq. 6), 1/s^2.
-_REPORT_KP = (5.0, 5.0, 11.0)
+class CommandMode(enum.IntEnum):
+    """What a command asks of the onboard loop."""
 
-
-def _report_kd() -> tuple[float, float, float]:
-    return tuple(2.0 * math.sqrt(k) for k in _REPORT_KP)  # type: ignore[return-value]
-
-
-@dataclass(frozen=True, slots=True)
-class ControllerGains:
-    """Gains of the geometric controller; defaults are the report's eqs. 6-9.
-
-    Attributes:
-        kp: position gains, 1/s^2, per world axis (eq. 6: diag(5, 5, 11)).
-        kd: velocity gains, 1/s, per world axis (eq. 7: 2 sqrt(Kp), critically damped).
-        k_r: attitude gains, 1/s^2, per body axis, multiplying the inertia (eq. 8: 500).
-        k_w: body-rate gains, 1/s, per body axis, multiplying the inertia (eq. 9: 70).
-        body_rate_feedforward: add the flatness body-rate feed-forward from the reference jerk
-            (Mellinger & Kumar 2011) to the yaw rate; off in the report.
-    """
-
-    kp: tuple[float, float, float] = _REPORT_KP
-    kd: tuple[float, float, float] = _report_kd()
-    k_r: tuple[float, float, float] = (500.0, 500.0, 500.0)
-    k_w: tuple[float, float, float] = (70.0, 70.0, 70.0)
-    body_rate_feedforward: bool = False
-
-    def __post_init__(self) -> None:
-        for f in ("kp", "kd", "k_r", "k_w"):
-            v = getattr(self, f)
-            if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
-                raise ParameterError(f"controller gain {f} must be three finite numbers >= 0, got {v!r}")
+    ATTITUDE = 0
+    """Collective thrust, desired attitude and body-rate feed-forward (the report's interface)."""
+    BODY_RATES = 1
+    """Collective thrust and desired body rates; the onboard loop tracks the rates only."""
 
 
 @dataclass(frozen=True, slots=True)
 class Command:
-    """What the position loop sends to the onboard attitude loop.
+    """What the offboard loop sends to the onboard loop.
 
     Attributes:
         thrust: collective thrust u1, N.
-        attitude: desired attitude quaternion (x, y, z, w), body to world.
-        body_rates: desired body rates, rad/s (body frame).
+        attitude: desired attitude quaternion (x, y, z, w), body to world, shape (4,)
+            (ignored in rates mode).
+        body_rates: desired body rates, rad/s, body frame, shape (3,).
+        mode: attitude or rates mode.
     """
 
     thrust: float
     attitude: np.ndarray
     body_rates: np.ndarray
+    mode: CommandMode = CommandMode.ATTITUDE
+
+    def to_array(self) -> np.ndarray:
+        """The command row (:data:`CMD_SIZE`,) the simulator logs and the onboard loop reads."""
+        return np.concatenate([[float(self.thrust)], np.asarray(self.attitude, float).reshape(4),
+                               np.asarray(self.body_rates, float).reshape(3), [float(self.mode)]])
 
 
-# Packed model indices (what the controller believes).
-M_MASS, M_IXX, M_IYY, M_IZZ, M_G = range(5)
-M_AINV = 5  # 16 entries of the inverse allocation matrix, row major
-M_WMIN, M_WMAX = 21, 22
-MODEL_SIZE = 23
-# Packed gain indices.
-G_KP, G_KD, G_KR, G_KW, G_FF = 0, 3, 6, 9, 12
-GAINS_SIZE = 13
+@dataclass(frozen=True, slots=True)
+class AttitudeLoop:
+    """Gains of the onboard attitude loop (they multiply the inertia; see the module docstring).
+
+    Attributes:
+        k_r: attitude gains K_R per body axis, 1/s^2.
+        k_w: body-rate gains K_w per body axis, 1/s.
+    """
+
+    k_r: tuple[float, float, float]
+    k_w: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for f in ("k_r", "k_w"):
+            v = getattr(self, f)
+            if len(v) != 3 or not all(math.isfinite(x) and x >= 0 for x in v):
+                raise ParameterError(f"attitude loop: {f} must be three finite numbers >= 0, got {v!r}")
+
+
+@functools.cache
+def attitude_loop() -> AttitudeLoop:
+    """The Crazyflie's onboard attitude loop with the report's gains (``quadopt/data/crazyflie2.toml``)."""
+    text = resources.files("quadopt.data").joinpath("crazyflie2.toml").read_text(encoding="utf-8")
+    o = tomllib.loads(text)["onboard"]
+    return AttitudeLoop(k_r=tuple(map(float, o["attitude_gain"])), k_w=tuple(map(float, o["rate_gain"])))
+
+
+@dataclass(frozen=True, slots=True)
+class ControlSetup:
+    """What a controller is told before a flight.
+
+    Attributes:
+        model: the vehicle the controller believes it flies (not the plant).
+        attitude_loop: the onboard loop it commands.
+        rate_hz: the offboard rate it runs at, Hz.
+        limits: the vehicle's flyable limits (thrust fraction, tilt, body rates).
+    """
+
+    model: VehicleParams
+    attitude_loop: AttitudeLoop
+    rate_hz: float
+    limits: FeasibilityLimits = field(default_factory=FeasibilityLimits)
+
+    @property
+    def dt(self) -> float:
+        """Offboard period, s."""
+        return 1.0 / self.rate_hz
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledController:
+    """A controller's compiled path.
+
+    Attributes:
+        step: a numba function compiled with :data:`CONTROLLER_SIGNATURE`.
+        params: its parameter array, float64, shape (P,).
+        state0: its initial state, float64, shape (S,) (may be empty); each flight starts from a copy.
+        log_names: names of the first ``len(log_names)`` state entries, logged at every tick
+            (``Flight.controller_log``), with units in the name (``mass_estimate_kg``).
+    """
+
+    step: Any
+    params: np.ndarray
+    state0: np.ndarray
+    log_names: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("params", "state0"):
+            a = getattr(self, name)
+            if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous):
+                raise ParameterError(f"compiled controller: {name} must be a contiguous 1-D float64 array")
+        if len(self.log_names) > self.state0.size:
+            raise ParameterError(f"compiled controller: {len(self.log_names)} log names for a state of "
+                                 f"{self.state0.size} entries")
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """The controller contract.
+
+    A controller class is registered in the entry-point group ``quadopt.controllers``, takes
+    its tunable parameters (``spec.params``: gains, limits, options) as keyword arguments,
+    validated by ``spec.bind``, and provides the offboard position loop through one of the two
+    paths: :meth:`compiled` returns a :class:`CompiledController`, or None and then
+    :meth:`start` and :meth:`step` are called from Python at every offboard tick. An
+    unrecoverable solver failure is a :class:`quadopt.errors.ControllerError` raised from
+    :meth:`step`: the simulator ends the flight with status ``controller_failed``.
+    """
+
+    spec: ClassVar[PluginSpec]
+    #: Names of the values :meth:`step` returns in its log (Python path), with units.
+    log_names: tuple[str, ...]
+
+    @property
+    def commands_body_rates(self) -> bool:
+        """True when the commands carry body rates worth plotting (not only the yaw rate)."""
+        ...
+
+    def compiled(self, setup: ControlSetup) -> CompiledController | None:
+        """The compiled path for ``setup``, or None for the Python path."""
+        ...
+
+    def start(self, setup: ControlSetup, reference: np.ndarray) -> None:
+        """Python path: prepare a flight for ``setup``; ``reference`` is the whole reference, one row
+        (:data:`REF_SIZE`) per offboard tick, held at its end after the trajectory ends."""
+        ...
+
+    def step(self, k: int, t: float, state: FlightState) -> tuple[Command, np.ndarray]:
+        """Python path: the command at tick ``k`` (time ``t``, s) from the estimate ``state``, and the
+        values to log (``len(log_names)``,)."""
+        ...
 
 
 def pack_model(v: VehicleParams) -> np.ndarray:
-    """Pack the controller's vehicle model for the compiled kernels, shape (23,)."""
+    """Pack the controller's vehicle model for the compiled kernels, shape (:data:`MODEL_SIZE`,)."""
     ainv = np.linalg.inv(v.allocation_matrix())
-    return np.concatenate([[v.mass, *v.inertia, v.gravity], ainv.ravel(), [v.rotor_speed_min, v.rotor_speed_max]])
+    return np.concatenate([[v.mass, *v.inertia, v.gravity], ainv.ravel(),
+                           [v.rotor_speed_min, v.rotor_speed_max, v.thrust_coefficient]])
 
 
-def pack_gains(g: ControllerGains) -> np.ndarray:
-    """Pack the gains for the compiled kernels, shape (13,)."""
-    return np.array([*g.kp, *g.kd, *g.k_r, *g.k_w, 1.0 if g.body_rate_feedforward else 0.0])
+def pack_attitude_loop(a: AttitudeLoop) -> np.ndarray:
+    """Pack the onboard gains, [K_R (3), K_w (3)], shape (6,)."""
+    return np.array([*a.k_r, *a.k_w], dtype=float)
+
+
+def reference_row(position: np.ndarray, velocity: np.ndarray | None = None, acceleration: np.ndarray | None = None,
+                  jerk: np.ndarray | None = None, yaw: float = 0.0, yaw_rate: float = 0.0) -> np.ndarray:
+    """One reference row (:data:`REF_SIZE`,) from ``position`` (m), ``velocity`` (m/s), ``acceleration``
+    (m/s^2), ``jerk`` (m/s^3), ``yaw`` (rad) and ``yaw_rate`` (rad/s); missing derivatives are zero."""
+    z = np.zeros(3)
+    parts = [np.asarray(x if x is not None else z, dtype=float).reshape(3)
+             for x in (position, velocity, acceleration, jerk)]
+    return np.concatenate(parts + [np.array([yaw, yaw_rate], dtype=float)])
 
 
 @numba.njit(cache=True, nogil=True)
-def _position_control(p, v, q, ref, model, gains, out):  # pragma: no cover - compiled
-    """Eqs. 1-5. ``ref`` = [p(3), v(3), a(3), j(3), yaw, yaw_rate]; writes ``out`` (17,):
-    [u1, q_des(4), w_des(3), R_des row-major(9)]."""
-    m = model[M_MASS]
-    g = model[M_G]
-    fx = m * (ref[6] - gains[G_KD] * (v[0] - ref[3]) - gains[G_KP] * (p[0] - ref[0]))
-    fy = m * (ref[7] - gains[G_KD + 1] * (v[1] - ref[4]) - gains[G_KP + 1] * (p[1] - ref[1]))
-    fz = m * (ref[8] - gains[G_KD + 2] * (v[2] - ref[5]) - gains[G_KP + 2] * (p[2] - ref[2])) + m * g
-    qx, qy, qz, qw = q[0], q[1], q[2], q[3]
-    b3x = 2.0 * (qx * qz + qw * qy)
-    b3y = 2.0 * (qy * qz - qw * qx)
-    b3z = 1.0 - 2.0 * (qx * qx + qy * qy)
-    u1 = b3x * fx + b3y * fy + b3z * fz
+def attitude_from_force(fx, fy, fz, yaw, out):  # pragma: no cover - compiled
+    """Eqs. 4-5: the attitude whose body z is along the force (N) and whose heading is ``yaw`` (rad).
+
+    Writes the quaternion (x, y, z, w) into ``out[0:4]`` (w >= 0) and the rotation matrix
+    [b1 b2 b3] row-major into ``out[4:13]``; returns |F|. A force below 1e-9 N counts as up.
+    """
     nf = math.sqrt(fx * fx + fy * fy + fz * fz)
     if nf > 1e-9:
         zx, zy, zz = fx / nf, fy / nf, fz / nf
     else:
         zx, zy, zz = 0.0, 0.0, 1.0
-    ax, ay = math.cos(ref[12]), math.sin(ref[12])
+    ax, ay = math.cos(yaw), math.sin(yaw)
     # b2 = b3 x a_psi  (a_psi has no z component)
     cx = -zz * ay
     cy = zz * ax
@@ -137,10 +268,25 @@ def _position_control(p, v, q, ref, model, gains, out):  # pragma: no cover - co
     xx = yy * zz - yz * zy
     xy = yz * zx - yx * zz
     xz = yx * zy - yy * zx
-    # rotation matrix with columns b1, b2, b3 -> quaternion (x, y, z, w)
     r00, r01, r02 = xx, yx, zx
     r10, r11, r12 = xy, yy, zy
     r20, r21, r22 = xz, yz, zz
+    _matrix_to_quat(r00, r01, r02, r10, r11, r12, r20, r21, r22, out)
+    out[4] = r00
+    out[5] = r01
+    out[6] = r02
+    out[7] = r10
+    out[8] = r11
+    out[9] = r12
+    out[10] = r20
+    out[11] = r21
+    out[12] = r22
+    return nf
+
+
+@numba.njit(cache=True, nogil=True)
+def _matrix_to_quat(r00, r01, r02, r10, r11, r12, r20, r21, r22, out):  # pragma: no cover - compiled
+    """Quaternion (x, y, z, w), w >= 0, of a rotation matrix, into ``out[0:4]``."""
     tr = r00 + r11 + r22
     if tr > 0.0:
         s = math.sqrt(tr + 1.0) * 2.0
@@ -168,69 +314,67 @@ def _position_control(p, v, q, ref, model, gains, out):  # pragma: no cover - co
         oz = 0.25 * s
     if ow < 0.0:
         ox, oy, oz, ow = -ox, -oy, -oz, -ow
-    # desired body rates: yaw rate, plus optional jerk feed-forward (Mellinger & Kumar 2011)
-    wxd = 0.0
-    wyd = 0.0
-    wzd = ref[13] * zz
-    if gains[G_FF] > 0.5 and u1 > 1e-9:
-        jx, jy, jz = m * ref[9] / nf, m * ref[10] / nf, m * ref[11] / nf
-        d = jx * zx + jy * zy + jz * zz
-        hx, hy, hz = jx - d * zx, jy - d * zy, jz - d * zz
-        wxd = -(hx * yx + hy * yy + hz * yz)
-        wyd = hx * xx + hy * xy + hz * xz
-    out[0] = u1
-    out[1] = ox
-    out[2] = oy
-    out[3] = oz
-    out[4] = ow
-    out[5] = wxd
-    out[6] = wyd
-    out[7] = wzd
-    out[8] = r00
-    out[9] = r01
-    out[10] = r02
-    out[11] = r10
-    out[12] = r11
-    out[13] = r12
-    out[14] = r20
-    out[15] = r21
-    out[16] = r22
+    out[0] = ox
+    out[1] = oy
+    out[2] = oz
+    out[3] = ow
 
 
 @numba.njit(cache=True, nogil=True)
-def _attitude_control(q, w, cmd, model, gains, ncmd):  # pragma: no cover - compiled
-    """Onboard loop: moments from the attitude error, then the mixer; writes rotor speeds ``ncmd`` (4,)."""
-    qx, qy, qz, qw = q[0], q[1], q[2], q[3]
-    # R (body to world) from q
-    a00 = 1.0 - 2.0 * (qy * qy + qz * qz)
-    a01 = 2.0 * (qx * qy - qw * qz)
-    a02 = 2.0 * (qx * qz + qw * qy)
-    a10 = 2.0 * (qx * qy + qw * qz)
-    a11 = 1.0 - 2.0 * (qx * qx + qz * qz)
-    a12 = 2.0 * (qy * qz - qw * qx)
-    a20 = 2.0 * (qx * qz - qw * qy)
-    a21 = 2.0 * (qy * qz + qw * qx)
-    a22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    d00, d01, d02 = cmd[8], cmd[9], cmd[10]
-    d10, d11, d12 = cmd[11], cmd[12], cmd[13]
-    d20, d21, d22 = cmd[14], cmd[15], cmd[16]
-    # M = R_des^T R ; e_R = 0.5 * (M21 - M12, M02 - M20, M10 - M01)
-    m01 = d00 * a01 + d10 * a11 + d20 * a21
-    m02 = d00 * a02 + d10 * a12 + d20 * a22
-    m10 = d01 * a00 + d11 * a10 + d21 * a20
-    m12 = d01 * a02 + d11 * a12 + d21 * a22
-    m20 = d02 * a00 + d12 * a10 + d22 * a20
-    m21 = d02 * a01 + d12 * a11 + d22 * a21
-    erx = 0.5 * (m21 - m12)
-    ery = 0.5 * (m02 - m20)
-    erz = 0.5 * (m10 - m01)
+def _command_matrix(cmd, rdes):  # pragma: no cover - compiled
+    """Rotation matrix (row-major, into ``rdes`` (9,)) of the command's quaternion, normalised."""
+    qx, qy, qz, qw = cmd[1], cmd[2], cmd[3], cmd[4]
+    n = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+    if n < 1e-12 or n != n:
+        qx, qy, qz, qw, n = 0.0, 0.0, 0.0, 1.0, 1.0
+    qx, qy, qz, qw = qx / n, qy / n, qz / n, qw / n
+    rdes[0] = 1.0 - 2.0 * (qy * qy + qz * qz)
+    rdes[1] = 2.0 * (qx * qy - qw * qz)
+    rdes[2] = 2.0 * (qx * qz + qw * qy)
+    rdes[3] = 2.0 * (qx * qy + qw * qz)
+    rdes[4] = 1.0 - 2.0 * (qx * qx + qz * qz)
+    rdes[5] = 2.0 * (qy * qz - qw * qx)
+    rdes[6] = 2.0 * (qx * qz - qw * qy)
+    rdes[7] = 2.0 * (qy * qz + qw * qx)
+    rdes[8] = 1.0 - 2.0 * (qx * qx + qy * qy)
+
+
+@numba.njit(cache=True, nogil=True)
+def _attitude_control(q, w, cmd, rdes, model, onboard, ncmd):  # pragma: no cover - compiled
+    """Onboard loop: moments from the attitude error (none in rates mode), then the mixer;
+    writes rotor speeds ``ncmd`` (4,). ``rdes`` is the command's rotation matrix (row-major)."""
     ewx = w[0] - cmd[5]
     ewy = w[1] - cmd[6]
     ewz = w[2] - cmd[7]
+    erx = ery = erz = 0.0
+    if cmd[8] < 0.5:  # attitude mode
+        qx, qy, qz, qw = q[0], q[1], q[2], q[3]
+        a00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+        a01 = 2.0 * (qx * qy - qw * qz)
+        a02 = 2.0 * (qx * qz + qw * qy)
+        a10 = 2.0 * (qx * qy + qw * qz)
+        a11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+        a12 = 2.0 * (qy * qz - qw * qx)
+        a20 = 2.0 * (qx * qz - qw * qy)
+        a21 = 2.0 * (qy * qz + qw * qx)
+        a22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        d00, d01, d02 = rdes[0], rdes[1], rdes[2]
+        d10, d11, d12 = rdes[3], rdes[4], rdes[5]
+        d20, d21, d22 = rdes[6], rdes[7], rdes[8]
+        # M = R_des^T R ; e_R = 0.5 * (M21 - M12, M02 - M20, M10 - M01)
+        m01 = d00 * a01 + d10 * a11 + d20 * a21
+        m02 = d00 * a02 + d10 * a12 + d20 * a22
+        m10 = d01 * a00 + d11 * a10 + d21 * a20
+        m12 = d01 * a02 + d11 * a12 + d21 * a22
+        m20 = d02 * a00 + d12 * a10 + d22 * a20
+        m21 = d02 * a01 + d12 * a11 + d22 * a21
+        erx = 0.5 * (m21 - m12)
+        ery = 0.5 * (m02 - m20)
+        erz = 0.5 * (m10 - m01)
     ixx, iyy, izz = model[M_IXX], model[M_IYY], model[M_IZZ]
-    tx = ixx * (-gains[G_KR] * erx - gains[G_KW] * ewx) + (w[1] * izz * w[2] - w[2] * iyy * w[1])
-    ty = iyy * (-gains[G_KR + 1] * ery - gains[G_KW + 1] * ewy) + (w[2] * ixx * w[0] - w[0] * izz * w[2])
-    tz = izz * (-gains[G_KR + 2] * erz - gains[G_KW + 2] * ewz) + (w[0] * iyy * w[1] - w[1] * ixx * w[0])
+    tx = ixx * (-onboard[0] * erx - onboard[3] * ewx) + (w[1] * izz * w[2] - w[2] * iyy * w[1])
+    ty = iyy * (-onboard[1] * ery - onboard[4] * ewy) + (w[2] * ixx * w[0] - w[0] * izz * w[2])
+    tz = izz * (-onboard[2] * erz - onboard[5] * ewz) + (w[0] * iyy * w[1] - w[1] * ixx * w[0])
     u = (cmd[0], tx, ty, tz)
     wmin2 = model[M_WMIN] * model[M_WMIN]
     wmax2 = model[M_WMAX] * model[M_WMAX]
@@ -242,42 +386,23 @@ def _attitude_control(q, w, cmd, model, gains, ncmd):  # pragma: no cover - comp
         ncmd[i] = math.sqrt(s)
 
 
-def position_control(position: np.ndarray, velocity: np.ndarray, attitude: np.ndarray, reference: np.ndarray,
-                     model: VehicleParams, gains: ControllerGains | None = None) -> Command:
-    """One step of the position loop (eqs. 1-5).
-
-    Args:
-        position: measured position, m, (3,).
-        velocity: measured velocity, m/s, (3,).
-        attitude: measured attitude quaternion (x, y, z, w), (4,).
-        reference: [p (3), v (3), a (3), jerk (3), yaw, yaw_rate], SI, (14,).
-        model: the controller's vehicle model.
-        gains: controller gains (default: the report's).
-    """
-    out = np.empty(17)
-    _position_control(np.asarray(position, float), np.asarray(velocity, float), np.asarray(attitude, float),
-                      np.asarray(reference, float), pack_model(model), pack_gains(gains or ControllerGains()), out)
-    return Command(thrust=float(out[0]), attitude=out[1:5].copy(), body_rates=out[5:8].copy())
-
-
 def attitude_control(attitude: np.ndarray, body_rates: np.ndarray, command: Command, model: VehicleParams,
-                     gains: ControllerGains | None = None) -> np.ndarray:
+                     loop: AttitudeLoop | None = None) -> np.ndarray:
     """One step of the onboard attitude loop and mixer.
 
     Args:
         attitude: the vehicle's attitude quaternion (x, y, z, w), (4,).
         body_rates: the vehicle's body rates, rad/s, (3,).
-        command: what the position loop sent.
+        command: what the offboard loop sent.
         model: the controller's vehicle model (inertia, allocation, rotor limits).
-        gains: controller gains (default: the report's).
+        loop: onboard gains (default: the report's, :func:`attitude_loop`).
     Returns:
         rotor-speed commands, rad/s, (4,), saturated to the model's limits.
     """
-    from scipy.spatial.transform import Rotation
-
-    rd = Rotation.from_quat(command.attitude).as_matrix()  # scipy: (x, y, z, w), as ours
-    cmd = np.concatenate([[command.thrust], command.attitude, command.body_rates, rd.ravel()])
+    cmd = command.to_array()
+    rdes = np.empty(9)
+    _command_matrix(cmd, rdes)
     n = np.empty(4)
-    _attitude_control(np.asarray(attitude, float), np.asarray(body_rates, float), cmd, pack_model(model),
-                      pack_gains(gains or ControllerGains()), n)
+    _attitude_control(np.asarray(attitude, float), np.asarray(body_rates, float), cmd, rdes, pack_model(model),
+                      pack_attitude_loop(loop or attitude_loop()), n)
     return n

@@ -76,7 +76,8 @@ def write_crazyflie_csv(traj: Trajectory, path: str | Path) -> Path:
 
 
 def read_crazyflie_csv(path: str | Path, t_start: float = 0.0) -> Trajectory:
-    """Read a Crazyswarm / uav_trajectories CSV back into a :class:`Trajectory` of degree 7.
+    """Read the Crazyswarm / uav_trajectories CSV ``path`` back into a :class:`Trajectory` of degree 7
+    starting at ``t_start`` (s).
 
     Accepts the header with or without a leading ``#`` and in either case, and a trailing comma.
 

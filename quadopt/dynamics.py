@@ -18,18 +18,66 @@ The kernels are compiled with numba and take packed parameter arrays (:func:`pac
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 
+from quadopt.errors import ParameterError
 from quadopt.vehicle import VehicleParams
 
-__all__ = ["STATE_SIZE", "pack_plant", "hover_state", "state_derivative", "rk4_step"]
+__all__ = ["STATE_SIZE", "FlightState", "pack_plant", "hover_state", "state_derivative", "rk4_step"]
 
 STATE_SIZE = 17
 
 # Packed plant parameter indices.
 P_MASS, P_IXX, P_IYY, P_IZZ, P_KF, P_KM, P_ARM, P_WMIN, P_WMAX, P_TAU, P_DX, P_DY, P_DZ, P_G = range(14)
 PLANT_SIZE = 14
+
+
+@dataclass(frozen=True, slots=True)
+class FlightState:
+    """The vehicle's state at one instant, the typed form of the (17,) layout above.
+
+    Attributes:
+        position: m, world frame, shape (3,).
+        velocity: m/s, world frame, shape (3,).
+        attitude: quaternion (x, y, z, w), body to world, shape (4,).
+        body_rates: rad/s, body frame, shape (3,).
+        rotor_speeds: rad/s, shape (4,).
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    attitude: np.ndarray
+    body_rates: np.ndarray
+    rotor_speeds: np.ndarray
+
+    @classmethod
+    def from_vector(cls, x: np.ndarray) -> FlightState:
+        """The state of the (17,) vector ``x`` (copies)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (STATE_SIZE,):
+            raise ParameterError(f"a flight state vector has shape ({STATE_SIZE},), got {x.shape}")
+        return cls(position=x[0:3].copy(), velocity=x[3:6].copy(), attitude=x[6:10].copy(),
+                   body_rates=x[10:13].copy(), rotor_speeds=x[13:17].copy())
+
+    @classmethod
+    def hover(cls, position: np.ndarray, vehicle: VehicleParams, yaw: float = 0.0) -> FlightState:
+        """At rest at ``position`` (m), level, heading ``yaw`` (rad), rotors at ``vehicle``'s hover speed."""
+        return cls.from_vector(hover_state(np.asarray(position, dtype=float), vehicle, yaw))
+
+    def to_vector(self) -> np.ndarray:
+        """The (17,) vector of this state (the simulator's layout)."""
+        parts = (("position", self.position, 3), ("velocity", self.velocity, 3), ("attitude", self.attitude, 4),
+                 ("body_rates", self.body_rates, 3), ("rotor_speeds", self.rotor_speeds, 4))
+        out = []
+        for name, value, n in parts:
+            a = np.asarray(value, dtype=float).reshape(-1)
+            if a.shape != (n,):
+                raise ParameterError(f"flight state: {name} must have {n} values, got shape {np.shape(value)}")
+            out.append(a)
+        return np.concatenate(out)
 
 
 def pack_plant(v: VehicleParams) -> np.ndarray:

@@ -30,7 +30,17 @@ class TrajectoryError(QuadoptError, ValueError):
 
 
 class PluginError(QuadoptError, LookupError):
-    """A planner or trajectory generator name is not registered, or its plugin is broken."""
+    """A planner, trajectory generator or controller name is not registered, or its plugin is broken."""
+
+
+class ControllerError(QuadoptError, RuntimeError):
+    """A controller cannot produce a command (its solver failed beyond recovery); the flight ends
+    with a status, never a traceback."""
+
+
+class OutputError(QuadoptError, OSError):
+    """An output cannot be written: its folder is missing or read-only, a file stands where a
+    folder is expected (or the reverse), or the disk is full."""
 
 
 class StudyError(QuadoptError, ValueError):

@@ -166,7 +166,7 @@ def flat_state(acceleration: np.ndarray, jerk: np.ndarray, snap: np.ndarray | No
 
 
 def trajectory_flat_state(traj: Trajectory, t: np.ndarray, vehicle: VehicleParams | None = None) -> FlatState:
-    """:func:`flat_state` of ``traj`` at times ``t`` (s), shape (N,)."""
+    """:func:`flat_state` of ``traj`` at times ``t`` (s), shape (N,), for ``vehicle`` (default Crazyflie 2.0)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
     d = [traj(t, nu) for nu in range(5)]
     return flat_state(d[2][:, :3], d[3][:, :3], d[4][:, :3], d[0][:, 3], d[1][:, 3], d[2][:, 3], vehicle)
@@ -339,7 +339,8 @@ def feasibility_time_scale(traj: Trajectory, vehicle: VehicleParams | None = Non
     Samples once and rescales the derivatives analytically (the nu-th derivative scales as
     ``k^-nu``), then brackets and bisects to ``rel_tol``. Stretching drives the thrust to
     the weight and tilt and rates to zero, so None (``max_factor`` is not enough) means
-    limits about as tight as hover itself.
+    limits about as tight as hover itself. ``vehicle``, ``limits``, ``dt`` and
+    ``samples_per_piece`` as in :func:`check_feasibility`.
     """
     v = vehicle or crazyflie2()
     lim = limits or FeasibilityLimits()

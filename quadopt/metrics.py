@@ -1,19 +1,29 @@
-"""Flight metrics: step-response characteristics and tracking errors.
+"""Flight metrics: step-response characteristics, tracking errors and a mission's metrics.
 
-Functions take arrays ``(t, y)`` and thresholds as arguments and return frozen dataclasses;
-a metric that is undefined (no crossing, a zero mean) is NaN, as in python-control's
-``step_info``. Crossing times are linearly interpolated between samples.
+Functions take arrays ``(t, y)`` (or result objects) and thresholds as arguments and return
+frozen dataclasses; a metric that is undefined (no crossing, a zero mean, no flight) is NaN,
+as in python-control's ``step_info``. Crossing times are linearly interpolated between samples.
+:class:`MissionMetrics` is the one place a mission's metrics are computed
+(:func:`mission_metrics`); ``quadopt fly --json``, :func:`quadopt.fly` and the studies read it.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from quadopt.errors import ParameterError
 
-__all__ = ["StepInfo", "step_info", "TrackingErrors", "tracking_errors"]
+if TYPE_CHECKING:
+    from quadopt.generation import GenerationResult
+    from quadopt.planning import PlanResult
+    from quadopt.sim import Flight
+    from quadopt.world import World
+
+__all__ = ["StepInfo", "step_info", "first_crossing", "TrackingErrors", "tracking_errors", "MissionMetrics", "mission_metrics",
+           "METRIC_KEYS"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,8 +50,8 @@ class StepInfo:
     steady_state_error_pct: float
 
 
-def _first_crossing(t: np.ndarray, s: np.ndarray, level: float) -> float:
-    """Interpolated first time ``s`` reaches ``level`` (s increasing towards 1), NaN if never."""
+def first_crossing(t: np.ndarray, s: np.ndarray, level: float) -> float:
+    """Interpolated first time (s) the normalised response ``s`` (rising towards 1) reaches ``level``, NaN if never."""
     above = np.flatnonzero(s >= level)
     if above.size == 0:
         return float("nan")
@@ -85,7 +95,7 @@ def step_info(t: np.ndarray, y: np.ndarray, reference: float, initial: float | N
     window = t >= t[-1] - steady_window_s
     final = float(y[window].mean())
     s = (y - y0) / (final - y0) if final != y0 else np.full_like(y, np.nan)
-    rise = _first_crossing(t, s, rise_limits[1]) - _first_crossing(t, s, rise_limits[0])
+    rise = first_crossing(t, s, rise_limits[1]) - first_crossing(t, s, rise_limits[0])
     outside = np.flatnonzero(np.abs(y - final) > settling_band * abs(size))
     if outside.size == 0:
         settling = 0.0
@@ -162,3 +172,136 @@ def tracking_errors(position: np.ndarray, ref_position: np.ndarray, velocity: np
     return TrackingErrors(position_rmse_m=float(np.sqrt((norm**2).mean())), max_position_error_m=float(norm.max()),
                           mae_m=mae, mae_pct=_pct(mae, r), velocity_rmse_m_s=v_rmse, velocity_mae_m_s=v_mae,
                           velocity_mae_pct=v_pct)
+
+
+_NAN = float("nan")
+_AXES = ("x", "y", "z")
+
+
+@dataclass(frozen=True, slots=True)
+class MissionMetrics:
+    """The metrics of one mission (plan, trajectory, flight), computed once by :func:`mission_metrics`.
+
+    The JSON keys of ``quadopt fly --json`` and of study records are these field names
+    (:data:`METRIC_KEYS`); per-axis arrays become ``{"x", "y", "z"}`` objects. NaN where undefined
+    (no flight, no trajectory).
+
+    Attributes:
+        reached_goal: the flight completed and ended within the goal tolerance.
+        collided: the flight hit an obstacle or left the bounds.
+        goal_error_m: distance from the final position to the goal, m.
+        flight_time_s: duration of the trajectory, s.
+        min_clearance_m: smallest distance from the flown path to an un-inflated obstacle or bound, m.
+        position_rmse_m: root-mean-square 3-D position error against the reference, m.
+        max_position_error_m: largest 3-D position error, m.
+        max_horizontal_error_m: largest x-y position error, m.
+        max_vertical_error_m: largest |z| error, m.
+        mean_z_error_m: mean signed z error (flown minus reference), m; negative when the vehicle sags.
+        mae_m: per-axis mean absolute position error, m, (3,).
+        mae_pct: per-axis mean absolute position error in % of the mean absolute reference (Table 1), (3,).
+        velocity_mae_pct: per-axis mean absolute velocity error in % of the mean absolute reference speed, (3,).
+        peak_acceleration_m_s2: largest |acceleration| of the trajectory, m/s^2.
+        peak_speed_m_s: largest speed of the trajectory, m/s.
+        path_length_m: length of the planner's dense path, m.
+        pruned_length_m: length of the waypoint polyline, m.
+        flown_length_m: length of the flown path, m.
+        n_waypoints: waypoints after pruning.
+        n_segments: trajectory pieces.
+        planning_time_s: planner time, s.
+        expansions: nodes the planner expanded (grid search), or None.
+        trajectory_time_s: generation time, s.
+        n_repairs: waypoints the generator inserted to repair collisions.
+        time_scale: factor by which the generator stretched time to meet the limits (1: none).
+        sim_wall_time_s: wall time of the simulation, s.
+        controller_solve_time_median_s: median wall time of a controller call, s (Python-path
+            controllers such as ``mpc``; NaN for compiled ones).
+        controller_solve_time_p99_s: its 99th percentile, s.
+    """
+
+    reached_goal: bool = False
+    collided: bool = False
+    goal_error_m: float = _NAN
+    flight_time_s: float = _NAN
+    min_clearance_m: float = _NAN
+    position_rmse_m: float = _NAN
+    max_position_error_m: float = _NAN
+    max_horizontal_error_m: float = _NAN
+    max_vertical_error_m: float = _NAN
+    mean_z_error_m: float = _NAN
+    mae_m: np.ndarray = field(default_factory=lambda: np.full(3, _NAN))
+    mae_pct: np.ndarray = field(default_factory=lambda: np.full(3, _NAN))
+    velocity_mae_pct: np.ndarray = field(default_factory=lambda: np.full(3, _NAN))
+    peak_acceleration_m_s2: float = _NAN
+    peak_speed_m_s: float = _NAN
+    path_length_m: float = _NAN
+    pruned_length_m: float = _NAN
+    flown_length_m: float = _NAN
+    n_waypoints: int = 0
+    n_segments: int = 0
+    planning_time_s: float = _NAN
+    expansions: int | None = None
+    trajectory_time_s: float = _NAN
+    n_repairs: int = 0
+    time_scale: float = _NAN
+    sim_wall_time_s: float = _NAN
+    controller_solve_time_median_s: float = _NAN
+    controller_solve_time_p99_s: float = _NAN
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON-able mapping (per-axis arrays as ``{"x", "y", "z"}``; NaN stays NaN)."""
+        out: dict[str, Any] = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = dict(zip(_AXES, (float(x) for x in v))) if isinstance(v, np.ndarray) else v
+        return out
+
+
+#: Every metric's JSON key, in order: the public interface of ``quadopt fly --json`` and study records.
+METRIC_KEYS: tuple[str, ...] = tuple(f.name for f in fields(MissionMetrics))
+
+
+def mission_metrics(plan: PlanResult, generation: GenerationResult | None, flight: Flight | None,
+                    world: World, goal: np.ndarray, goal_tolerance_m: float) -> MissionMetrics:
+    """The metrics of a mission from its stages' results.
+
+    Args:
+        plan: the planner's result, pruned.
+        generation: the generator's result (None when planning failed).
+        flight: the simulated flight (None when there was no trajectory).
+        world: the world flown (clearance is measured to its un-inflated boxes and bounds).
+        goal: the goal, m, (3,).
+        goal_tolerance_m: the flight reaches the goal when it completes within this distance, m.
+    """
+    from quadopt.sim import FlightStatus
+
+    waypoints = plan.waypoints if plan.waypoints is not None else np.zeros((0, 3))
+    base: dict[str, Any] = dict(path_length_m=plan.path_length_m, pruned_length_m=plan.pruned_length_m,
+                                n_waypoints=int(waypoints.shape[0]), planning_time_s=plan.planning_time_s,
+                                expansions=plan.expansions)
+    traj = generation.trajectory if generation is not None else None
+    if generation is not None:
+        base.update(trajectory_time_s=generation.generation_time_s, n_repairs=generation.n_repairs,
+                    time_scale=generation.time_scale)
+    if traj is not None:
+        base.update(flight_time_s=traj.duration, peak_acceleration_m_s2=traj.peak_norm(2),
+                    peak_speed_m_s=traj.peak_norm(1), n_segments=traj.n_segments)
+    if flight is None or flight.t.size == 0:
+        return MissionMetrics(**base)
+    tr = tracking_errors(flight.position, flight.ref_position, flight.velocity, flight.ref_velocity)
+    e = flight.position - flight.ref_position
+    goal_error = float(np.linalg.norm(flight.position[-1] - np.asarray(goal, dtype=float)))
+    steps = flight.controller_step_time_s
+    med = p99 = _NAN
+    if steps is not None and steps.size:
+        med, p99 = float(np.median(steps)), float(np.percentile(steps, 99))
+    return MissionMetrics(
+        **base, reached_goal=bool(flight.success and goal_error <= goal_tolerance_m),
+        collided=flight.status is FlightStatus.COLLISION, goal_error_m=goal_error,
+        min_clearance_m=float(world.clearance(flight.position).min()),
+        position_rmse_m=tr.position_rmse_m, max_position_error_m=tr.max_position_error_m,
+        max_horizontal_error_m=float(np.linalg.norm(e[:, :2], axis=1).max()),
+        max_vertical_error_m=float(np.abs(e[:, 2]).max()), mean_z_error_m=float(e[:, 2].mean()),
+        mae_m=tr.mae_m, mae_pct=tr.mae_pct, velocity_mae_pct=tr.velocity_mae_pct,
+        flown_length_m=float(np.linalg.norm(np.diff(flight.position, axis=0), axis=1).sum()),
+        sim_wall_time_s=flight.sim_wall_time_s, controller_solve_time_median_s=med,
+        controller_solve_time_p99_s=p99)

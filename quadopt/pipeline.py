@@ -1,14 +1,21 @@
 """The whole mission: world -> plan -> prune -> trajectory -> closed-loop flight -> metrics.
 
 :func:`fly` takes one picklable :class:`FlyConfig` and returns one :class:`FlyResult`, so a
-process pool or a Dask cluster runs the same function (the studies runner does). Planners and
-generators are found by name through the plugin registry. Expected failures (no path, an
-infeasible trajectory, a collision, a diverging flight) are statuses; input that cannot be
-used (unknown world, start inside an obstacle, unknown plant key) raises a QuadoptError.
+process pool or a Dask cluster runs the same function (the studies runner does). Planners,
+generators and controllers are found by name through the plugin registry and created (their
+parameters validated) before any work starts. Expected failures (no path, an infeasible
+trajectory, a collision, a diverging flight, a flight that ends away from the goal, a failed
+controller) are statuses; input that cannot be used (unknown world, start inside an obstacle,
+unknown plant key or plugin parameter) raises a :class:`~quadopt.errors.QuadoptError`.
+
+The stages are also public, for a notebook: :func:`plan` (a planner on a
+:class:`~quadopt.planning.PlanningProblem`, then pruning), :func:`generate` (a generator through
+waypoints) and :func:`quadopt.sim.simulate` (a controller flying a trajectory).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
@@ -19,19 +26,29 @@ from typing import Any
 import numpy as np
 
 from quadopt import plugin
-from quadopt.control import ControllerGains
+from quadopt.control import Controller
 from quadopt.errors import ParameterError
-from quadopt.generation import GenerationResult
-from quadopt.metrics import TrackingErrors, tracking_errors
-from quadopt.planning import PlanningProblem, PlanResult
+from quadopt.generation import GenerationResult, TimeAllocation
+from quadopt.metrics import MissionMetrics, mission_metrics
+from quadopt.occupancy import OccupancyGrid
+from quadopt.planning import PlanningProblem, PlanResult, seeded
+from quadopt.plugin import Params
+from quadopt.pruning import PruningMethod
 from quadopt.sim import Flight, FlightStatus, SimConfig, simulate
-from quadopt.trajectory import Trajectory, hover
+from quadopt.trajectory import Trajectory
 from quadopt.vehicle import make_plant
 from quadopt.world import World, load_world
 
-__all__ = ["FlyConfig", "FlyStatus", "FlyResult", "fly", "plan", "generate"]
+__all__ = ["FlyConfig", "FlyStatus", "FlyResult", "fly", "plan", "generate", "make_planner", "make_generator",
+           "make_controller", "DEFAULT_CONTROLLER"]
 
 logger = logging.getLogger(__name__)
+
+#: The controller of every flight unless another is named: the report's geometric controller.
+DEFAULT_CONTROLLER = "se3"
+
+#: FlyConfig fields that the generator's parameters must not repeat (one parameter, one route).
+_GENERATOR_FIELDS = ("accel", "times")
 
 
 @dataclass(frozen=True)
@@ -39,78 +56,124 @@ class FlyConfig:
     """Everything one mission depends on (what ``quadopt fly`` takes).
 
     Attributes:
-        world: shipped world name or JSON path.
-        planner: registered planner name.
-        trajectory: registered trajectory-generator name.
-        accel: bang-bang's nominal acceleration and minimum snap's acceleration limit, m/s^2
-            (None: the generator's default, the report's 1.5).
-        margin: safety margin, m (None: world file, else 0.3).
-        resolution: grid resolution, m, one value or three (None: world file, else 0.125).
-        times: time allocation, "heuristic" or "optimised" (None: the generator's default).
+        world: shipped world name, JSON path, or a :class:`~quadopt.world.World`.
+        planner: registered planner name (``quadopt planners``).
+        trajectory: registered trajectory-generator name (``quadopt trajectories``).
+        controller: registered controller name (``quadopt controllers``).
+        accel: the generator's ``accel`` parameter, m/s^2: bang-bang's nominal acceleration,
+            minimum snap's acceleration limit (None: the generator's default, the report's 1.5).
+            The only route to it: ``trajectory_params`` may not hold it.
+        times: the generator's ``times`` parameter, a :class:`~quadopt.generation.TimeAllocation`
+            (None: the generator's default). Likewise the only route.
+        margin: safety margin, m (None: world file, else the report's; :func:`quadopt.planning.grid_options`).
+        resolution: grid resolution, m, one value or three (None: likewise).
         plant: plant overrides, keys of :data:`quadopt.vehicle.PLANT_KEYS`.
         seed: seeds the sampling planners and the motion-capture noise.
         start: start, m (None: the world's).
         goal: goal, m (None: the world's).
-        time_limit_s: planner time budget, s.
+        time_limit_s: planner time budget, s (None: the planner's own default; A* runs to
+            completion, the OMPL planners take 1 s).
+        pruning: how the dense path becomes waypoints (:class:`~quadopt.pruning.PruningMethod`).
         planner_params: extra planner parameters (declared in its spec).
         trajectory_params: extra generator parameters (declared in its spec).
+        controller_params: controller parameters (declared in its spec), e.g. ``{"feedforward": True}``.
         settle_time_s: time simulated after the trajectory ends, s.
-        preroll_s: hover at the start for this long before the mission, s, and start the mission
-            from the state reached (as a real vehicle takes off and settles first; a plant heavier
-            than the model then starts at its steady altitude offset). 0: start exactly at rest
-            at the start point.
-        feedforward: add the body-rate feed-forward from the reference jerk to the report's
-            controller (Mellinger & Kumar 2011; off in the report).
+        preroll_s: hover at the start for this long before the mission, s, in the same flight
+            (as a real vehicle takes off and settles first: a plant heavier than the model then
+            starts at its steady altitude offset, and an adaptive controller has converged).
+            Metrics cover the mission only. 0: start exactly at rest at the start point.
         goal_tolerance_m: the flight reaches the goal when it ends within this distance, m.
     """
 
-    world: str = "maze1"
+    world: str | World = "maze1"
     planner: str = "astar"
     trajectory: str = "minsnap"
+    controller: str = DEFAULT_CONTROLLER
     accel: float | None = None
+    times: TimeAllocation | None = None
     margin: float | None = None
     resolution: float | tuple[float, float, float] | None = None
-    times: str | None = None
     plant: dict[str, float] = field(default_factory=dict)
     seed: int = 0
     start: tuple[float, float, float] | None = None
     goal: tuple[float, float, float] | None = None
-    time_limit_s: float = 1.0
+    time_limit_s: float | None = None
+    pruning: PruningMethod = PruningMethod.FEWEST
     planner_params: dict[str, Any] = field(default_factory=dict)
     trajectory_params: dict[str, Any] = field(default_factory=dict)
+    controller_params: dict[str, Any] = field(default_factory=dict)
     settle_time_s: float = 2.0
     preroll_s: float = 0.0
-    feedforward: bool = False
     goal_tolerance_m: float = 0.15
 
     def __post_init__(self) -> None:
-        if self.accel is not None and not (math.isfinite(self.accel) and self.accel > 0):
+        if self.accel is not None and not (isinstance(self.accel, (int, float)) and not isinstance(self.accel, bool)
+                                           and math.isfinite(self.accel) and self.accel > 0):
             raise ParameterError(f"accel must be a positive number of m/s^2, got {self.accel!r}")
         if self.margin is not None and not (math.isfinite(self.margin) and self.margin >= 0):
             raise ParameterError(f"margin must be a number >= 0 (m), got {self.margin!r}")
-        if self.times is not None and self.times not in ("heuristic", "optimised"):
-            raise ParameterError(f"times must be 'heuristic' or 'optimised', got {self.times!r}")
-        if not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
+        if self.times is not None:
+            try:
+                object.__setattr__(self, "times", TimeAllocation(self.times))
+            except ValueError:
+                raise ParameterError(f"times must be one of {[t.value for t in TimeAllocation]}, "
+                                     f"got {self.times!r}") from None
+        try:
+            object.__setattr__(self, "pruning", PruningMethod(self.pruning))
+        except ValueError:
+            raise ParameterError(f"pruning must be one of {[m.value for m in PruningMethod]}, "
+                                 f"got {self.pruning!r}") from None
+        if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise ParameterError(f"time_limit_s must be positive, got {self.time_limit_s!r}")
+        if not (math.isfinite(self.settle_time_s) and self.settle_time_s >= 0):
+            raise ParameterError(f"settle_time_s must be a number of seconds >= 0, got {self.settle_time_s!r}")
         if not (math.isfinite(self.preroll_s) and self.preroll_s >= 0):
             raise ParameterError(f"preroll_s must be a number of seconds >= 0, got {self.preroll_s!r}")
         if not (math.isfinite(self.goal_tolerance_m) and self.goal_tolerance_m > 0):
             raise ParameterError(f"goal_tolerance_m must be positive, got {self.goal_tolerance_m!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        twice = sorted(set(_GENERATOR_FIELDS) & set(self.trajectory_params))
+        if twice:
+            raise ParameterError(f"trajectory_params {twice}: give {', '.join(twice)} as the FlyConfig field(s) "
+                                 "(--accel, --times), not as a generator parameter: one parameter, one route")
+
+    @property
+    def world_name(self) -> str:
+        """The world's label: its shipped name, file path or :attr:`World.name`."""
+        return self.world.name if isinstance(self.world, World) else str(self.world)
+
+    def generator_params(self) -> dict[str, Any]:
+        """The generator's keyword parameters: ``trajectory_params`` plus ``accel`` and ``times`` when set."""
+        out = dict(self.trajectory_params)
+        if self.accel is not None:
+            out["accel"] = self.accel
+        if self.times is not None:
+            out["times"] = self.times
+        return out
 
 
 class FlyStatus(enum.Enum):
     """Outcome of a mission."""
 
     SUCCESS = "success"
-    """Planned, generated and flown to the end without collision or divergence."""
+    """Planned, generated and flown to the end, without collision or divergence, to the goal."""
+    MISSED_GOAL = "missed_goal"
+    """Flown to the end without collision, but it ended farther from the goal than the tolerance."""
     COLLISION = "collision"
     """The flight hit an obstacle or left the bounds."""
     DIVERGED = "diverged"
     """The flight's state ran away."""
+    CONTROLLER_FAILED = "controller_failed"
+    """The controller could not produce a command (its solver failed)."""
     NO_PATH = "no_path"
     """The planner found no path."""
     INFEASIBLE = "infeasible"
     """The generator could not produce a (collision-free) trajectory."""
+
+
+_FLIGHT_STATUS = {FlightStatus.COLLISION: FlyStatus.COLLISION, FlightStatus.DIVERGED: FlyStatus.DIVERGED,
+                  FlightStatus.CONTROLLER_FAILED: FlyStatus.CONTROLLER_FAILED}
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,13 +186,13 @@ class FlyResult:
         message: a sentence on it.
         world: the world flown.
         problem: the planning problem (grid with its resolution and margin, start, goal).
-        plan: the planner's result.
+        plan: the planner's result, pruned.
+        metrics: the mission's metrics (:class:`~quadopt.metrics.MissionMetrics`).
+        planner_params: the planner's parameters as used (defaults filled in).
+        generator_params: the generator's parameters as used.
+        controller_params: the controller's parameters as used.
         generation: the generator's result (None when planning failed).
-        flight: the simulated flight (None when no trajectory).
-        tracking: tracking errors of the flight against its reference.
-        reached_goal: the flight ended within ``goal_tolerance_m`` of the goal.
-        goal_error_m: distance from the final position to the goal, m.
-        min_clearance_m: smallest distance from the flown path to an un-inflated obstacle or bound, m.
+        flight: the simulated mission (None when no trajectory); with a pre-roll, from t = 0.
     """
 
     config: FlyConfig
@@ -138,12 +201,12 @@ class FlyResult:
     world: World
     problem: PlanningProblem
     plan: PlanResult
+    metrics: MissionMetrics
+    planner_params: Params
+    generator_params: Params
+    controller_params: Params
     generation: GenerationResult | None = None
     flight: Flight | None = None
-    tracking: TrackingErrors | None = None
-    reached_goal: bool = False
-    goal_error_m: float = float("nan")
-    min_clearance_m: float = float("nan")
 
     @property
     def success(self) -> bool:
@@ -155,126 +218,155 @@ class FlyResult:
         """The generated trajectory, if any."""
         return None if self.generation is None else self.generation.trajectory
 
+    @property
+    def warnings(self) -> list[str]:
+        """Sentences on what the status does not say: flatness-limit violations with their reason,
+        a flown clearance inside the safety margin."""
+        out = []
+        if self.generation is not None:
+            out.extend(f"feasibility: {v}" for v in self.generation.feasibility_violations)
+        clearance, margin = self.metrics.min_clearance_m, self.problem.grid.margin
+        if math.isfinite(clearance) and clearance < margin:
+            out.append(f"the flight came {clearance:.3f} m from an obstacle or bound, inside the {margin:g} m "
+                       "safety margin")
+        return out
+
     def summary(self) -> dict[str, Any]:
-        """The flat record printed by ``quadopt fly --json`` and stored by studies (JSON-able)."""
-        nan = float("nan")
-        axes = ("x", "y", "z")
-        tr = self.tracking
-        traj = self.trajectory
-        peak_acc = peak_speed = nan
-        if traj is not None:
-            peak_acc, peak_speed = traj.peak_norm(2), traj.peak_norm(1)
+        """The flat record printed by ``quadopt fly --json`` and stored by studies (JSON-able):
+        what was flown, the outcome, then every :class:`~quadopt.metrics.MissionMetrics` field."""
         g = self.generation
+        c = self.config
         out: dict[str, Any] = {
             "status": self.status.value,
             "message": self.message,
             "world": self.world.name,
-            "planner": self.config.planner,
-            "trajectory": self.config.trajectory,
-            "accel": _used(self.config.trajectory, "accel", self.config.accel, self.config.trajectory_params),
+            "planner": c.planner,
+            "trajectory": c.trajectory,
+            "controller": c.controller,
+            "accel": self.generator_params.get("accel"),
             "margin": self.problem.grid.margin,
             "resolution": self.problem.grid.resolution.tolist(),
-            "times": _used(self.config.trajectory, "times", self.config.times, self.config.trajectory_params),
-            "feedforward": self.config.feedforward,
-            "preroll_s": self.config.preroll_s,
-            "seed": self.config.seed,
-            "plant": dict(self.config.plant),
-            "reached_goal": self.reached_goal,
-            "collided": self.flight is not None and self.flight.status is FlightStatus.COLLISION,
-            "goal_error_m": self.goal_error_m,
-            "flight_time_s": traj.duration if traj is not None else nan,
-            "min_clearance_m": self.min_clearance_m,
-            "position_rmse_m": tr.position_rmse_m if tr else nan,
-            "max_position_error_m": tr.max_position_error_m if tr else nan,
-            "mae_m": dict(zip(axes, tr.mae_m.tolist())) if tr else dict.fromkeys(axes, nan),
-            "mae_pct": dict(zip(axes, tr.mae_pct.tolist())) if tr else dict.fromkeys(axes, nan),
-            "velocity_mae_pct": dict(zip(axes, tr.velocity_mae_pct.tolist())) if tr else dict.fromkeys(axes, nan),
-            "peak_acceleration_m_s2": peak_acc,
-            "peak_speed_m_s": peak_speed,
-            "path_length_m": self.plan.path_length_m,
-            "pruned_length_m": self.plan.pruned_length_m,
-            "n_waypoints": int(self.plan.waypoints.shape[0]),
-            "n_segments": traj.n_segments if traj is not None else 0,
-            "planning_time_s": self.plan.planning_time_s,
-            "expansions": self.plan.expansions,
-            "trajectory_time_s": g.generation_time_s if g is not None else nan,
+            "times": self.generator_params.get("times"),
+            "feedforward": bool(self.controller_params.get("feedforward", False)),
+            "controller_params": dict(self.controller_params),
+            "pruning": c.pruning.value,
+            "preroll_s": c.preroll_s,
+            "seed": c.seed,
+            "plant": dict(c.plant),
             "trajectory_status": g.status.value if g is not None else None,
-            "n_repairs": g.n_repairs if g is not None else 0,
-            "time_scale": g.time_scale if g is not None else nan,
             "feasibility_violations": list(g.feasibility_violations) if g is not None else [],
-            "sim_wall_time_s": self.flight.sim_wall_time_s if self.flight is not None else nan,
             "flight_status": self.flight.status.value if self.flight is not None else None,
+            "warnings": self.warnings,
         }
+        out.update(self.metrics.to_dict())
         return out
 
 
-def _used(generator: str, key: str, given: Any, params: dict[str, Any]) -> Any:
-    """The value of generator parameter ``key`` a mission used: given, else in params, else the default."""
-    if given is not None:
-        return given
-    if key in params:
-        return params[key]
-    spec = plugin.load(plugin.TRAJECTORIES, generator).spec
-    return next((p.default for p in spec.params if p.name == key), None)
+def make_planner(name: str = "astar", **params: Any) -> Any:
+    """The registered planner ``name`` with ``params`` (validated; ``quadopt planners`` lists them)."""
+    return plugin.create(plugin.PLANNERS, name, **params)
 
 
-def plan(config: FlyConfig, world: World | None = None) -> tuple[PlanningProblem, PlanResult]:
-    """Pose the planning problem of ``config`` and solve it with its planner."""
-    world = world or load_world(config.world)
-    problem = PlanningProblem.from_world(world, start=config.start, goal=config.goal,
-                                         resolution=config.resolution, margin=config.margin)
-    params = dict(config.planner_params)
-    spec = plugin.load(plugin.PLANNERS, config.planner).spec
-    if "seed" in {p.name for p in spec.params} and "seed" not in params:
-        params["seed"] = config.seed
-    planner = plugin.create(plugin.PLANNERS, config.planner, **params)
-    return problem, planner.solve(problem, time_limit=config.time_limit_s)
+def make_generator(name: str = "minsnap", **params: Any) -> Any:
+    """The registered trajectory generator ``name`` with ``params`` (``quadopt trajectories``)."""
+    return plugin.create(plugin.TRAJECTORIES, name, **params)
 
 
-def generate(config: FlyConfig, waypoints: np.ndarray, problem: PlanningProblem | None) -> GenerationResult:
-    """Generate the trajectory of ``config`` through ``waypoints`` (kept outside the problem's obstacles)."""
-    params = dict(config.trajectory_params)
-    if config.accel is not None:
-        params["accel"] = config.accel
-    if config.times is not None:
-        params["times"] = config.times
-    gen = plugin.create(plugin.TRAJECTORIES, config.trajectory, **params)
-    return gen.generate(waypoints, grid=None if problem is None else problem.grid, yaw=0.0)
+def make_controller(name: str = DEFAULT_CONTROLLER, **params: Any) -> Controller:
+    """The registered controller ``name`` with ``params`` (``quadopt controllers``), for
+    :func:`quadopt.sim.simulate`."""
+    return plugin.create(plugin.CONTROLLERS, name, **params)
+
+
+def plan(problem: PlanningProblem, planner: str = "astar", *, time_limit_s: float | None = None, seed: int | None = 0,
+         pruning: PruningMethod = PruningMethod.FEWEST, **params: Any) -> PlanResult:
+    """Solve ``problem`` with the registered ``planner`` and prune the path (the pipeline's first stages).
+
+    Args:
+        problem: the query (:meth:`PlanningProblem.from_world`).
+        planner: registered planner name.
+        time_limit_s: time budget, s (None: the planner's default).
+        seed: given to planners that declare a ``seed`` parameter (None: their default).
+        pruning: how the dense path becomes waypoints.
+        **params: the planner's parameters (``quadopt planners`` lists them).
+    Returns:
+        the planner's result with its waypoints.
+    """
+    cls = plugin.load(plugin.PLANNERS, planner)
+    return cls(**seeded(cls.spec, params, seed)).solve(problem, time_limit=time_limit_s).pruned(problem.grid, pruning)
+
+
+def generate(waypoints: np.ndarray, generator: str = "minsnap", *, grid: OccupancyGrid | None = None,
+             yaw: float = 0.0, **params: Any) -> GenerationResult:
+    """A trajectory through ``waypoints`` (n, 3), m, by the registered ``generator``.
+
+    Args:
+        waypoints: m, shape (n, 3).
+        generator: registered generator name.
+        grid: keep the trajectory outside this grid's inflated obstacles (None: no obstacles).
+        yaw: constant heading, rad.
+        **params: the generator's parameters (``accel``, ``times``, ...; ``quadopt trajectories``).
+    """
+    return make_generator(generator, **params).generate(waypoints, grid=grid, yaw=yaw)
+
+
+def _with_preroll(traj: Trajectory, preroll_s: float) -> Trajectory:
+    """``traj`` preceded by a hover at its start for ``preroll_s`` s (the hover from t = -preroll_s)."""
+    c = traj.local_coefficients()
+    hold = np.zeros((1,) + c.shape[1:])
+    hold[0, 0] = traj(traj.t_start)
+    return Trajectory.from_local_coefficients(np.concatenate([[preroll_s], traj.durations]),
+                                              np.concatenate([hold, c]), t_start=traj.t_start - preroll_s,
+                                              waypoints=traj.waypoints, name=traj.name)
 
 
 def fly(config: FlyConfig) -> FlyResult:
-    """Run the mission described by ``config``: plan, generate, fly, measure."""
+    """Run the mission described by ``config``: plan, prune, generate, fly, measure.
+
+    Every plugin is created (its parameters checked) and the plant built before planning, so
+    bad input fails at once.
+    """
     world = load_world(config.world)
-    plant = make_plant(**config.plant)  # validate before the expensive steps
-    problem, plan_result = plan(config, world)
-    meta = {"world": world, "problem": problem, "plan": plan_result}
-    if not plan_result.success:
-        return FlyResult(config=config, status=FlyStatus.NO_PATH, message=plan_result.message, **meta)
-    gen = generate(config, plan_result.waypoints, problem)
+    plant = make_plant(**config.plant)
+    pcls = plugin.load(plugin.PLANNERS, config.planner)
+    planner = pcls(**seeded(pcls.spec, config.planner_params, config.seed))
+    generator = make_generator(config.trajectory, **config.generator_params())
+    controller = make_controller(config.controller, **config.controller_params)
+    problem = PlanningProblem.from_world(world, start=config.start, goal=config.goal,
+                                         resolution=config.resolution, margin=config.margin)
+    result = planner.solve(problem, time_limit=config.time_limit_s).pruned(problem.grid, config.pruning)
+    meta: dict[str, Any] = dict(config=config, world=world, problem=problem, plan=result,
+                                planner_params=planner.params, generator_params=generator.params,
+                                controller_params=controller.params)
+    if not result.success:
+        return FlyResult(status=FlyStatus.NO_PATH, message=result.message,
+                         metrics=mission_metrics(result, None, None, world, problem.goal, config.goal_tolerance_m),
+                         **meta)
+    gen = generator.generate(result.waypoints, grid=problem.grid, yaw=0.0)
     if not gen.success or gen.trajectory is None:
-        return FlyResult(config=config, status=FlyStatus.INFEASIBLE, message=gen.message, generation=gen,
+        return FlyResult(status=FlyStatus.INFEASIBLE, message=gen.message, generation=gen,
+                         metrics=mission_metrics(result, gen, None, world, problem.goal, config.goal_tolerance_m),
                          **meta)
     traj = gen.trajectory
-    gains = ControllerGains(body_rate_feedforward=config.feedforward)
     t0 = time.perf_counter()
-    x0 = None
-    if config.preroll_s > 0:  # take off and settle at the start (no world: it may sag towards the floor)
-        pre = simulate(hover(problem.start, config.preroll_s), plant=plant, gains=gains,
-                       config=SimConfig(settle_time_s=0.0), seed=config.seed + 1)
-        x0 = pre.state(-1)
-    flight = simulate(traj, plant=plant, gains=gains, config=SimConfig(settle_time_s=config.settle_time_s),
-                      world=world, x0=x0, seed=config.seed)
+    reference = _with_preroll(traj, config.preroll_s) if config.preroll_s > 0 else traj
+    flight = simulate(reference, plant=plant, controller=controller,
+                      config=SimConfig(settle_time_s=config.settle_time_s), world=world, seed=config.seed)
+    if config.preroll_s > 0:
+        flight = flight.since(traj.t_start)
     logger.info("pipeline: flew %.2f s of trajectory in %.4f s wall time", traj.duration, time.perf_counter() - t0)
-    tracking = tracking_errors(flight.position, flight.ref_position, flight.velocity, flight.ref_velocity)
-    goal_error = float(np.linalg.norm(flight.position[-1] - problem.goal))
-    reached = flight.success and goal_error <= config.goal_tolerance_m
-    clearance = float(world.clearance(flight.position).min())
-    status = {FlightStatus.COMPLETED: FlyStatus.SUCCESS, FlightStatus.COLLISION: FlyStatus.COLLISION,
-              FlightStatus.DIVERGED: FlyStatus.DIVERGED}[flight.status]
-    msg = (f"flew {traj.duration:.2f} s through {plan_result.waypoints.shape[0]} waypoints; ended "
-           f"{goal_error:.3f} m from the goal" if flight.success else flight.message)
-    return FlyResult(config=config, status=status, message=msg, generation=gen, flight=flight, tracking=tracking,
-                     reached_goal=reached, goal_error_m=goal_error, min_clearance_m=clearance, **meta)
+    metrics = mission_metrics(result, gen, flight, world, problem.goal, config.goal_tolerance_m)
+    status = _FLIGHT_STATUS.get(flight.status, FlyStatus.SUCCESS)
+    if status is FlyStatus.SUCCESS and not metrics.reached_goal:
+        status = FlyStatus.MISSED_GOAL
+    if flight.success:
+        msg = (f"flew {traj.duration:.2f} s through {result.waypoints.shape[0]} waypoints; ended "
+               f"{metrics.goal_error_m:.3f} m from the goal")
+        if status is FlyStatus.MISSED_GOAL:
+            msg += f", farther than the {config.goal_tolerance_m:g} m tolerance"
+    else:
+        msg = flight.message
+    return FlyResult(status=status, message=msg, generation=gen, flight=flight, metrics=metrics, **meta)
 
 
 def config_from_dict(d: dict[str, Any]) -> FlyConfig:
@@ -287,5 +379,5 @@ def config_from_dict(d: dict[str, Any]) -> FlyConfig:
 
 
 def config_to_dict(c: FlyConfig) -> dict[str, Any]:
-    """The mapping of a FlyConfig's fields (JSON-able)."""
-    return asdict(c)
+    """The mapping of a FlyConfig's fields (a World object is named by its label)."""
+    return asdict(dataclasses.replace(c, world=c.world_name))

@@ -1,26 +1,33 @@
-"""The planning problem and the planner contract shared by every planner plugin.
+"""The planning problem, the planner contract shared by every planner plugin, and its result.
 
 A :class:`PlanningProblem` (world, occupancy, start, goal) is separate from the planner
-that solves it, as in OMPL. A planner is any class registered under the entry-point group
-``quadopt.planners`` that follows :class:`Planner`; it returns a :class:`PlanResult`.
+that solves it, as in OMPL, and the stopping rule (a time limit) is an argument of ``solve``.
+A planner is any class registered under the entry-point group ``quadopt.planners`` that
+follows :class:`Planner`; it returns a :class:`PlanResult` with the dense path, built with
+:func:`solved`, :func:`no_path` or :func:`coincident`. Pruning the path to waypoints is the
+next stage of the pipeline (:meth:`PlanResult.pruned`, :mod:`quadopt.pruning`), not the planner's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
+import time
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
 from quadopt.errors import PlanningError
 from quadopt.occupancy import OccupancyGrid, as_resolution
 from quadopt.plugin import PluginSpec
+from quadopt.pruning import PruningMethod, prune
 from quadopt.world import World
 
 __all__ = ["REPORT_RESOLUTION_M", "REPORT_MARGIN_M", "PlanningProblem", "PlanStatus", "PlanResult",
-           "Planner", "path_length"]
+           "Planner", "path_length", "grid_options", "seeded", "solved", "no_path", "coincident"]
 
 logger = logging.getLogger(__name__)
 
@@ -38,6 +45,31 @@ def path_length(points: np.ndarray) -> float:
     if p.shape[0] == 0:
         return float("nan")
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def grid_options(world: World, resolution: float | np.ndarray | None = None,
+                 margin: float | None = None) -> tuple[np.ndarray, float]:
+    """The grid resolution (m, shape (3,)) and safety margin (m) of a query: the given values, else
+    the world file's, else the report's 0.125 m and 0.3 m. The one home of these defaults.
+
+    Raises:
+        ParameterError: a bad resolution. PlanningError: a negative or non-finite margin.
+    """
+    res = as_resolution(resolution if resolution is not None else
+                        (world.resolution if world.resolution is not None else REPORT_RESOLUTION_M))
+    m = float(margin if margin is not None else (world.margin if world.margin is not None else REPORT_MARGIN_M))
+    if not (np.isfinite(m) and m >= 0):
+        raise PlanningError(f"margin must be a finite number >= 0 (m), got {m!r}")
+    return res, m
+
+
+def seeded(spec: PluginSpec, params: Mapping[str, Any], seed: int | None) -> dict[str, Any]:
+    """``params`` with ``seed`` added when the planner (its ``spec``) declares a ``seed`` parameter and
+    none is given (the one seed rule of ``quadopt fly``, ``quadopt plan`` and the studies)."""
+    out = dict(params)
+    if seed is not None and spec.has_param("seed") and "seed" not in out:
+        out["seed"] = seed
+    return out
 
 
 def _query_point(name: str, value: np.ndarray | None, world: World) -> np.ndarray:
@@ -84,8 +116,8 @@ class PlanningProblem:
             world: the map.
             start: start, m (default: the world's).
             goal: goal, m (default: the world's).
-            resolution: grid resolution, m, one value or three (default: world's, else 0.125).
-            margin: obstacle inflation, m (default: world's, else 0.3).
+            resolution: grid resolution, m, one value or three (default: :func:`grid_options`).
+            margin: obstacle inflation, m (default: :func:`grid_options`).
             bounds_margin: clearance kept from the bounds, m (default: the margin). Where the
                 start or goal sits closer to a bound face than this, that face's margin shrinks
                 to the point's distance (logged), as in the course's worlds whose start sits
@@ -93,14 +125,9 @@ class PlanningProblem:
         Raises:
             PlanningError: start or goal missing, outside the bounds, or inside an inflated obstacle.
         """
-        res = as_resolution(resolution if resolution is not None else
-                            (world.resolution if world.resolution is not None else REPORT_RESOLUTION_M))
-        margin = float(margin if margin is not None else (world.margin if world.margin is not None
-                                                           else REPORT_MARGIN_M))
+        res, margin = grid_options(world, resolution, margin)
         s = _query_point("start", start if start is not None else world.start, world)
         g = _query_point("goal", goal if goal is not None else world.goal, world)
-        if not (np.isfinite(margin) and margin >= 0):
-            raise PlanningError(f"margin must be a finite number >= 0 (m), got {margin!r}")
         for name, p in (("start", s), ("goal", g)):
             inside = np.all((p >= world.blocks_lower - margin) & (p <= world.blocks_upper + margin), axis=1)
             if inside.any():
@@ -135,38 +162,93 @@ class PlanStatus(enum.Enum):
 
 @dataclass(frozen=True, eq=False)
 class PlanResult:
-    """What a planner returns.
+    """What a planner returns (build it with :func:`solved`, :func:`no_path` or :func:`coincident`),
+    and, after the pruning stage (:meth:`pruned`), its waypoints.
 
     Attributes:
         status: solved or no_path.
         message: a sentence on the outcome.
         planner: registered planner name.
         path: dense path from start to goal, m, shape (n, 3); (0, 3) when unsolved.
-        waypoints: pruned waypoints (first = start, last = goal), m, shape (m, 3).
         path_length_m: length of ``path``, m (NaN when unsolved).
-        pruned_length_m: length of ``waypoints``, m (NaN when unsolved).
         planning_time_s: search time, s, excluding one-time compilation.
-        pruning_time_s: time spent pruning, s.
         expansions: nodes expanded (grid search) or None.
         graph_vertices: vertices in the planner's graph (sampling planners) or None.
+        waypoints: pruned waypoints (first = start, last = goal), m, shape (m, 3); None until
+            the pruning stage ran, (0, 3) when unsolved.
+        pruned_length_m: length of ``waypoints``, m (NaN until pruned or when unsolved).
+        pruning_time_s: time spent pruning, s.
+        pruning: the pruning method applied (None until pruned).
     """
 
     status: PlanStatus
     message: str
     planner: str
     path: np.ndarray
-    waypoints: np.ndarray
     path_length_m: float
-    pruned_length_m: float
     planning_time_s: float
-    pruning_time_s: float = 0.0
     expansions: int | None = None
     graph_vertices: int | None = None
+    waypoints: np.ndarray | None = None
+    pruned_length_m: float = float("nan")
+    pruning_time_s: float = 0.0
+    pruning: PruningMethod | None = None
 
     @property
     def success(self) -> bool:
         """True when solved."""
         return self.status is PlanStatus.SOLVED
+
+    def pruned(self, grid: OccupancyGrid, method: PruningMethod = PruningMethod.FEWEST) -> PlanResult:
+        """This result with its dense path pruned to waypoints on ``grid`` by ``method``."""
+        method = PruningMethod(method)
+        if not self.success:
+            return dataclasses.replace(self, waypoints=np.zeros((0, 3)), pruning=method)
+        t0 = time.perf_counter()
+        w = prune(self.path, grid, method)
+        return dataclasses.replace(self, waypoints=w, pruned_length_m=path_length(w),
+                                   pruning_time_s=time.perf_counter() - t0, pruning=method)
+
+
+def solved(planner: str, path: np.ndarray, planning_time_s: float, message: str, expansions: int | None = None,
+           graph_vertices: int | None = None) -> PlanResult:
+    """A solved result of ``planner`` with the dense ``path`` (n, 3), m, found in ``planning_time_s`` (s),
+    a ``message``, and the counters the planner has: ``expansions`` (graph search) and
+    ``graph_vertices`` (sampling planners).
+
+    Raises:
+        PlanningError: ``path`` is not an (n, 3) array of finite numbers with n >= 1.
+    """
+    p = np.asarray(path, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0 or not np.all(np.isfinite(p)):
+        raise PlanningError(f"{planner}: a solved path must be a non-empty (n, 3) array of finite numbers, "
+                            f"got shape {np.shape(path)}")
+    return PlanResult(status=PlanStatus.SOLVED, message=message, planner=planner, path=p,
+                      path_length_m=path_length(p), planning_time_s=float(planning_time_s), expansions=expansions,
+                      graph_vertices=graph_vertices)
+
+
+def no_path(planner: str, planning_time_s: float, message: str, expansions: int | None = None,
+            graph_vertices: int | None = None) -> PlanResult:
+    """An unsolved result of ``planner`` (empty path) after ``planning_time_s`` (s), with a ``message``
+    saying why and the counters ``expansions`` and ``graph_vertices`` when known."""
+    return PlanResult(status=PlanStatus.NO_PATH, message=message, planner=planner, path=np.zeros((0, 3)),
+                      path_length_m=float("nan"), planning_time_s=float(planning_time_s), expansions=expansions,
+                      graph_vertices=graph_vertices)
+
+
+def coincident(problem: PlanningProblem, planner: str, grid_search: bool) -> PlanResult | None:
+    """The zero-length solved result when the start equals the goal, else None (then plan as usual).
+
+    Args:
+        problem: the query.
+        planner: registered planner name.
+        grid_search: report 0 expansions (a graph search) rather than None.
+    """
+    if not np.array_equal(problem.start, problem.goal):
+        return None
+    return solved(planner, np.vstack([problem.start, problem.goal]), 0.0, f"{planner}: start and goal coincide",
+                  expansions=0 if grid_search else None)
 
 
 @runtime_checkable
@@ -174,14 +256,15 @@ class Planner(Protocol):
     """The planner contract.
 
     A planner class is registered in the entry-point group ``quadopt.planners``, takes its
-    tunable parameters (declared in ``spec.params``) as keyword arguments, and answers
-    :meth:`solve` for any :class:`PlanningProblem`. It must return ``no_path`` rather than
-    raise when no path is found, and prune its dense path with
-    :func:`quadopt.planners.pruning.prune` so every planner's waypoints mean the same thing.
+    tunable parameters (declared in ``spec.params``) as keyword arguments, validated by
+    ``spec.bind``, and answers :meth:`solve` for any :class:`PlanningProblem` with the dense
+    path. It must return ``no_path`` rather than raise when no path is found. The pipeline
+    prunes the path (:meth:`PlanResult.pruned`), so every planner's waypoints mean the same thing.
     """
 
     spec: ClassVar[PluginSpec]
 
     def solve(self, problem: PlanningProblem, time_limit: float | None = None) -> PlanResult:
-        """Plan from ``problem.start`` to ``problem.goal`` within ``time_limit`` seconds."""
+        """Plan from ``problem.start`` to ``problem.goal`` within ``time_limit`` seconds (None: the
+        planner's own default, documented in its class)."""
         ...

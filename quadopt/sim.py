@@ -1,19 +1,28 @@
-"""Closed-loop multi-rate flight simulation.
+"""Closed-loop multi-rate flight simulation, built from the components it is given.
 
-One flight: the reference is sampled once at the position-loop rate; a compiled kernel
-then runs, per position tick, the offboard position loop on motion-capture data (true
-state delayed by the latency plus Gaussian noise), then per attitude tick the onboard
-attitude loop and mixer on the vehicle's own attitude and rates, then the RK4 physics
-steps. Rates are integer multiples: physics (default 1 kHz) of attitude (500 Hz) of
-position (100 Hz). Each physics step checks collision, exactly: the straight step from the
-previous position against the world's un-inflated closed boxes (so a thin or zero-thickness
-wall cannot be skipped) and the new position against the bounds; and divergence (NaN, runaway
-speed or body rate); either ends the flight with a status. :func:`simulate_batch` runs many
-flights in one parallel call.
+One flight: the reference is sampled once at the offboard (position-loop) rate; then, per
+offboard tick, the controller (a plugin, :class:`quadopt.control.Controller`; the report's
+``se3`` by default) reads motion capture (the true state delayed by the latency, plus Gaussian
+noise on position and velocity) and commands the onboard loop; per attitude tick the onboard
+attitude loop and mixer run on the vehicle's own attitude and rates; then the RK4 physics
+steps. Rates are integer multiples: physics (default 1 kHz) of attitude (500 Hz) of offboard
+(100 Hz).
+
+The controller runs on one of two paths. A compiled controller's step function (signature
+:data:`quadopt.control.CONTROLLER_SIGNATURE`) is handed to the compiled flight kernel, which
+calls it through a typed function pointer: the kernel is compiled (and cached on disk) once,
+whatever the controller. A Python controller is called from a Python loop over the offboard
+ticks, between calls of the same compiled measurement and physics code, so both paths fly the
+same vehicle. Each physics step checks collision exactly (the straight step from the previous
+position against the world's un-inflated closed boxes, so a zero-thickness wall cannot be
+skipped; the new position against the bounds) and divergence (NaN, runaway speed or body
+rate); either ends the flight with a status, as does a controller that fails.
+:func:`simulate_batch` runs many flights of one compiled controller in one parallel call.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import logging
 import math
@@ -23,24 +32,25 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+from numba import types
 
-from quadopt.control import ControllerGains, pack_gains, pack_model
-from quadopt.control import _attitude_control, _position_control
-from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, _rk4, hover_state, pack_plant
-from quadopt.errors import ParameterError
+from quadopt.control import (CMD_SIZE, CONTROLLER_SIGNATURE, MEAS_SIZE, REF_SIZE, AttitudeLoop, CompiledController,
+                             Controller, ControlSetup, _attitude_control, _command_matrix, attitude_loop,
+                             pack_attitude_loop, pack_model)
+from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hover_state, pack_plant
+from quadopt.errors import ControllerError, ParameterError
+from quadopt.flatness import FeasibilityLimits
 from quadopt.occupancy import segment_hits_boxes
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import Plant, VehicleParams, crazyflie2
 from quadopt.world import World
 
-__all__ = ["SimConfig", "FlightStatus", "Flight", "simulate", "simulate_batch"]
+__all__ = ["SimConfig", "FlightStatus", "Flight", "simulate", "simulate_batch", "default_controller"]
 
 logger = logging.getLogger(__name__)
 
-REF_SIZE = 14  # p(3) v(3) a(3) jerk(3) yaw yaw_rate
-CMD_SIZE = 17  # u1, q_des(4), w_des(3), R_des(9)
-
-_OK, _COLLISION, _DIVERGED_NAN, _DIVERGED_SPEED, _DIVERGED_RATE, _OUT_OF_BOUNDS = 0, 1, 2, 3, 4, 5
+_OK, _COLLISION, _DIVERGED_NAN, _DIVERGED_SPEED, _DIVERGED_RATE, _OUT_OF_BOUNDS, _CONTROLLER = 0, 1, 2, 3, 4, 5, 6
+_HIST = 13  # ring-buffer row: position, velocity, attitude, body rates
 
 
 @dataclass(frozen=True, slots=True)
@@ -50,7 +60,7 @@ class SimConfig:
     Attributes:
         physics_rate_hz: RK4 integration rate, Hz.
         attitude_rate_hz: onboard attitude-loop rate, Hz (report: about 5x the position loop).
-        position_rate_hz: offboard position-loop rate, Hz; also the logging rate.
+        position_rate_hz: offboard controller rate, Hz; also the logging rate.
         max_speed: speed beyond which the flight counts as diverged, m/s.
         max_body_rate: body rate beyond which the flight counts as diverged, rad/s.
         settle_time_s: extra time simulated after the trajectory ends, s.
@@ -96,11 +106,13 @@ class FlightStatus(enum.Enum):
     """The vehicle entered an obstacle or left the bounds."""
     DIVERGED = "diverged"
     """The state became NaN, or speed or body rate ran away."""
+    CONTROLLER_FAILED = "controller_failed"
+    """The controller could not produce a command (its solver failed, or the command was not finite)."""
 
 
 @dataclass(frozen=True, eq=False)
 class Flight:
-    """A simulated flight, logged at the position-loop rate.
+    """A simulated flight, logged at the offboard rate.
 
     Attributes:
         t: time, s, (N,).
@@ -116,9 +128,15 @@ class Flight:
         status: how the flight ended.
         message: a sentence on it.
         end_time_s: time the flight ended, s, on the clock of ``t``: the collision or divergence
-            time, else one position-loop period after the last sample.
+            time, else one offboard period after the last sample.
         sim_wall_time_s: wall time of the kernel, s.
         physics_steps: RK4 steps taken.
+        controller: the controller's registered name.
+        commands_body_rates: the controller commands body rates (not only the yaw rate).
+        controller_log: values the controller logs at each tick, (N, L).
+        controller_log_names: their names, with units, (L,).
+        controller_step_time_s: wall time of each controller call, s, (N,) (Python path; None
+            on the compiled path, where the call is inside the kernel).
     """
 
     t: np.ndarray
@@ -140,22 +158,45 @@ class Flight:
     end_time_s: float
     sim_wall_time_s: float
     physics_steps: int
+    controller: str = "se3"
+    commands_body_rates: bool = False
+    controller_log: np.ndarray | None = None
+    controller_log_names: tuple[str, ...] = ()
+    controller_step_time_s: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
         """True when the flight completed without collision or divergence."""
         return self.status is FlightStatus.COMPLETED
 
-    def state(self, i: int = -1) -> np.ndarray:
-        """The full state (17,) logged at tick ``i`` (layout of :mod:`quadopt.dynamics`)."""
-        return np.concatenate([self.position[i], self.velocity[i], self.attitude[i], self.body_rates[i],
-                               self.rotor_speeds[i]])
+    def state(self, i: int = -1) -> FlightState:
+        """The vehicle's state logged at tick ``i``."""
+        return FlightState(position=self.position[i].copy(), velocity=self.velocity[i].copy(),
+                           attitude=self.attitude[i].copy(), body_rates=self.body_rates[i].copy(),
+                           rotor_speeds=self.rotor_speeds[i].copy())
+
+    def controller_series(self, name: str) -> np.ndarray:
+        """The logged controller value ``name`` (one of :attr:`controller_log_names`), (N,)."""
+        if self.controller_log is None or name not in self.controller_log_names:
+            raise ParameterError(f"flight: the controller {self.controller!r} logs no {name!r}; it logs "
+                                 f"{list(self.controller_log_names) or 'nothing'}")
+        return self.controller_log[:, self.controller_log_names.index(name)]
+
+    def since(self, t0: float) -> Flight:
+        """This flight from its first sample at or after ``t0`` (s) on (e.g. the mission after a
+        pre-roll hover); status, message and end time stay the flight's."""
+        i = int(np.searchsorted(self.t, t0 - 1e-9))
+        arrays = {f.name: getattr(self, f.name)[i:] for f in dataclasses.fields(self)
+                  if isinstance(getattr(self, f.name), np.ndarray) and getattr(self, f.name).shape[:1] == self.t.shape}
+        return dataclasses.replace(self, **arrays)
 
     @property
     def position_error(self) -> np.ndarray:
         """Reference minus actual position, m, (N, 3)."""
         return self.ref_position - self.position
 
+
+# ---------------------------------------------------------------- compiled pieces
 
 @numba.njit(cache=True, nogil=True)
 def _in_collision(px, py, pz, p, blo, bhi, wlo, whi):  # pragma: no cover - compiled
@@ -169,75 +210,146 @@ def _in_collision(px, py, pz, p, blo, bhi, wlo, whi):  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, nogil=True)
-def _fly(ref, x0, plant, model, gains, noise, latency_steps, n_att, n_phys, dt,
-         blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas):  # pragma: no cover
-    """Run one flight; returns (status code, ticks logged, physics steps, end time)."""
+def _measure(hist, head, latency_steps, noise, meas):  # pragma: no cover - compiled
+    """Motion capture: the ring-buffer state ``latency_steps`` physics steps ago, plus ``noise``
+    (6,) on position and velocity, into ``meas`` (13,)."""
+    tail = (head + 1) % (latency_steps + 1) if latency_steps > 0 else head
+    for a in range(3):
+        meas[a] = hist[tail, a] + noise[a]
+        meas[3 + a] = hist[tail, 3 + a] + noise[3 + a]
+    for a in range(6, _HIST):
+        meas[a] = hist[tail, a]
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work, ncmd, rdes,
+             blo, bhi, wlo, whi, check_world, vmax, wmax, counters):  # pragma: no cover - compiled
+    """One offboard period under ``cmd``: ``n_att`` onboard ticks of ``n_phys`` RK4 steps each.
+
+    Updates ``x`` and the ring buffer; ``counters`` = [physics steps taken]. Returns
+    (status code, new ring-buffer head).
+    """
+    _command_matrix(cmd, rdes)
+    for _ in range(n_att):
+        _attitude_control(x[6:10], x[10:13], cmd, rdes, model, onboard, ncmd)
+        for i in range(4):
+            ncmd[i] = min(max(ncmd[i], plant[P_WMIN]), plant[P_WMAX])
+        for _ in range(n_phys):
+            px, py, pz = x[0], x[1], x[2]
+            _rk4(x, ncmd, plant, dt, work)
+            counters[0] += 1
+            head = (head + 1) % (latency_steps + 1)
+            for a in range(_HIST):
+                hist[head, a] = x[a]
+            sp = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
+            wr = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
+            status = _OK
+            if not (sp == sp and wr == wr):
+                status = _DIVERGED_NAN
+            elif sp > vmax * vmax:
+                status = _DIVERGED_SPEED
+            elif wr > wmax * wmax:
+                status = _DIVERGED_RATE
+            elif check_world:
+                status = _in_collision(px, py, pz, x, blo, bhi, wlo, whi)
+            if status != _OK:
+                return status, head
+    return _OK, head
+
+
+@numba.njit(cache=True, nogil=True)
+def _command_ok(cmd):  # pragma: no cover - compiled
+    for i in range(CMD_SIZE):
+        if not (cmd[i] == cmd[i]) or abs(cmd[i]) > 1e12:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
+              dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
+              log_c):  # pragma: no cover - compiled
+    """Fly one flight with the compiled controller ``step``; returns (status, ticks, steps, end time)."""
     n_ticks = ref.shape[0]
+    n_log = log_c.shape[1]
     x = x0.copy()
     work = np.empty((5, STATE_SIZE))
-    hist = np.empty((latency_steps + 1, 10))  # ring buffer of p, v, q
+    hist = np.empty((latency_steps + 1, _HIST))
     for i in range(latency_steps + 1):
-        hist[i, 0:10] = x[0:10]
+        for a in range(_HIST):
+            hist[i, a] = x[a]
     head = 0
     cmd = np.empty(CMD_SIZE)
     ncmd = np.empty(4)
-    pm = np.empty(3)
-    vm = np.empty(3)
-    qm = np.empty(4)
-    steps = 0
+    rdes = np.empty(9)
+    meas = np.empty(MEAS_SIZE)
+    rk = np.empty(REF_SIZE)
+    params = cparams.copy()
+    state = cstate.copy()
+    counters = np.zeros(1, dtype=np.int64)
     status = _OK
     ticks = 0
     for k in range(n_ticks):
-        # motion capture: the state latency_steps physics steps ago, plus noise
-        tail = (head + 1) % (latency_steps + 1) if latency_steps > 0 else head
+        _measure(hist, head, latency_steps, noise[k], meas)
+        for a in range(REF_SIZE):
+            rk[a] = ref[k, a]
+        step(t0 + k * dt_pos, meas, rk, model, params, state, cmd)
+        for a in range(STATE_SIZE):
+            log_x[k, a] = x[a]
+        for a in range(CMD_SIZE):
+            log_cmd[k, a] = cmd[a]
         for a in range(3):
-            pm[a] = hist[tail, a] + noise[k, a]
-            vm[a] = hist[tail, 3 + a] + noise[k, 3 + a]
-        for a in range(4):
-            qm[a] = hist[tail, 6 + a]
-        _position_control(pm, vm, qm, ref[k], model, gains, cmd)
-        log_x[k, :] = x
-        log_cmd[k, :] = cmd[0:8]
-        log_meas[k, :] = pm
+            log_meas[k, a] = meas[a]
+        for a in range(n_log):
+            log_c[k, a] = state[a]
         ticks = k + 1
-        for _ in range(n_att):
-            _attitude_control(x[6:10], x[10:13], cmd, model, gains, ncmd)
-            for i in range(4):
-                ncmd[i] = min(max(ncmd[i], plant[P_WMIN]), plant[P_WMAX])
-            for _ in range(n_phys):
-                px, py, pz = x[0], x[1], x[2]
-                _rk4(x, ncmd, plant, dt, work)
-                steps += 1
-                head = (head + 1) % (latency_steps + 1)
-                hist[head, 0:10] = x[0:10]
-                sp = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
-                wr = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
-                if not (sp == sp and wr == wr):
-                    status = _DIVERGED_NAN
-                elif sp > vmax * vmax:
-                    status = _DIVERGED_SPEED
-                elif wr > wmax * wmax:
-                    status = _DIVERGED_RATE
-                elif check_world:
-                    status = _in_collision(px, py, pz, x, blo, bhi, wlo, whi)
-                if status != _OK:
-                    return status, ticks, steps, steps * dt
-    return status, ticks, steps, steps * dt
+        if not _command_ok(cmd):
+            return _CONTROLLER, ticks, counters[0], counters[0] * dt
+        status, head = _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work,
+                                ncmd, rdes, blo, bhi, wlo, whi, check_world, vmax, wmax, counters)
+        if status != _OK:
+            return status, ticks, counters[0], counters[0] * dt
+    return status, ticks, counters[0], counters[0] * dt
 
 
-@numba.njit(cache=True, parallel=True)
-def _fly_batch(refs, n_ticks, x0s, plants, models, gains, noises, latencies, n_att, n_phys, dt,
-               blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, out):  # pragma: no cover
+_F1 = types.float64[::1]
+_F2 = types.float64[:, ::1]
+_F3 = types.float64[:, :, ::1]
+_I1 = types.int64[::1]
+_STEP = types.FunctionType(CONTROLLER_SIGNATURE)
+_RESULT = types.Tuple((types.int64, types.int64, types.int64, types.float64))
+
+
+@numba.njit(_RESULT(_STEP, _F2, _F1, _F1, _F1, _F1, _F1, _F1, _F2, types.int64, types.int64, types.int64,
+                    types.float64, types.float64, types.float64, _F2, _F2, _F1, _F1, types.boolean, types.float64,
+                    types.float64, _F2, _F2, _F2, _F2), cache=True, nogil=True)
+def _fly_one(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
+             dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
+             log_c):  # pragma: no cover - compiled
+    """One flight (explicit signature: compiled once for every controller, cached on disk)."""
+    return _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys,
+                     dt, t0, dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c)
+
+
+@numba.njit(types.void(_STEP, _F3, _I1, _F2, _F2, _F1, _F1, _F1, _F1, _F3, _I1, types.int64, types.int64,
+                       types.float64, _F1, types.float64, _F2, _F2, _F1, _F1, types.boolean, types.float64,
+                       types.float64, _F3, _F3, _F3, _F3, _F2), cache=True, parallel=True)
+def _fly_batch(step, refs, n_ticks, x0s, plants, model, onboard, cparams, cstate, noises, latencies, n_att, n_phys,
+               dt, t0s, dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c,
+               out):  # pragma: no cover - compiled
     for f in numba.prange(refs.shape[0]):
         n = n_ticks[f]
-        s, ticks, steps, tend = _fly(refs[f, :n], x0s[f], plants[f], models[f], gains[f], noises[f, :n],
-                                     latencies[f], n_att, n_phys, dt, blo, bhi, wlo, whi, check_world, vmax,
-                                     wmax, log_x[f, :n], log_cmd[f, :n], log_meas[f, :n])
+        s, ticks, steps, tend = _fly_core(step, refs[f, :n], x0s[f], plants[f], model, onboard, cparams, cstate,
+                                          noises[f, :n], latencies[f], n_att, n_phys, dt, t0s[f], dt_pos, blo, bhi,
+                                          wlo, whi, check_world, vmax, wmax, log_x[f, :n], log_cmd[f, :n],
+                                          log_meas[f, :n], log_c[f, :n])
         out[f, 0] = s
         out[f, 1] = ticks
         out[f, 2] = steps
         out[f, 3] = tend
 
+
+# ---------------------------------------------------------------- preparation (Python)
 
 def _reference_table(traj: Trajectory, t: np.ndarray) -> np.ndarray:
     s = traj.sample(t)
@@ -251,27 +363,29 @@ class _Prepared:
     ref: np.ndarray
     x0: np.ndarray
     plant: np.ndarray
-    model: np.ndarray
-    gains: np.ndarray
     noise: np.ndarray
     latency_steps: int
 
 
-def _prepare(traj: Trajectory, plant: Plant, model: VehicleParams, gains: ControllerGains, config: SimConfig,
-             duration: float | None, x0: np.ndarray | None, seed: int) -> _Prepared:
+def _as_x0(x0: FlightState | np.ndarray | None, ref0: np.ndarray, plant: Plant) -> np.ndarray:
+    if x0 is None:
+        return hover_state(ref0[0:3], plant.vehicle, yaw=float(ref0[12]))
+    x = x0.to_vector() if isinstance(x0, FlightState) else np.asarray(x0, dtype=float)
+    if x.shape != (STATE_SIZE,) or not np.all(np.isfinite(x)):
+        raise ParameterError(f"sim: x0 must be a FlightState or {STATE_SIZE} finite numbers, got shape {x.shape}")
+    return np.ascontiguousarray(x)
+
+
+def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float | None,
+             x0: FlightState | np.ndarray | None, seed: int) -> _Prepared:
     if duration is None:
-        duration = traj.t_end + config.settle_time_s
+        duration = traj.duration + config.settle_time_s
     if not (math.isfinite(duration) and duration > 0):
         raise ParameterError(f"sim: duration must be positive and finite, got {duration!r}")
     dt_pos = 1.0 / config.position_rate_hz
     n = int(math.floor(duration * config.position_rate_hz + 1e-9)) + 1
     t = traj.t_start + dt_pos * np.arange(n)
     ref = _reference_table(traj, t)
-    if x0 is None:
-        x0 = hover_state(ref[0, 0:3], plant.vehicle, yaw=float(ref[0, 12]))
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (STATE_SIZE,) or not np.all(np.isfinite(x0)):
-        raise ParameterError(f"sim: x0 must be {STATE_SIZE} finite numbers, got shape {x0.shape}")
     rng = np.random.default_rng(seed)
     noise = np.zeros((n, 6))
     mc = plant.mocap
@@ -280,17 +394,17 @@ def _prepare(traj: Trajectory, plant: Plant, model: VehicleParams, gains: Contro
     if mc.velocity_noise_m_s > 0:
         noise[:, 3:6] = rng.normal(0.0, mc.velocity_noise_m_s, (n, 3))
     latency_steps = int(round(mc.latency_s * config.physics_rate_hz))
-    return _Prepared(t=t, ref=ref, x0=x0, plant=pack_plant(plant.vehicle), model=pack_model(model),
-                     gains=pack_gains(gains), noise=noise, latency_steps=latency_steps)
+    return _Prepared(t=t, ref=ref, x0=_as_x0(x0, ref[0], plant), plant=pack_plant(plant.vehicle), noise=noise,
+                     latency_steps=latency_steps)
 
 
 def _world_arrays(world: World | None):
     if world is None:
         inf = np.full(3, np.inf)
         return np.zeros((0, 3)), np.zeros((0, 3)), -inf, inf, False
-    return (np.ascontiguousarray(world.blocks_lower, dtype=float),
-            np.ascontiguousarray(world.blocks_upper, dtype=float),
-            world.bounds_lower.astype(float), world.bounds_upper.astype(float), True)
+    # writable copies: the world's arrays are read-only, and the kernels' signatures take writable ones
+    return (np.array(world.blocks_lower, dtype=float), np.array(world.blocks_upper, dtype=float),
+            np.array(world.bounds_lower, dtype=float), np.array(world.bounds_upper, dtype=float), True)
 
 
 _MESSAGES = {
@@ -300,70 +414,110 @@ _MESSAGES = {
     _DIVERGED_NAN: "state became NaN",
     _DIVERGED_SPEED: "speed ran away",
     _DIVERGED_RATE: "body rate ran away",
+    _CONTROLLER: "the controller returned a command that is not finite",
 }
 
 
-def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall: float,
-            log_x: np.ndarray, log_cmd: np.ndarray, log_meas: np.ndarray, config: SimConfig) -> Flight:
-    status = (FlightStatus.COMPLETED if code == _OK else
-              FlightStatus.COLLISION if code in (_COLLISION, _OUT_OF_BOUNDS) else FlightStatus.DIVERGED)
-    msg = _MESSAGES[code]
+def _status(code: int) -> FlightStatus:
+    if code == _OK:
+        return FlightStatus.COMPLETED
+    if code in (_COLLISION, _OUT_OF_BOUNDS):
+        return FlightStatus.COLLISION
+    if code == _CONTROLLER:
+        return FlightStatus.CONTROLLER_FAILED
+    return FlightStatus.DIVERGED
+
+
+@dataclass(frozen=True)
+class _Logs:
+    x: np.ndarray
+    cmd: np.ndarray
+    meas: np.ndarray
+    ctrl: np.ndarray
+
+
+def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall: float, logs: _Logs,
+            config: SimConfig, controller: Controller, log_names: tuple[str, ...],
+            step_times: np.ndarray | None = None, message: str | None = None) -> Flight:
+    msg = _MESSAGES[code] if message is None else message
     if code != _OK:
-        pos = log_x[ticks - 1, 0:3]
+        pos = logs.x[ticks - 1, 0:3]
         msg = f"{msg} at t = {p.t[0] + t_end:.3f} s near {np.round(pos, 3).tolist()}"
         if code in (_DIVERGED_SPEED, _DIVERGED_RATE):
             msg += f" (limits {config.max_speed} m/s, {config.max_body_rate} rad/s)"
     n = ticks
+    lx = logs.x
     return Flight(
-        t=p.t[:n], position=log_x[:n, 0:3], velocity=log_x[:n, 3:6], attitude=log_x[:n, 6:10],
-        body_rates=log_x[:n, 10:13], rotor_speeds=log_x[:n, 13:17], ref_position=p.ref[:n, 0:3],
-        ref_velocity=p.ref[:n, 3:6], ref_acceleration=p.ref[:n, 6:9], ref_yaw=p.ref[:n, 12],
-        thrust_cmd=log_cmd[:n, 0], attitude_cmd=log_cmd[:n, 1:5], body_rate_cmd=log_cmd[:n, 5:8],
-        measured_position=log_meas[:n], status=status, message=msg, end_time_s=float(p.t[0] + t_end),
-        sim_wall_time_s=wall, physics_steps=int(steps))
+        t=p.t[:n], position=lx[:n, 0:3], velocity=lx[:n, 3:6], attitude=lx[:n, 6:10], body_rates=lx[:n, 10:13],
+        rotor_speeds=lx[:n, 13:17], ref_position=p.ref[:n, 0:3], ref_velocity=p.ref[:n, 3:6],
+        ref_acceleration=p.ref[:n, 6:9], ref_yaw=p.ref[:n, 12], thrust_cmd=logs.cmd[:n, 0],
+        attitude_cmd=logs.cmd[:n, 1:5], body_rate_cmd=logs.cmd[:n, 5:8], measured_position=logs.meas[:n],
+        status=_status(code), message=msg, end_time_s=float(p.t[0] + t_end), sim_wall_time_s=wall,
+        physics_steps=int(steps), controller=controller.spec.name,
+        commands_body_rates=bool(controller.commands_body_rates), controller_log=logs.ctrl[:n],
+        controller_log_names=log_names, controller_step_time_s=None if step_times is None else step_times[:n])
+
+
+def default_controller() -> Controller:
+    """The report's SE(3) controller with its gains (the default of every flight)."""
+    from quadopt.controllers.se3 import SE3  # the shared default, part of the core
+
+    return SE3()
+
+
+def _setup(model: VehicleParams, loop: AttitudeLoop, config: SimConfig,
+           limits: FeasibilityLimits | None) -> ControlSetup:
+    return ControlSetup(model=model, attitude_loop=loop, rate_hz=config.position_rate_hz,
+                        limits=limits or FeasibilityLimits())
 
 
 def simulate(traj: Trajectory, plant: Plant | None = None, model: VehicleParams | None = None,
-             gains: ControllerGains | None = None, config: SimConfig | None = None, world: World | None = None,
-             duration: float | None = None, x0: np.ndarray | None = None, seed: int = 0) -> Flight:
+             controller: Controller | None = None, config: SimConfig | None = None, world: World | None = None,
+             duration: float | None = None, x0: FlightState | np.ndarray | None = None, seed: int = 0,
+             loop: AttitudeLoop | None = None, limits: FeasibilityLimits | None = None) -> Flight:
     """Fly ``traj`` in closed loop.
 
     Args:
         traj: the reference.
         plant: what is simulated (default: the nominal Crazyflie 2.0, perfect motion capture).
         model: what the controller believes (default: the nominal Crazyflie 2.0).
-        gains: controller gains (default: the report's).
+        controller: the offboard controller (default: the report's ``se3``, :func:`default_controller`).
         config: rates and limits.
         world: if given, collisions with its un-inflated boxes and bounds end the flight.
         duration: simulated time, s (default: the trajectory's end plus ``config.settle_time_s``).
-        x0: initial state (17,) (default: hovering at the reference's start).
+        x0: initial state (default: hovering at the reference's start).
         seed: seed of the motion-capture noise.
+        loop: onboard attitude-loop gains (default: the report's, :func:`quadopt.control.attitude_loop`).
+        limits: the flyable limits told to the controller (default :class:`~quadopt.flatness.FeasibilityLimits`).
     Returns:
-        The :class:`Flight`; collision and divergence are statuses, not exceptions.
+        The :class:`Flight`; collision, divergence and a failed controller are statuses, not exceptions.
     """
-    return simulate_batch([traj], plants=[plant] if plant is not None else None, model=model, gains=gains,
-                          config=config, world=world, duration=duration,
-                          x0s=None if x0 is None else [x0], seeds=[seed], parallel=False)[0]
+    return simulate_batch([traj], plants=[plant] if plant is not None else None, model=model, controller=controller,
+                          config=config, world=world, duration=duration, x0s=None if x0 is None else [x0],
+                          seeds=[seed], parallel=False, loop=loop, limits=limits)[0]
 
 
 def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None = None,
-                   model: VehicleParams | None = None, gains: ControllerGains | None = None,
+                   model: VehicleParams | None = None, controller: Controller | None = None,
                    config: SimConfig | None = None, world: World | None = None, duration: float | None = None,
-                   x0s: Sequence[np.ndarray] | None = None, seeds: Sequence[int] | None = None,
-                   parallel: bool = True) -> list[Flight]:
-    """Fly many references in one compiled call (in parallel over flights when ``parallel``).
+                   x0s: Sequence[FlightState | np.ndarray] | None = None, seeds: Sequence[int] | None = None,
+                   parallel: bool = True, loop: AttitudeLoop | None = None,
+                   limits: FeasibilityLimits | None = None) -> list[Flight]:
+    """Fly many references with one controller (in parallel over flights when ``parallel`` and the
+    controller is compiled).
 
     Arguments as :func:`simulate`, one per flight in ``trajs`` (references), ``plants`` (default:
     the model, perfect motion capture), ``x0s`` (initial states, default hovering) and ``seeds``
-    (default 0, 1, ...); ``model``, ``gains``, ``config``, ``world`` and ``duration`` are shared.
-    ``parallel``: run the flights on numba's threads.
+    (default 0, 1, ...); ``model``, ``controller``, ``config``, ``world``, ``duration``, ``loop``
+    and ``limits`` are shared. ``parallel``: run the flights on numba's threads.
 
     Raises:
         ParameterError: lists of different lengths, a negative seed, or a bad duration or x0.
     """
     config = config or SimConfig()
     model = model or crazyflie2()
-    gains = gains or ControllerGains()
+    controller = controller if controller is not None else default_controller()
+    loop = loop or attitude_loop()
     nf = len(trajs)
     if nf == 0:
         return []
@@ -374,37 +528,107 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
     bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0]
     if bad:
         raise ParameterError(f"sim: seeds must be integers >= 0, got {bad[0]!r}")
-    preps = [_prepare(tr, pl, model, gains, config, duration, None if x0s is None else x0s[i], seeds[i])
+    preps = [_prepare(tr, pl, config, duration, None if x0s is None else x0s[i], seeds[i])
              for i, (tr, pl) in enumerate(zip(trajs, plants))]
+    setup = _setup(model, loop, config, limits)
+    compiled = controller.compiled(setup)
+    if compiled is None:
+        return [_fly_python(p, controller, setup, config, world) for p in preps]
+    return _fly_compiled(preps, controller, compiled, setup, config, world, parallel)
+
+
+def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledController, setup: ControlSetup,
+                  config: SimConfig, world: World | None, parallel: bool) -> list[Flight]:
+    nf = len(preps)
     n_max = max(p.t.size for p in preps)
-    refs = np.zeros((nf, n_max, REF_SIZE))
-    noises = np.zeros((nf, n_max, 6))
-    for i, p in enumerate(preps):
-        refs[i, :p.t.size] = p.ref
-        noises[i, :p.t.size] = p.noise
-    n_ticks = np.array([p.t.size for p in preps], dtype=np.int64)
-    x0a = np.array([p.x0 for p in preps])
-    plant_a = np.array([p.plant for p in preps])
-    model_a = np.array([p.model for p in preps])
-    gains_a = np.array([p.gains for p in preps])
-    lat = np.array([p.latency_steps for p in preps], dtype=np.int64)
+    n_log = len(cc.log_names)
+    model = pack_model(setup.model)
+    onboard = pack_attitude_loop(setup.attitude_loop)
     blo, bhi, wlo, whi, check = _world_arrays(world)
-    log_x = np.zeros((nf, n_max, STATE_SIZE))
-    log_cmd = np.zeros((nf, n_max, 8))
-    log_meas = np.zeros((nf, n_max, 3))
-    out = np.zeros((nf, 4))
     dt = 1.0 / config.physics_rate_hz
-    args = (config.attitude_substeps, config.physics_substeps, dt, blo, bhi, wlo, whi, check,
-            config.max_speed, config.max_body_rate)
+    dt_pos = 1.0 / config.position_rate_hz
+    logs = [_Logs(np.zeros((n_max, STATE_SIZE)), np.zeros((n_max, CMD_SIZE)), np.zeros((n_max, 3)),
+                  np.zeros((n_max, n_log))) for _ in range(nf)]
+    out = np.zeros((nf, 4))
     t0 = time.perf_counter()
     if parallel and nf > 1:
-        _fly_batch(refs, n_ticks, x0a, plant_a, model_a, gains_a, noises, lat, *args, log_x, log_cmd, log_meas, out)
+        refs = np.zeros((nf, n_max, REF_SIZE))
+        noises = np.zeros((nf, n_max, 6))
+        for i, p in enumerate(preps):
+            refs[i, :p.t.size] = p.ref
+            noises[i, :p.t.size] = p.noise
+        lx = np.zeros((nf, n_max, STATE_SIZE))
+        lc = np.zeros((nf, n_max, CMD_SIZE))
+        lm = np.zeros((nf, n_max, 3))
+        lg = np.zeros((nf, n_max, n_log))
+        _fly_batch(cc.step, refs, np.array([p.t.size for p in preps], dtype=np.int64),
+                   np.array([p.x0 for p in preps]), np.array([p.plant for p in preps]), model, onboard, cc.params,
+                   cc.state0, noises, np.array([p.latency_steps for p in preps], dtype=np.int64),
+                   config.attitude_substeps, config.physics_substeps, dt, np.array([p.t[0] for p in preps]), dt_pos,
+                   blo, bhi, wlo, whi, check, config.max_speed, config.max_body_rate, lx, lc, lm, lg, out)
+        logs = [_Logs(lx[i], lc[i], lm[i], lg[i]) for i in range(nf)]
     else:
-        for i in range(nf):
-            n = n_ticks[i]
-            out[i] = _fly(refs[i, :n], x0a[i], plant_a[i], model_a[i], gains_a[i], noises[i, :n], lat[i], *args,
-                          log_x[i, :n], log_cmd[i, :n], log_meas[i, :n])
+        for i, p in enumerate(preps):
+            lg_ = logs[i]
+            out[i] = _fly_one(cc.step, p.ref, p.x0, p.plant, model, onboard, cc.params, cc.state0, p.noise,
+                              p.latency_steps, config.attitude_substeps, config.physics_substeps, dt, float(p.t[0]),
+                              dt_pos, blo, bhi, wlo, whi, check, config.max_speed, config.max_body_rate, lg_.x,
+                              lg_.cmd, lg_.meas, lg_.ctrl)
     wall = (time.perf_counter() - t0) / nf
-    return [_flight(p, int(out[i, 1]), int(out[i, 0]), int(out[i, 2]), float(out[i, 3]), wall,
-                    log_x[i], log_cmd[i], log_meas[i], config) for i, p in enumerate(preps)]
+    return [_flight(p, int(out[i, 1]), int(out[i, 0]), int(out[i, 2]), float(out[i, 3]), wall, logs[i], config,
+                    controller, cc.log_names) for i, p in enumerate(preps)]
 
+
+def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, config: SimConfig,
+                world: World | None) -> Flight:
+    """The Python path: compiled measurement and physics between Python controller calls."""
+    n = p.t.size
+    names = tuple(controller.log_names)
+    logs = _Logs(np.zeros((n, STATE_SIZE)), np.zeros((n, CMD_SIZE)), np.zeros((n, 3)), np.zeros((n, len(names))))
+    step_times = np.zeros(n)
+    model = pack_model(setup.model)
+    onboard = pack_attitude_loop(setup.attitude_loop)
+    blo, bhi, wlo, whi, check = _world_arrays(world)
+    dt = 1.0 / config.physics_rate_hz
+    lat = p.latency_steps
+    x = p.x0.copy()
+    hist = np.tile(x[:_HIST], (lat + 1, 1))
+    head = 0
+    work = np.empty((5, STATE_SIZE))
+    ncmd = np.empty(4)
+    rdes = np.empty(9)
+    meas = np.empty(MEAS_SIZE)
+    counters = np.zeros(1, dtype=np.int64)
+    code, ticks, message = _OK, 0, None
+    t0 = time.perf_counter()
+    controller.start(setup, p.ref)
+    for k in range(n):
+        _measure(hist, head, lat, p.noise[k], meas)
+        state = FlightState(position=meas[0:3].copy(), velocity=meas[3:6].copy(), attitude=meas[6:10].copy(),
+                            body_rates=meas[10:13].copy(), rotor_speeds=x[13:17].copy())
+        logs.x[k] = x
+        logs.meas[k] = meas[0:3]
+        ticks = k + 1
+        c0 = time.perf_counter()
+        try:
+            command, values = controller.step(k, float(p.t[k]), state)
+            cmd = np.ascontiguousarray(command.to_array())
+        except ControllerError as exc:
+            step_times[k] = time.perf_counter() - c0
+            code, message = _CONTROLLER, f"controller {controller.spec.name} failed: {exc}"
+            break
+        step_times[k] = time.perf_counter() - c0
+        logs.cmd[k] = cmd
+        if len(names):
+            logs.ctrl[k] = values
+        if not _command_ok(cmd):
+            code = _CONTROLLER
+            break
+        code, head = _advance(x, cmd, p.plant, model, onboard, config.attitude_substeps, config.physics_substeps, dt,
+                              hist, head, lat, work, ncmd, rdes, blo, bhi, wlo, whi, check, config.max_speed,
+                              config.max_body_rate, counters)
+        if code != _OK:
+            break
+    wall = time.perf_counter() - t0
+    steps = int(counters[0])
+    return _flight(p, ticks, code, steps, steps * dt, wall, logs, config, controller, names, step_times, message)

@@ -24,6 +24,8 @@ from typing import Any
 import numpy as np
 
 from quadopt.errors import WorldError
+from quadopt.jsonable import read_json
+from quadopt.outputs import write_text
 
 __all__ = ["World", "load_world", "shipped_worlds"]
 
@@ -142,17 +144,7 @@ class World:
             WorldError: the file is missing, is not JSON, or has a bad field.
         """
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is tolerated
-        except OSError as exc:
-            raise WorldError(f"{path}: cannot read world file: {exc.strerror or exc}") from None
-        except UnicodeDecodeError as exc:
-            raise WorldError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise WorldError(f"{path}: malformed JSON at line {exc.lineno} column {exc.colno}: "
-                             f"{exc.msg}") from None
+        data = read_json(path, "world file", WorldError)
         return cls.from_dict(data, source=str(path), name=name)
 
     @classmethod
@@ -185,7 +177,7 @@ class World:
 
     def save(self, path: str | Path) -> None:
         """Write the world as JSON to ``path``."""
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+        write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     # ------------------------------------------------------------------ geometry
     @property

@@ -17,7 +17,7 @@ __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``study`` command (``run``, ``report``, ``list``) and the ``report`` command."""
+    """Add the ``study`` command (``run``, ``report``, ``list``) and the ``report`` command to the subparsers ``sub``."""
     p = sub.add_parser("study", help="parameter sweeps: run a study spec, summarise its records",
                        description="Sweep missions on a cartesian grid of parameters from a TOML spec, on a "
                                    "process pool or a Dask cluster; resumable; one JSON record per run.")

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from quadopt.control import ControllerGains
+from quadopt.controllers.se3 import SE3
 from quadopt.vehicle import crazyflie2
 
 __all__ = ["HardwarePlant", "HARDWARE_PLANT", "REPORT_KP_Z"]
 
 #: The report's altitude gain K_p,z (equation 6), 1/s^2: the controller's default.
-REPORT_KP_Z = float(ControllerGains().kp[2])
+REPORT_KP_Z = float(SE3.spec.defaults()["kp_z"])
 
 
 @dataclass(frozen=True)

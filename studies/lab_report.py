@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from quadopt.control import ControllerGains
+from quadopt.controllers.se3 import SE3
 from quadopt.errors import StudyError
 from quadopt.generation import REPORT_ACCEL_M_S2
 from quadopt.metrics import StepInfo, TrackingErrors, tracking_errors
@@ -36,7 +36,7 @@ from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 from quadopt.vehicle import crazyflie2, make_plant
 from quadopt.studies.hardware import HARDWARE_PLANT, REPORT_KP_Z, HardwarePlant
 from quadopt.studies.records import RunRecord, read_records
-from quadopt.studies.runner import extra_metrics, run_study
+from quadopt.studies.runner import run_study
 from quadopt.studies.spec import StudySpec, spec_from_mapping
 
 __all__ = ["LabReportOptions", "LabReport", "MazeComparison", "MarginRow", "REPORT_TABLE1", "REPORT_STEP",
@@ -176,6 +176,7 @@ class LabReport:
         step: the step-response metrics, by column.
         margins: the margin study's rows.
         wall_time_s: time taken, s.
+        extra: further results (the logged Table 1, the margin-study folder).
     """
 
     out_dir: Path
@@ -195,7 +196,8 @@ def _maze_config(world: str, opts: LabReportOptions, plant: dict[str, float], se
 
 
 def compare_maze(world: str, opts: LabReportOptions = LabReportOptions()) -> MazeComparison:
-    """Fly ``world`` nominally and with the hardware-like plant; the errors between the two flights.
+    """Fly ``world`` nominally and with the hardware-like plant (both as ``opts`` says); the errors
+    between the two flights.
 
     Raises:
         StudyError: a flight failed to start (no plan or no trajectory).
@@ -219,7 +221,8 @@ def compare_maze(world: str, opts: LabReportOptions = LabReportOptions()) -> Maz
 
 
 def table1(comparisons: list[MazeComparison], logged: bool = False) -> dict[str, tuple[float, float]]:
-    """Table 1: axis -> (mean absolute position error %, velocity error %), averaged over the mazes."""
+    """Table 1: axis -> (mean absolute position error %, velocity error %), averaged over the mazes'
+    ``comparisons`` (``logged``: from what a motion-capture log holds)."""
     errs = [c.logged_errors if logged else c.errors for c in comparisons]
     pos = np.mean([e.mae_pct for e in errs], axis=0)
     vel = np.mean([e.velocity_mae_pct for e in errs], axis=0)
@@ -487,7 +490,8 @@ def _which(margins: list[float], required: float, who: str) -> str:
 
 
 def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions()) -> LabReport:
-    """Reproduce the lab report into ``out_dir`` (report.md, figures/, margin_study/); returns what was written."""
+    """Reproduce the lab report into ``out_dir`` (report.md, figures/, margin_study/) with the options
+    ``opts``; returns what was written."""
     from quadopt.step import step_response
 
     t0 = time.perf_counter()
@@ -522,7 +526,7 @@ def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions())
     study_files = write_study_report(study_dir)
     write_study_report(latency_dir)
     base = opts.margins[0]
-    nominal_xy = max(extra_metrics(c.sim)["max_horizontal_error_m"] for c in comps)
+    nominal_xy = max(c.sim.metrics.max_horizontal_error_m for c in comps)
 
     # (e) report.md
     v = crazyflie2()
@@ -548,10 +552,10 @@ def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions())
                        ("linearised with the attitude loop", "linearised")):
         md.append("| " + " | ".join(_info_row(label, step[key])) + " |")
     hz = step["hardware-like z"]
-    g = ControllerGains()
-    wn = math.sqrt(float(g.kp[1]))
+    g = SE3().params
+    wn = math.sqrt(float(g.kp_xy))
     sim_i, hw_i, id_i = step["simulated"], step["hardware-like"], step["ideal"]
-    md += ["", f"The y loop is the critically damped second-order system s² + K_d s + K_p (ω_n = √{float(g.kp[1]):g} = "
+    md += ["", f"The y loop is the critically damped second-order system s² + K_d s + K_p (ω_n = √{float(g.kp_xy):g} = "
                f"{wn:.2f} rad/s): rise {id_i.rise_time_s:.2f} s, settling {id_i.settling_time_s:.2f} s, no overshoot, "
                f"matching the report's settling time (≈ 2.5 s) and steady-state error (< 1.5 %). The simulated vehicle "
                f"rises slightly faster ({sim_i.rise_time_s:.2f} s; {hw_i.rise_time_s:.2f} s with the hardware-like "
@@ -570,8 +574,8 @@ def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions())
         md += [f"### {c.world}", "",
                f"{c.sim.plan.waypoints.shape[0]} waypoints, A* path {c.sim.plan.path_length_m:.2f} m, pruned "
                f"{c.sim.plan.pruned_length_m:.2f} m, flight time {c.sim.trajectory.duration:.2f} s. Simulation: "
-               f"{c.sim.status.value}, RMSE {c.sim.tracking.position_rmse_m:.3f} m. Hardware-like: "
-               f"{c.hardware.status.value}, RMSE {c.hardware.tracking.position_rmse_m:.3f} m, altitude "
+               f"{c.sim.status.value}, RMSE {c.sim.metrics.position_rmse_m:.3f} m. Hardware-like: "
+               f"{c.hardware.status.value}, RMSE {c.hardware.metrics.position_rmse_m:.3f} m, altitude "
                f"{c.z_offset_m:.3f} m below the simulation (median).", ""]
         for caption, p in maze_figs[c.world]:
             md += [f"![{caption}](figures/{p.name})", "", f"*{caption}*", ""]

@@ -213,7 +213,7 @@ def plot_error_over_margin_accel(rows: list[dict[str, Any]]) -> Any:
 
 
 def plot_time_vs_error(rows: list[dict[str, Any]]) -> Any:
-    """Flight time [s] against position RMSE [m] of every successful run, one colour per generator."""
+    """Flight time [s] against position RMSE [m] of every successful run in ``rows``, one colour per generator."""
     from matplotlib.figure import Figure
 
     ok = [r for r in rows if r["status"] == "success"]
@@ -240,7 +240,7 @@ def plot_time_vs_error(rows: list[dict[str, Any]]) -> Any:
 
 
 def plot_planners(rows: list[dict[str, Any]]) -> Any:
-    """Box plots per planner of path length [m], planning time [s] and flight time [s] (successful runs)."""
+    """Box plots per planner of path length [m], planning time [s] and flight time [s] (successful runs of ``rows``)."""
     from matplotlib.figure import Figure
 
     planners = list(dict.fromkeys(str(r.get("planner")) for r in rows))

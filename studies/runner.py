@@ -30,20 +30,17 @@ import traceback
 from collections import Counter
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
-
+import quadopt
 from quadopt.errors import StudyError
-from quadopt.pipeline import FlyConfig, FlyResult, config_to_dict, fly
+from quadopt.pipeline import FlyConfig, config_to_dict, fly
 from quadopt.studies.records import (STUDY_FILE, RunRecord, read_records, to_jsonable, write_json_atomic,
                              write_record)
 from quadopt.studies.spec import RunSpec, StudySpec
 
-__all__ = ["run_point", "run_study", "SweepSummary", "warm_up", "extra_metrics", "package_version",
-           "InlineExecutor"]
+__all__ = ["run_point", "run_study", "SweepSummary", "warm_up", "package_version", "InlineExecutor"]
 
 logger = logging.getLogger(__name__)
 
@@ -51,36 +48,12 @@ _WARM: set[str] = set()
 
 
 def package_version() -> str:
-    """The installed quadopt version ("unknown" when not installed)."""
-    try:
-        return version("quadopt")
-    except PackageNotFoundError:
-        return "unknown"
+    """The quadopt version (:data:`quadopt.__version__`, the one place it is read)."""
+    return quadopt.__version__
 
 
 def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
-
-
-def extra_metrics(result: FlyResult) -> dict[str, float]:
-    """Metrics a study adds to ``quadopt fly --json``'s, from the flight against its reference.
-
-    Returns:
-        ``max_horizontal_error_m`` (largest x-y position error, m), ``max_vertical_error_m``
-        (largest |z| error, m), ``mean_z_error_m`` (mean signed z error, flown minus reference,
-        m; negative when the vehicle sags), ``flown_length_m`` (length of the flown path, m);
-        NaN without a flight.
-    """
-    nan = float("nan")
-    f = result.flight
-    if f is None or f.t.size == 0:
-        return dict.fromkeys(("max_horizontal_error_m", "max_vertical_error_m", "mean_z_error_m",
-                              "flown_length_m"), nan)
-    e = f.position - f.ref_position
-    return {"max_horizontal_error_m": float(np.linalg.norm(e[:, :2], axis=1).max()),
-            "max_vertical_error_m": float(np.abs(e[:, 2]).max()),
-            "mean_z_error_m": float(e[:, 2].mean()),
-            "flown_length_m": float(np.linalg.norm(np.diff(f.position, axis=0), axis=1).sum())}
 
 
 def run_point(run: RunSpec) -> RunRecord:
@@ -102,7 +75,6 @@ def run_point(run: RunSpec) -> RunRecord:
         config = config_to_dict(cfg)
         result = fly(cfg)
         metrics = result.summary()
-        metrics.update(extra_metrics(result))
         status, message = str(metrics["status"]), str(metrics["message"])
     except Exception as exc:  # a failed run is recorded, not fatal
         status, message = "error", f"{type(exc).__name__}: {exc}"
@@ -127,7 +99,8 @@ def crash_record(run: RunSpec) -> RunRecord:
 
 
 def warm_up(trajectories: tuple[str, ...] = ("bangbang",)) -> float:
-    """Load the compiled kernels in this process by flying maze 1 once per generator; returns s.
+    """Load the compiled kernels in this process by flying maze 1 once per generator of
+    ``trajectories``; returns the time taken, s.
 
     Idempotent per process and generator. Failures are logged, not raised (the runs report them).
     """

@@ -8,6 +8,7 @@ A spec names the worlds, planners and trajectory generators to combine, fixes an
     worlds = ["maze1"]
     planners = ["astar"]
     trajectories = ["bangbang", "minsnap"]
+    controllers = ["se3"]     # the compared controllers (default: the report's se3)
     repeats = 2               # runs per parameter point, each with its own seed
     seed = 0                  # study seed; every run's seed derives from it
     time_limit_s = 1.0        # any FlyConfig field may be fixed here
@@ -17,12 +18,14 @@ A spec names the worlds, planners and trajectory generators to combine, fixes an
     accel = [0.5, 1.0, 1.5, 3.0]
     "plant.mass_scale" = [1.0, 1.1]
     "trajectory_params.max_speed" = [2.0, 5.0]
+    "controller_params.kp_z" = [11.0, 20.0]
 
     [plant]                   # fixed plant keys (quadopt.vehicle.PLANT_KEYS)
     mocap_noise_m = 0.0005
 
     [planner_params]          # fixed parameters, given to every planner of the study
     [trajectory_params]       # fixed parameters, given to every generator of the study
+    [controller_params]       # fixed parameters, given to every controller of the study
 
 Everything is validated once, in :func:`spec_from_mapping`, before anything runs: unknown
 tables or keys, wrong types, bad values, unknown worlds, planners, generators or plant keys,
@@ -46,7 +49,9 @@ from typing import Any, Callable
 
 from quadopt import plugin
 from quadopt.errors import QuadoptError, StudyError
-from quadopt.pipeline import FlyConfig
+from quadopt.generation import TimeAllocation
+from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
+from quadopt.pruning import PruningMethod
 from quadopt.vehicle import PLANT_KEYS, make_plant
 from quadopt.world import load_world, shipped_worlds
 
@@ -55,13 +60,16 @@ __all__ = ["StudySpec", "RunSpec", "load_spec", "spec_from_mapping", "shipped_sp
 
 logger = logging.getLogger(__name__)
 
-_TABLES = ("study", "sweep", "plant", "planner_params", "trajectory_params")
-_STUDY_OWN = ("name", "description", "worlds", "planners", "trajectories", "repeats", "seed")
+_PARAM_TABLES = ("planner_params", "trajectory_params", "controller_params")
+_TABLES = ("study", "sweep", "plant") + _PARAM_TABLES
+_STUDY_OWN = ("name", "description", "worlds", "planners", "trajectories", "controllers", "repeats", "seed")
 # FlyConfig fields a study does not take as plain keys: they have their own keys or tables.
 _RESERVED = {"world": "[study] worlds", "planner": "[study] planners", "trajectory": "[study] trajectories",
+             "controller": "[study] controllers",
              "seed": "[study] seed and repeats", "plant": "the [plant] table or \"plant.KEY\" sweep keys",
              "planner_params": "the [planner_params] table or \"planner_params.KEY\" sweep keys",
-             "trajectory_params": "the [trajectory_params] table or \"trajectory_params.KEY\" sweep keys"}
+             "trajectory_params": "the [trajectory_params] table or \"trajectory_params.KEY\" sweep keys",
+             "controller_params": "the [controller_params] table or \"controller_params.KEY\" sweep keys"}
 _MAX_SEED = 2**31 - 1
 
 
@@ -97,15 +105,15 @@ def _point3(value: Any) -> tuple[float, float, float]:
 
 
 def _times(value: Any) -> str:
-    if value not in ("heuristic", "optimised"):
-        raise ValueError("must be \"heuristic\" or \"optimised\"")
-    return value
+    if value not in tuple(TimeAllocation):
+        raise ValueError(f"must be one of {', '.join(repr(t.value) for t in TimeAllocation)}")
+    return str(value)
 
 
-def _bool(value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise ValueError("must be true or false")
-    return value
+def _pruning(value: Any) -> str:
+    if value not in tuple(PruningMethod):
+        raise ValueError(f"must be one of {', '.join(repr(m.value) for m in PruningMethod)}")
+    return str(value)
 
 
 #: FlyConfig fields a study can fix or sweep, with the check that converts each value.
@@ -121,7 +129,7 @@ SWEEPABLE: dict[str, Callable[[Any], Any]] = {
     "start": _point3,
     "goal": _point3,
     "preroll_s": _nonnegative,
-    "feedforward": _bool,
+    "pruning": _pruning,
 }
 
 #: Plugin parameters a study sets through FlyConfig fields instead (one parameter, one place):
@@ -149,8 +157,9 @@ class RunSpec:
         repeat: repeat index, 0-based.
         seed: the run's seed (planner sampling and motion-capture noise), derived from the
             study seed, the point and the repeat index.
-        params: the point: ``world``, ``planner``, ``trajectory``, FlyConfig fields, and
-            ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY`` entries (JSON-able).
+        params: the point: ``world``, ``planner``, ``trajectory``, ``controller``, FlyConfig fields,
+            and ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY``,
+            ``controller_params.KEY`` entries (JSON-able).
     """
 
     run_id: str
@@ -166,7 +175,7 @@ class RunSpec:
 
 def config_for(params: dict[str, Any], seed: int) -> FlyConfig:
     """The FlyConfig of a parameter point (as in :attr:`RunSpec.params`) with ``seed``."""
-    kw: dict[str, Any] = {"plant": {}, "planner_params": {}, "trajectory_params": {}}
+    kw: dict[str, Any] = {"plant": {}, "planner_params": {}, "trajectory_params": {}, "controller_params": {}}
     for key, value in params.items():
         group, dot, sub = key.partition(".")
         if dot:
@@ -201,12 +210,14 @@ class StudySpec:
         worlds: world names or JSON paths.
         planners: planner names.
         trajectories: generator names.
+        controllers: controller names.
         repeats: runs per parameter point.
         seed: study seed.
         fixed: FlyConfig fields fixed for every run, as (key, value) pairs.
         plant: fixed plant keys, (key, value) pairs.
         planner_params: fixed planner parameters, (key, value) pairs.
         trajectory_params: fixed generator parameters, (key, value) pairs.
+        controller_params: fixed controller parameters, (key, value) pairs.
         sweep: swept keys and their values, in file order.
         raw: the parsed mapping the spec was built from (for the output folder's record).
     """
@@ -223,13 +234,16 @@ class StudySpec:
     plant: tuple[tuple[str, float], ...]
     planner_params: tuple[tuple[str, Any], ...]
     trajectory_params: tuple[tuple[str, Any], ...]
+    controllers: tuple[str, ...]
+    controller_params: tuple[tuple[str, Any], ...]
     sweep: tuple[tuple[str, tuple[Any, ...]], ...]
     raw: dict[str, Any]
 
     @property
     def n_points(self) -> int:
-        """Parameter points: worlds x planners x trajectories x the sweep grid."""
-        n = len(self.worlds) * len(self.planners) * len(self.trajectories)
+        """Parameter points: worlds x planners x trajectories x controllers x the sweep grid
+        (counted, not built)."""
+        n = len(self.worlds) * len(self.planners) * len(self.trajectories) * len(self.controllers)
         for _, values in self.sweep:
             n *= len(values)
         return n
@@ -243,20 +257,23 @@ class StudySpec:
     def swept_keys(self) -> tuple[str, ...]:
         """Keys that vary between points (world, planner, trajectory when several, and the sweep)."""
         keys = [k for k, v in (("world", self.worlds), ("planner", self.planners),
-                               ("trajectory", self.trajectories)) if len(v) > 1]
+                               ("trajectory", self.trajectories), ("controller", self.controllers)) if len(v) > 1]
         return tuple(keys + [k for k, _ in self.sweep])
 
     def points(self) -> list[dict[str, Any]]:
-        """Every parameter point, in a stable order (worlds, planners, trajectories, then the sweep)."""
+        """Every parameter point, in a stable order (worlds, planners, trajectories, controllers, then
+        the sweep)."""
         base: dict[str, Any] = {k: _jsonable(v) for k, v in self.fixed}
         base.update({f"plant.{k}": v for k, v in self.plant})
         base.update({f"planner_params.{k}": _jsonable(v) for k, v in self.planner_params})
         base.update({f"trajectory_params.{k}": _jsonable(v) for k, v in self.trajectory_params})
+        base.update({f"controller_params.{k}": _jsonable(v) for k, v in self.controller_params})
         keys = [k for k, _ in self.sweep]
         out = []
-        for world, planner, traj in itertools.product(self.worlds, self.planners, self.trajectories):
+        for world, planner, traj, ctrl in itertools.product(self.worlds, self.planners, self.trajectories,
+                                                            self.controllers):
             for combo in itertools.product(*(v for _, v in self.sweep)):
-                p = {"world": world, "planner": planner, "trajectory": traj, **base}
+                p = {"world": world, "planner": planner, "trajectory": traj, "controller": ctrl, **base}
                 p.update({k: _jsonable(v) for k, v in zip(keys, combo)})
                 out.append(p)
         return out
@@ -329,7 +346,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     """Validate a parsed study mapping (the TOML's tables) and build its :class:`StudySpec`.
 
     Args:
-        data: the tables ``study``, ``sweep``, ``plant``, ``planner_params``, ``trajectory_params``.
+        data: the tables ``study``, ``sweep``, ``plant``, ``planner_params``, ``trajectory_params``,
+            ``controller_params``.
         source: the file name (or a label) errors name.
         source_dir: folder relative world paths are resolved against (the spec file's).
         check_problems: also pose every point's planning problem (catches a start or goal
@@ -368,6 +386,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                        lambda: plugin.names(plugin.PLANNERS), "planner")
     trajectories = c.names("study", "trajectories", study.get("trajectories", ["minsnap"]),
                            lambda: plugin.names(plugin.TRAJECTORIES), "trajectory generator")
+    controllers = c.names("study", "controllers", study.get("controllers", [DEFAULT_CONTROLLER]),
+                          lambda: plugin.names(plugin.CONTROLLERS), "controller")
     repeats = study.get("repeats", 1)
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise c.fail("study", "repeats", f"must be an integer >= 1, got {repeats!r}")
@@ -383,14 +403,17 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     plant = tuple((k, c.value("plant", k, v, _plant_value(k))) for k, v in data.get("plant", {}).items())
     p_params = tuple(data.get("planner_params", {}).items())
     t_params = tuple(data.get("trajectory_params", {}).items())
-    for table, params in (("planner_params", p_params), ("trajectory_params", t_params)):
+    c_params = tuple(data.get("controller_params", {}).items())
+    for table, params in (("planner_params", p_params), ("trajectory_params", t_params),
+                          ("controller_params", c_params)):
         for k, _ in params:
             if (table, k) in _PLUGIN_RESERVED:
                 raise c.fail(table, k, f"use {_PLUGIN_RESERVED[table, k]} instead (one parameter, one place)")
 
     sweep: list[tuple[str, tuple[Any, ...]]] = []
     fixed_keys = ({k for k, _ in fixed} | {f"plant.{k}" for k, _ in plant}
-                  | {f"planner_params.{k}" for k, _ in p_params} | {f"trajectory_params.{k}" for k, _ in t_params})
+                  | {f"planner_params.{k}" for k, _ in p_params} | {f"trajectory_params.{k}" for k, _ in t_params}
+                  | {f"controller_params.{k}" for k, _ in c_params})
     for key, values in data.get("sweep", {}).items():
         group, dot, sub = key.partition(".")
         if key in _RESERVED:
@@ -399,7 +422,7 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
             if sub not in PLANT_KEYS:
                 raise c.fail("sweep", key, f"unknown plant key {sub!r}; known: {', '.join(PLANT_KEYS)}")
             check = _plant_value(sub)
-        elif dot and group in ("planner_params", "trajectory_params") and sub:
+        elif dot and group in _PARAM_TABLES and sub:
             if (group, sub) in _PLUGIN_RESERVED:
                 raise c.fail("sweep", key, f"use {_PLUGIN_RESERVED[group, sub]} instead (one parameter, one place)")
             check = lambda v: v  # noqa: E731 - checked against every plugin below
@@ -408,7 +431,7 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         else:
             raise c.fail("sweep", key, "unknown key; sweep a FlyConfig field "
                          f"({', '.join(fly_fields)}), \"plant.KEY\" ({', '.join(PLANT_KEYS)}), "
-                         "\"planner_params.KEY\" or \"trajectory_params.KEY\"")
+                         "\"planner_params.KEY\", \"trajectory_params.KEY\" or \"controller_params.KEY\"")
         if key in fixed_keys:
             raise c.fail("sweep", key, "is also fixed in another table; fix it or sweep it, not both")
         if not isinstance(values, list):
@@ -422,7 +445,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
 
     spec = StudySpec(name=name, source=source, description=description, worlds=worlds, planners=planners,
                      trajectories=trajectories, repeats=repeats, seed=seed, fixed=fixed, plant=plant,
-                     planner_params=p_params, trajectory_params=t_params, sweep=tuple(sweep), raw=data)
+                     planner_params=p_params, trajectory_params=t_params, controllers=controllers,
+                     controller_params=c_params, sweep=tuple(sweep), raw=data)
     _check_points(spec, c, check_problems)
     return spec
 
@@ -458,13 +482,11 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
                 make_plant(**cfg.plant)
             except QuadoptError as exc:
                 raise c.fail("plant", ", ".join(cfg.plant) or None, f"at {where}: {exc}") from None
-        tp = dict(cfg.trajectory_params)
-        if cfg.accel is not None:
-            tp["accel"] = cfg.accel
-        if cfg.times is not None:
-            tp["times"] = cfg.times
         for group, name, params, tname in ((plugin.PLANNERS, cfg.planner, dict(cfg.planner_params), "planner_params"),
-                                           (plugin.TRAJECTORIES, cfg.trajectory, tp, "trajectory_params")):
+                                           (plugin.TRAJECTORIES, cfg.trajectory, cfg.generator_params(),
+                                            "trajectory_params"),
+                                           (plugin.CONTROLLERS, cfg.controller, dict(cfg.controller_params),
+                                            "controller_params")):
             k = json.dumps([group, name, params], sort_keys=True, default=repr)
             if k in seen_plugins:
                 continue
@@ -497,7 +519,8 @@ def shipped_specs() -> list[str]:
 
 
 def load_spec(name_or_path: str | Path, check_problems: bool = True) -> StudySpec:
-    """Load and validate a study spec from a TOML file or a shipped spec's name.
+    """Load and validate a study spec from a TOML file or a shipped spec's name, ``name_or_path``
+    (``check_problems``: also pose every point's planning problem, as :func:`spec_from_mapping`).
 
     Raises:
         StudyError: no such file or shipped spec, a TOML syntax error, or an invalid spec.

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from quadopt.control import Command, ControllerGains, attitude_control, position_control
-from quadopt.dynamics import hover_state
+from quadopt.control import Command, CommandMode, ControlSetup, attitude_control, attitude_loop
+from quadopt.controllers.se3 import SE3, se3_gains
+from quadopt.dynamics import FlightState, hover_state
 from quadopt.errors import ParameterError
 from quadopt.linear import closed_loop_poles
 from quadopt.sim import SimConfig, simulate
@@ -15,11 +16,21 @@ from quadopt.trajectory import hover
 from quadopt.vehicle import crazyflie2, make_plant
 
 CF = crazyflie2()
-G = ControllerGains()
+KP, KD = se3_gains(SE3().params)
+LOOP = attitude_loop()
 
 
-def reference_position_loop(p, v, q, ref, m=CF.mass, g=CF.gravity, gains=G):
-    kp, kd = np.array(gains.kp), np.array(gains.kd)
+def position_control(p, v, q, ref, model=CF, **params) -> Command:
+    """se3's command for one measurement and reference row (through its Python path)."""
+    c = SE3(**params)
+    c.start(ControlSetup(model=model, attitude_loop=LOOP, rate_hz=100.0), np.asarray(ref, float)[None, :])
+    state = FlightState(position=np.asarray(p, float), velocity=np.asarray(v, float), attitude=np.asarray(q, float),
+                        body_rates=np.zeros(3), rotor_speeds=np.zeros(4))
+    return c.step(0, 0.0, state)[0]
+
+
+def reference_position_loop(p, v, q, ref, m=CF.mass, g=CF.gravity):
+    kp, kd = KP, KD
     a_des = ref[6:9] - kd * (v - ref[3:6]) - kp * (p - ref[0:3])          # (1)
     F = m * a_des + np.array([0, 0, m * g])                                # (2)
     b3 = Rotation.from_quat(q).as_matrix()[:, 2]
@@ -33,11 +44,13 @@ def reference_position_loop(p, v, q, ref, m=CF.mass, g=CF.gravity, gains=G):
 
 
 def test_report_gains() -> None:
-    assert G.kp == (5.0, 5.0, 11.0)
-    np.testing.assert_allclose(G.kd, 2 * np.sqrt([5.0, 5.0, 11.0]))
-    assert G.k_r == (500.0,) * 3 and G.k_w == (70.0,) * 3
-    with pytest.raises(ParameterError, match="kp"):
-        ControllerGains(kp=(1.0, -1.0, 1.0))
+    np.testing.assert_array_equal(KP, [5.0, 5.0, 11.0])
+    np.testing.assert_allclose(KD, 2 * np.sqrt([5.0, 5.0, 11.0]))
+    assert LOOP.k_r == (500.0,) * 3 and LOOP.k_w == (70.0,) * 3
+    with pytest.raises(ParameterError, match="kp_z"):
+        SE3(kp_z=-1.0)
+    with pytest.raises(ParameterError, match="unknown parameter"):
+        SE3(kp=5.0)
 
 
 def test_position_loop_matches_equations() -> None:
@@ -46,7 +59,7 @@ def test_position_loop_matches_equations() -> None:
         p, v = rng.normal(size=3), rng.normal(size=3)
         q = Rotation.from_rotvec(rng.normal(scale=0.3, size=3)).as_quat()
         ref = np.concatenate([rng.normal(size=12), [rng.uniform(-np.pi, np.pi), rng.normal()]])
-        cmd = position_control(p, v, q, ref, CF)
+        cmd = position_control(p, v, q, ref)
         u1, Rd = reference_position_loop(p, v, q, ref)
         assert cmd.thrust == pytest.approx(u1, rel=1e-12)
         np.testing.assert_allclose(Rotation.from_quat(cmd.attitude).as_matrix(), Rd, atol=1e-12)
@@ -59,7 +72,7 @@ def test_hover_command_is_weight_and_level() -> None:
     ref = np.zeros(14)
     ref[0:3] = [1, 2, 1]
     ref[12] = 0.4
-    cmd = position_control(np.array([1.0, 2, 1]), np.zeros(3), Rotation.from_euler("z", 0.4).as_quat(), ref, CF)
+    cmd = position_control(np.array([1.0, 2, 1]), np.zeros(3), Rotation.from_euler("z", 0.4).as_quat(), ref)
     assert cmd.thrust == pytest.approx(CF.weight)
     np.testing.assert_allclose(cmd.attitude, Rotation.from_euler("z", 0.4).as_quat(), atol=1e-12)
     n = attitude_control(cmd.attitude, np.zeros(3), cmd, CF)
@@ -93,10 +106,25 @@ def test_mixer_saturates() -> None:
     np.testing.assert_allclose(attitude_control(np.array([0, 0, 0, 1.0]), np.zeros(3), cmd, CF), 0.0)
 
 
+def test_rates_mode_ignores_the_attitude_error() -> None:
+    """In rates mode the onboard loop tracks the body rates only: a tilted vehicle at the commanded
+    rates gets no corrective moment, while in attitude mode it does."""
+    R = Rotation.from_euler("x", 0.3)
+    rates = np.array([0.2, -0.1, 0.3])
+    level = np.array([0.0, 0.0, 0.0, 1.0])
+    att = attitude_control(R.as_quat(), rates, Command(CF.weight, level, rates, CommandMode.ATTITUDE), CF)
+    rat = attitude_control(R.as_quat(), rates, Command(CF.weight, level, rates, CommandMode.BODY_RATES), CF)
+    J = np.diag(CF.inertia)
+    tau = np.cross(rates, J @ rates)  # no error: only the gyroscopic term
+    n2 = np.linalg.solve(CF.allocation_matrix(), np.concatenate([[CF.weight], tau]))
+    np.testing.assert_allclose(rat, np.sqrt(n2), rtol=1e-9)
+    assert np.abs(att - rat).max() > 10.0  # rad/s: attitude mode corrects the 0.3 rad roll
+
+
 def test_linearised_loops_are_stable() -> None:
     for k in range(3):
-        assert np.all(closed_loop_poles(G.kp[k], G.kd[k]).real < 0)
-        assert np.all(closed_loop_poles(G.kp[k], G.kd[k], G.k_r[k], G.k_w[k]).real < 0)
+        assert np.all(closed_loop_poles(KP[k], KD[k]).real < 0)
+        assert np.all(closed_loop_poles(KP[k], KD[k], LOOP.k_r[k], LOOP.k_w[k]).real < 0)
     # the ideal loop is critically damped: a double pole at -sqrt(Kp)
     np.testing.assert_allclose(closed_loop_poles(5.0, 2 * np.sqrt(5.0)), -np.sqrt(5.0), atol=1e-6)
 

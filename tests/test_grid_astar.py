@@ -104,7 +104,7 @@ def test_cost_equals_dijkstra_on_random_worlds(random_problems):
     solved = turns = cut_matters = 0
     for prob in random_problems:
         ref = dijkstra_cost(prob)
-        r = GridAStar().solve(prob)
+        r = GridAStar().solve(prob).pruned(prob.grid)
         if np.isfinite(ref):
             solved += 1
             assert r.status is PlanStatus.SOLVED, r.message
@@ -152,7 +152,7 @@ def test_anisotropic_resolution_costs_scale_per_axis():
     start = (np.array([5, 3, 2]) + 0.5) * res
     goal = start + np.array([3, 2, 1]) * res
     prob = PlanningProblem.from_world(w, start=start, goal=goal, resolution=res, margin=0.0)
-    r = GridAStar().solve(prob)
+    r = GridAStar().solve(prob).pruned(prob.grid)
     expected = np.sqrt(0.1**2 + 0.2**2 + 0.25**2) + np.sqrt(0.1**2 + 0.2**2) + 0.1
     assert r.path_length_m == pytest.approx(expected, rel=1e-12)
     assert r.path_length_m == pytest.approx(dijkstra_cost(prob), rel=1e-12)
@@ -169,7 +169,7 @@ def test_rotorpy_worlds_with_negative_or_offset_bounds(peer_worlds, name, start,
     """RotorPy's own worlds (lower bounds below zero or far from it): optimal and collision-free."""
     w = World.from_file(peer_worlds / "rotorpy" / f"{name}.json")
     prob = PlanningProblem.from_world(w, start=start, goal=goal, resolution=0.25, margin=0.25)
-    r = GridAStar().solve(prob)
+    r = GridAStar().solve(prob).pruned(prob.grid)
     assert r.success, r.message
     assert r.path_length_m == pytest.approx(dijkstra_cost(prob), rel=1e-12)
     assert not prob.grid.polyline_in_collision(r.path) and not prob.grid.polyline_in_collision(r.waypoints)

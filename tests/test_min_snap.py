@@ -236,7 +236,7 @@ def maze_problems():
     out = {}
     for name in ("maze1", "maze2", "maze3"):
         prob = PlanningProblem.from_world(load_world(name))
-        res = plugin.create(plugin.PLANNERS, "astar").solve(prob)
+        res = plugin.create(plugin.PLANNERS, "astar").solve(prob).pruned(prob.grid)
         assert res.success
         out[name] = (prob, res.waypoints)
     return out

@@ -55,7 +55,7 @@ def test_exact_kernels_agree_with_the_grid_tests():
 def test_solves_every_shipped_world_with_collision_free_pruned_paths(cls, problems):
     for name, prob in problems.items():
         t = 1.0 if name == "office" else 0.3
-        r = cls(seed=0).solve(prob, t)
+        r = cls(seed=0).solve(prob, t).pruned(prob.grid)
         assert r.status is PlanStatus.SOLVED, f"{name}: {r.message}"
         assert r.planner == cls.spec.name
         assert np.array_equal(r.path[0], prob.start) and np.array_equal(r.path[-1], prob.goal)

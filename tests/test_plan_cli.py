@@ -97,7 +97,8 @@ def test_no_path_exits_3_with_one_line(capsys, tmp_path):
     (["--param", "connect_radius=2.5"], "connect_radius must be an integer, got 2.5"),
     (["--param", "connect_radius=true"], "connect_radius must be a number, got True"),
     (["--plot", "/nonexistent-dir/maze.png"], "does not exist"),
-    (["--plot", "maze.foo"], "unknown figure format 'foo'"),
+    (["--plot", "maze.foo"], "unknown format .foo"),
+    (["--plot", "maze"], "no file suffix"),
 ])
 def test_bad_input_exits_2_with_one_line(capsys, argv, needle):
     code, out, err = _run(capsys, *argv)

@@ -30,13 +30,12 @@ test-broken = qtp_broken:Planner
 
 PLANNER = '''\
 """A third-party planner: the straight segment when it is free (the contract's example)."""
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
-from quadopt.planning import PlanningProblem, PlanResult, PlanStatus, path_length
+from quadopt.planning import PlanningProblem, PlanResult, no_path, solved
 from quadopt.plugin import ParamSpec, PluginSpec
-from quadopt.planners.pruning import prune
 
 
 class StraightLine:
@@ -45,18 +44,14 @@ class StraightLine:
         params=(ParamSpec("points", 5, low=2, high=100, description="dense points, -"),),
         capabilities=frozenset({"deterministic"}))
 
-    def __init__(self, points: int = 5):
-        self.points = points
+    def __init__(self, **params: Any):
+        self.params = self.spec.bind(params)
 
     def solve(self, problem: PlanningProblem, time_limit: float | None = None) -> PlanResult:
-        path = np.linspace(problem.start, problem.goal, self.points)
+        path = np.linspace(problem.start, problem.goal, self.params.points)
         if problem.grid.polyline_in_collision(path):
-            empty = np.zeros((0, 3))
-            return PlanResult(PlanStatus.NO_PATH, "test-straight: the segment is blocked", self.spec.name,
-                              empty, empty, float("nan"), float("nan"), 0.0)
-        wp = prune(path, problem.grid)
-        return PlanResult(PlanStatus.SOLVED, "test-straight: free", self.spec.name, path, wp,
-                          path_length(path), path_length(wp), 0.0)
+            return no_path(self.spec.name, 0.0, "test-straight: the segment is blocked")
+        return solved(self.spec.name, path, 0.0, "test-straight: free")
 
 
 class NoSpec:
@@ -152,7 +147,7 @@ def test_found_in_process_after_clear_cache(site, monkeypatch):
         assert "test-straight" in names and "test-broken" not in names
         planner = plugin.create(plugin.PLANNERS, "test-straight", points=3)
         prob = PlanningProblem.from_world(load_world("maze1"), start=[0.6, 0.6, 1.0], goal=[0.6, 3.0, 1.0])
-        r = planner.solve(prob)
+        r = planner.solve(prob).pruned(prob.grid)
         assert r.status is PlanStatus.SOLVED and np.array_equal(r.waypoints, r.path[[0, -1]])
     finally:
         monkeypatch.undo()

@@ -10,7 +10,7 @@ from quadopt.planning import PlanningProblem, path_length
 from quadopt.world import World, load_world, shipped_worlds
 
 from quadopt.planners.grid_astar import GridAStar
-from quadopt.planners.pruning import prune
+from quadopt.pruning import PruningMethod, prune
 
 from _planning_worlds import random_problem
 
@@ -29,7 +29,7 @@ def _check_pruned(dense: np.ndarray, wp: np.ndarray, grid) -> None:
 @pytest.mark.parametrize("name", shipped_worlds())
 def test_pruned_astar_path_on_shipped_worlds(name):
     prob = PlanningProblem.from_world(load_world(name))
-    r = GridAStar().solve(prob)
+    r = GridAStar().solve(prob).pruned(prob.grid)
     assert r.success, r.message
     _check_pruned(r.path, r.waypoints, prob.grid)
     assert 2 <= r.waypoints.shape[0] < r.path.shape[0]
@@ -42,7 +42,7 @@ def test_pruned_paths_on_random_worlds():
     n_solved = n_turns = 0
     for _ in range(N_RANDOM):
         prob = random_problem(rng)
-        r = GridAStar().solve(prob)
+        r = GridAStar().solve(prob).pruned(prob.grid)
         if not r.success:
             continue
         n_solved += 1
@@ -120,3 +120,51 @@ def test_bad_path_is_an_error():
         prune(np.zeros((4, 2)), grid)
     single = np.array([[0.6, 0.6, 1.0]])
     assert np.array_equal(prune(single, grid), single)
+
+
+def _greedy_reference(dense: np.ndarray, grid) -> np.ndarray:
+    """The report's pass written plainly: from each kept point walk along the path while the
+    straight segment from it stays free; keep the last free point; repeat."""
+    keep, i = [0], 0
+    while i < len(dense) - 1:
+        j = i + 1
+        while j + 1 < len(dense) and not grid.segments_in_collision(dense[i], dense[j + 1]):
+            j += 1
+        keep.append(j)
+        i = j
+    return dense[keep]
+
+
+def test_greedy_is_the_reports_pass_and_never_beats_fewest():
+    rng = np.random.default_rng(5)
+    n = greedy_longer = 0
+    while n < 60:
+        prob = random_problem(rng)
+        r = GridAStar().solve(prob)
+        if not r.success or r.path.shape[0] < 4:
+            continue
+        n += 1
+        greedy = prune(r.path, prob.grid, PruningMethod.GREEDY)
+        np.testing.assert_array_equal(greedy, _greedy_reference(r.path, prob.grid))
+        _check_pruned(r.path, greedy, prob.grid)
+        fewest = prune(r.path, prob.grid, PruningMethod.FEWEST)
+        assert fewest.shape[0] <= greedy.shape[0]
+        greedy_longer += fewest.shape[0] < greedy.shape[0]
+    assert np.array_equal(prune(r.path, prob.grid, "none"), r.path)
+    with pytest.raises(PlanningError, match="method must be one of"):
+        prune(r.path, prob.grid, "shortest")
+
+
+def test_greedy_keeps_more_waypoints_where_visibility_is_not_monotone():
+    # from p0 the path's p1 is visible, p2 is hidden by a small block, and the goal is visible
+    # again: the report's greedy pass stops at p1 (then p2), the fewest-waypoint pruning jumps
+    w = World.from_dict({"bounds": {"extents": [0, 4, 0, 4, 0, 2]},
+                         "blocks": [{"extents": [1.1, 1.4, 1.1, 1.4, 0, 2]}, {"extents": [2.4, 2.6, 1.0, 1.5, 0, 2]}]})
+    prob = PlanningProblem.from_world(w, start=[0.5, 0.5, 1.0], goal=[3.5, 0.8, 1.0], margin=0.0,
+                                      bounds_margin=0.0)
+    dense = np.array([[0.5, 0.5, 1.0], [0.5, 2.0, 1.0], [2.0, 2.0, 1.0], [2.0, 0.8, 1.0], [3.5, 0.8, 1.0]])
+    assert not prob.grid.segments_in_collision(dense[:-1], dense[1:]).any()
+    greedy = prune(dense, prob.grid, PruningMethod.GREEDY)
+    fewest = prune(dense, prob.grid, PruningMethod.FEWEST)
+    np.testing.assert_array_equal(greedy, dense[[0, 1, 2, 4]])
+    np.testing.assert_array_equal(fewest, dense[[0, 4]])

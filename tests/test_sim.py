@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from quadopt.control import ControllerGains
+from quadopt.control import AttitudeLoop
+from quadopt.controllers.se3 import SE3
 from quadopt.dynamics import hover_state
 from quadopt.errors import ParameterError
 from quadopt.sim import FlightStatus, SimConfig, simulate, simulate_batch
@@ -44,7 +45,7 @@ def test_heavier_plant_altitude_offset() -> None:
     """A proportional loop holds a heavier vehicle low by g (m_plant/m_model - 1) / Kp_z."""
     f = simulate(hover([0, 0, 1], 10.0), plant=make_plant(mass_scale=1.11), config=SimConfig(settle_time_s=0))
     offset = 1.0 - f.position[f.t > 9.0, 2].mean()
-    expected = CF.gravity * 0.11 / ControllerGains().kp[2]
+    expected = CF.gravity * 0.11 / SE3().params.kp_z
     assert offset == pytest.approx(expected, rel=0.05)
     assert offset == pytest.approx(0.098, abs=0.005)
 
@@ -54,7 +55,7 @@ def test_weaker_rotors_altitude_offset() -> None:
     k = 0.92
     f = simulate(hover([0, 0, 1], 10.0), plant=make_plant(thrust_scale=k), config=SimConfig(settle_time_s=0))
     offset = 1.0 - f.position[f.t > 9.0, 2].mean()
-    assert offset == pytest.approx(CF.gravity * (1 / k - 1) / ControllerGains().kp[2], rel=0.02)
+    assert offset == pytest.approx(CF.gravity * (1 / k - 1) / SE3().params.kp_z, rel=0.02)
 
 
 def test_linear_drag_lag_at_constant_speed() -> None:
@@ -64,7 +65,7 @@ def test_linear_drag_lag_at_constant_speed() -> None:
     f = simulate(traj, plant=make_plant(drag_xy=drag), config=SimConfig(settle_time_s=0))
     late = (f.t > 5.0) & (f.t < 8.0)
     lag = f.position_error[late, 0]
-    assert lag.mean() == pytest.approx(drag * speed / (CF.mass * ControllerGains().kp[0]), rel=0.02)
+    assert lag.mean() == pytest.approx(drag * speed / (CF.mass * SE3().params.kp_xy), rel=0.02)
     assert np.ptp(lag) < 1e-3  # steady
     no_drag = simulate(traj, config=SimConfig(settle_time_s=0))
     assert np.abs(no_drag.position_error[late, 0]).max() < 1e-3
@@ -116,10 +117,10 @@ def test_leaving_the_bounds_is_a_collision() -> None:
 
 
 def test_divergence_ends_the_flight_with_a_status() -> None:
-    bad = ControllerGains(k_r=(5e4, 5e4, 5e4), k_w=(0.0, 0.0, 0.0))  # undamped, too stiff for 500 Hz
+    bad = AttitudeLoop(k_r=(5e4, 5e4, 5e4), k_w=(0.0, 0.0, 0.0))  # undamped, too stiff for 500 Hz
     x0 = hover_state(np.array([0.0, 0, 1]), CF)
     x0[10] = 1.0
-    f = simulate(hover([0, 0, 1], 5.0), gains=bad, x0=x0)
+    f = simulate(hover([0, 0, 1], 5.0), loop=bad, x0=x0)
     assert f.status is FlightStatus.DIVERGED
     assert "ran away" in f.message or "NaN" in f.message
 
@@ -165,7 +166,7 @@ def test_preroll_starts_a_heavier_plant_at_its_steady_offset() -> None:
     """After a pre-roll hover the mission starts g (m_p/m_m - 1)/Kp_z low, not at the start point."""
     from quadopt.pipeline import FlyConfig, fly
 
-    offset = CF.gravity * 0.13 / ControllerGains().kp[2]
+    offset = CF.gravity * 0.13 / SE3().params.kp_z
     without = fly(FlyConfig(trajectory="bangbang", plant={"mass_scale": 1.13}))
     rolled = fly(FlyConfig(trajectory="bangbang", plant={"mass_scale": 1.13}, preroll_s=4.0))
     start_z = without.problem.start[2]

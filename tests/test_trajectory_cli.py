@@ -55,7 +55,8 @@ def test_world_collision_exit_4(capsys, tmp_path):
 
 @pytest.mark.parametrize("content, match", [
     (None, "cannot read"),
-    ("[[0, 0, 1], [1, 0", "not valid JSON"),
+    ("[[0, 0, 1], [1, 0", "malformed JSON"),
+    ("[" * 100_000 + "]" * 100_000, "nested too deeply"),
     ('[[0, 0, 1], [1, 0, NaN]]', "not finite"),
     ("[[0, 0], [1, 0]]", "shape"),
     ('[["a", 0, 1], [1, 0, 1]]', "list of"),
@@ -63,7 +64,8 @@ def test_world_collision_exit_4(capsys, tmp_path):
     ("[[0, 0, 1], [1, 0]]", "different lengths"),
     ('[[true, 0, 1], [1, 0, 1]]', "item 0 is [true, 0, 1]"),
     ('[[null, 0, 1], [1, 0, 1]]', "item 0 is [null, 0, 1]"),
-    ('{"waypoints": [[0, 0, 1], [1, 0, 1]]}', "list of"),
+    ('{"points": [[0, 0, 1], [1, 0, 1]]}', "list of"),
+    ('{"status": "no_path", "message": "astar: no path", "waypoints": []}', "the plan holds no waypoints"),
     ("[[0, 0, 1], [1, 0, 1], [1, 0, 1]]", "waypoints 1 and 2 coincide"),
     ("[[0, 0, 1], [1e300, 0, 1]]", "too far apart"),
 ])

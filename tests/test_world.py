@@ -108,7 +108,7 @@ def test_bad_world_files_name_file_and_field(tmp_path: Path, text: str, field: s
 def test_binary_file_and_byte_order_mark(tmp_path: Path) -> None:
     p = tmp_path / "w.json"
     p.write_bytes(b"\xff\xfe{}")
-    with pytest.raises(WorldError, match=r"w\.json: not a UTF-8 text file"):
+    with pytest.raises(WorldError, match=r"w\.json: world file is not a UTF-8 text file"):
         World.from_file(p)
     p.write_bytes(b"\xef\xbb\xbf" + b'{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}}')  # BOM, as some editors write
     assert World.from_file(p).extents.tolist() == [0, 1, 0, 1, 0, 1]

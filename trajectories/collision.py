@@ -33,7 +33,7 @@ _warm = False
 
 
 def warm_up(grid: OccupancyGrid) -> None:
-    """Load the grid's compiled kernels once per process (generators call it before their
+    """Load the compiled kernels of ``grid`` once per process (generators call it before their
     clock starts, so ``generation_time_s`` excludes one-time compilation)."""
     global _warm
     if not _warm:
@@ -43,13 +43,13 @@ def warm_up(grid: OccupancyGrid) -> None:
 
 
 def default_step(grid: OccupancyGrid) -> float:
-    """Arc-length sample spacing of the verification, m: a quarter of the finest resolution."""
+    """Arc-length sample spacing of the verification on ``grid``, m: a quarter of its finest resolution."""
     return 0.25 * float(np.min(grid.resolution))
 
 
 def sample_path(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """Positions about ``step`` (m) of arc length apart or closer on every piece (uniform in time,
-    sized by the piece's longest coarse chord, i.e. its peak speed).
+    """Positions of ``traj`` about ``step`` (m) of arc length apart or closer on every piece (uniform in
+    time, sized by the piece's longest coarse chord, i.e. its peak speed).
 
     Returns:
         points, m, shape (M, 3), in order (each piece's ends included), and the piece of
@@ -131,13 +131,14 @@ def chords_in_collision(grid: OccupancyGrid, points: np.ndarray) -> np.ndarray:
 
 
 def colliding_pieces(traj: Trajectory, grid: OccupancyGrid, step: float | None = None) -> np.ndarray:
-    """Indices of the pieces of ``traj`` that touch an inflated obstacle or leave the bounds."""
+    """Indices of the pieces of ``traj`` that touch an inflated obstacle of ``grid`` or leave its bounds,
+    verified with chords about ``step`` m long (default :func:`default_step`)."""
     pts, piece = sample_path(traj, default_step(grid) if step is None else step)
     hit = chords_in_collision(grid, pts)
     return np.unique(piece[hit])
 
 
 def polyline_collisions(grid: OccupancyGrid, waypoints: np.ndarray) -> np.ndarray:
-    """Indices of the straight segments ``waypoints[i] -> waypoints[i+1]`` in collision (exact)."""
+    """Indices of the straight segments ``waypoints[i] -> waypoints[i+1]`` in collision on ``grid`` (exact)."""
     w = np.asarray(waypoints, dtype=float)
     return np.flatnonzero(grid.segments_in_collision(w[:-1], w[1:]))

@@ -20,7 +20,8 @@ __all__ = ["random_walk", "corner_world"]
 
 
 def random_walk(n_segments: int, step_m: float = 1.0, seed: int = 0) -> np.ndarray:
-    """Waypoints (n_segments + 1, 3), m: cumulative Gaussian steps of standard deviation ``step_m``."""
+    """Waypoints (n_segments + 1, 3), m: cumulative Gaussian steps of standard deviation ``step_m``
+    (random generator seeded with ``seed``)."""
     rng = np.random.default_rng(seed)
     steps = rng.normal(0.0, step_m, size=(n_segments, 3))
     return np.vstack([np.zeros(3), np.cumsum(steps, axis=0)]) + np.array([0.0, 0.0, 1.0])

@@ -62,7 +62,8 @@ def heuristic_durations(waypoints: np.ndarray, accel: float, max_speed: float) -
 
 
 def segment_cost(waypoints: np.ndarray, durations: np.ndarray, order: int) -> tuple[float, np.ndarray]:
-    """Minimum of ``sum integral |d^r p/dt^r|^2 dt`` for these durations and its gradient.
+    """Minimum of ``sum integral |d^r p/dt^r|^2 dt`` through ``waypoints`` (m, (n+1, 3)) for these
+    ``durations`` (s) and derivative ``order`` r, and its gradient.
 
     Returns:
         cost (m^2 s^(1-2r)) and d cost / d durations (m^2 s^(-2r)), shape (n,).

@@ -4,8 +4,9 @@ Each built-in subcommand lives in its own public module of this package and expo
 ``register(subparsers)``, which adds its parser and sets ``func``; modules are found
 with :mod:`pkgutil`, in alphabetical order. Other distributions
 add subcommands through the entry-point group ``quadopt.commands`` (a callable taking the
-subparsers object). Exit codes: 0 success, 2 bad input (one line on stderr), 3 no path,
-4 a flight or generation that failed.
+subparsers object). Exit codes: 0 success, 2 bad input or an output that cannot be written
+(one line on stderr), 3 no path, 4 a flight, step or generation that failed (collision,
+divergence, missed goal, controller failure, infeasible), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -39,7 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     """The full parser with every built-in and plugin subcommand."""
     parser = _Parser(prog="quadopt", description="Quadrotor planning, trajectories and control "
                      "on a simulated Crazyflie 2.0.")
+    import quadopt
+
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
+    parser.add_argument("--version", action="version", version=f"quadopt {quadopt.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
     for info in pkgutil.iter_modules(__path__):
         if not info.name.startswith("_"):

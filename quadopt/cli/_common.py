@@ -1,17 +1,20 @@
-"""Pieces shared by the subcommands: option groups, JSON output, world resolution."""
+"""Pieces shared by the subcommands: option groups, KEY=VALUE parsing, JSON output, output checks."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
-
 from quadopt.errors import ParameterError
 from quadopt.jsonable import to_jsonable
+from quadopt.outputs import FIGURE_FORMATS, check_output_dir, check_output_file
+from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
+
+__all__ = ["print_json", "parse_params", "check_figure_file", "check_output_dir", "add_plant_option",
+           "add_world_options", "add_controller_options", "resolution_arg"]
 
 
 def print_json(obj: Any) -> None:
@@ -20,17 +23,20 @@ def print_json(obj: Any) -> None:
 
 
 def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, Any]:
-    """Parse ``items``, ``KEY=VALUE`` plugin parameters of ``option``; values are JSON (numbers,
+    """Parse ``items``, ``KEY=VALUE`` parameters of ``option``; values are JSON (numbers,
     true/false, lists), else strings.
 
     Raises:
-        ParameterError: an item without ``=``.
+        ParameterError: an item without ``=``, or a key given twice (no silent last-wins).
     """
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ParameterError(f"{option} takes KEY=VALUE, got {item!r}")
+        if key in out:
+            raise ParameterError(f"{option}: {key} is given twice ({key}={json.dumps(out[key])} and {item}); "
+                                 "give it once")
         try:
             out[key] = json.loads(text.lower() if text.lower() in ("true", "false") else text)
         except json.JSONDecodeError:
@@ -38,26 +44,13 @@ def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, 
     return out
 
 
-def check_output_file(path: str | None, option: str = "--plot") -> None:
-    """Refuse, before any work, a figure file ``path`` that cannot be written.
+def check_figure_file(path: str | None, option: str = "--plot") -> Path | None:
+    """Refuse, before any work, a figure file ``path`` that cannot be written (None: nothing to check).
 
-    Args:
-        path: the file named on the command line, or None (nothing to check).
-        option: the option's name for the message.
     Raises:
-        ParameterError: its folder is missing or not writable, or matplotlib lacks its format.
+        OutputError: a folder, a missing or read-only folder, or a suffix matplotlib cannot write.
     """
-    if path is None:
-        return
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    folder = Path(path).resolve().parent
-    if not folder.is_dir() or not os.access(folder, os.W_OK):
-        raise ParameterError(f"{option} {path}: folder {folder} does not exist or is not writable")
-    fmt = Path(path).suffix[1:].lower()
-    formats = FigureCanvasBase.get_supported_filetypes()
-    if fmt and fmt not in formats:
-        raise ParameterError(f"{option} {path}: unknown figure format {fmt!r}; use one of {', '.join(sorted(formats))}")
+    return None if path is None else check_output_file(path, option, FIGURE_FORMATS)
 
 
 def add_plant_option(p: argparse.ArgumentParser) -> None:
@@ -68,21 +61,35 @@ def add_plant_option(p: argparse.ArgumentParser) -> None:
                    help="plant differs from the controller's model: " + ", ".join(PLANT_KEYS))
 
 
-def resolution_arg(values: list[float] | None) -> float | list[float] | None:
+def add_controller_options(p: argparse.ArgumentParser) -> None:
+    """Add ``--controller NAME`` and ``--controller-param KEY=VALUE ...`` to ``p``."""
+    from quadopt.pipeline import DEFAULT_CONTROLLER
+
+    p.add_argument("--controller", default=DEFAULT_CONTROLLER,
+                   help=f"controller name (default: {DEFAULT_CONTROLLER}, the report's; `quadopt controllers`)")
+    p.add_argument("--controller-param", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="controller parameters (`quadopt controllers` lists them), e.g. feedforward=true kp_z=15")
+
+
+def resolution_arg(values: list[float] | None) -> float | tuple[float, float, float] | None:
     """The parsed ``values`` of ``--resolution R`` or ``--resolution RX RY RZ``, m (None: not given)."""
     if values is None:
         return None
     if len(values) not in (1, 3):
         raise ParameterError(f"--resolution takes one value or three, got {len(values)}")
-    return values[0] if len(values) == 1 else values
+    return values[0] if len(values) == 1 else (values[0], values[1], values[2])
 
 
-def add_world_options(p: argparse.ArgumentParser, default_world: str | None = "maze1") -> None:
-    """Add ``--world`` (default ``default_world``) ``--resolution --margin --start --goal`` to ``p``."""
+def add_world_options(p: argparse.ArgumentParser, default_world: str | None = "maze1",
+                      query: bool = True) -> None:
+    """Add ``--world`` (default ``default_world``), ``--resolution``, ``--margin`` and, with
+    ``query``, ``--start --goal`` to ``p``."""
     p.add_argument("--world", default=default_world, help="shipped world name or JSON file "
                    f"(default: {default_world}; `quadopt worlds` lists them)")
     p.add_argument("--resolution", type=float, nargs="+", metavar="R",
-                   help="grid resolution, m: one value or three (default: world file, else 0.125)")
-    p.add_argument("--margin", type=float, help="safety margin, m (default: world file, else 0.3)")
-    p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"), help="start, m (default: world's)")
-    p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal, m (default: world's)")
+                   help=f"grid resolution, m: one value or three (default: world file, else {REPORT_RESOLUTION_M:g})")
+    p.add_argument("--margin", type=float,
+                   help=f"safety margin, m (default: world file, else {REPORT_MARGIN_M:g})")
+    if query:
+        p.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "Z"), help="start, m (default: world's)")
+        p.add_argument("--goal", type=float, nargs=3, metavar=("X", "Y", "Z"), help="goal, m (default: world's)")

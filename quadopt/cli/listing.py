@@ -1,18 +1,20 @@
-"""``quadopt worlds``, ``quadopt planners``, ``quadopt trajectories``: what is available."""
+"""``quadopt worlds``, ``quadopt planners``, ``quadopt trajectories``, ``quadopt controllers``: what is available."""
 
 from __future__ import annotations
 
 import argparse
 
 from quadopt.cli._common import print_json
+from quadopt.jsonable import to_jsonable
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the listing subcommands."""
+    """Add the listing subcommands to the subparsers ``sub``."""
     p = sub.add_parser("worlds", help="list the shipped worlds")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_worlds)
-    for group, name in (("planners", "planners"), ("trajectories", "trajectory generators")):
+    for group, name in (("planners", "planners"), ("trajectories", "trajectory generators"),
+                        ("controllers", "controllers")):
         p = sub.add_parser(group, help=f"list the registered {name}")
         p.add_argument("--json", action="store_true", help="print JSON")
         p.set_defaults(func=_plugins, group=group)
@@ -38,7 +40,8 @@ def _worlds(args: argparse.Namespace) -> int:
 def _plugins(args: argparse.Namespace) -> int:
     from quadopt import plugin
 
-    group = plugin.PLANNERS if args.group == "planners" else plugin.TRAJECTORIES
+    group = {"planners": plugin.PLANNERS, "trajectories": plugin.TRAJECTORIES,
+             "controllers": plugin.CONTROLLERS}[args.group]
     specs = plugin.specs(group)
     if args.json:
         print_json([{"name": s.name, "description": s.description, "capabilities": sorted(s.capabilities),
@@ -47,6 +50,6 @@ def _plugins(args: argparse.Namespace) -> int:
                                 for p in s.params]} for s in specs])
     else:
         for s in specs:
-            params = ", ".join(f"{p.name}={p.default}" for p in s.params)
+            params = ", ".join(f"{p.name}={to_jsonable(p.default)}" for p in s.params)
             print(f"{s.name:22s} {s.description}" + (f"  [{params}]" if params else ""))
     return 0

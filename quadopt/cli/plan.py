@@ -6,23 +6,28 @@ import argparse
 import logging
 import sys
 
-from quadopt.cli import EXIT_NO_PATH
-from quadopt.cli._common import add_world_options, check_output_file, parse_params, print_json, resolution_arg
+from quadopt.cli import EXIT_NO_PATH, EXIT_OK
+from quadopt.cli._common import add_world_options, check_figure_file, parse_params, print_json, resolution_arg
 
 logger = logging.getLogger(__name__)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     """Add ``plan`` to the subparsers ``sub``."""
+    from quadopt.pruning import PruningMethod
+
     p = sub.add_parser("plan", help="plan a collision-free path and prune it to waypoints",
                        description="Plan from start to goal on a world with a registered planner "
                        "(`quadopt planners` lists them), then prune the path to line-of-sight "
-                       "waypoints. Exit 0 solved, 3 no path, 2 bad input.")
+                       "waypoints. `quadopt plan --json > plan.json` feeds `quadopt trajectory --waypoints "
+                       "plan.json`. Exit 0 solved, 3 no path, 2 bad input.")
     add_world_options(p)
     p.add_argument("--planner", default="astar", help="registered planner name (default: astar)")
     p.add_argument("--time-limit", type=float, metavar="S",
-                   help="planning time limit, s (default: the planner's; OMPL planners 1 s, astar none)")
-    p.add_argument("--seed", type=int, help="random seed, for planners that take one")
+                   help="planning time limit, s (default: the planner's; A* none, OMPL planners 1)")
+    p.add_argument("--seed", type=int, default=0, help="random seed, for planners that take one (default 0)")
+    p.add_argument("--pruning", choices=[m.value for m in PruningMethod], default=PruningMethod.FEWEST.value,
+                   help="how the dense path becomes waypoints (default: fewest; greedy is the report's pass)")
     p.add_argument("--param", nargs="+", default=[], metavar="KEY=VALUE",
                    help="planner parameters (`quadopt planners` lists them), e.g. range=0.5")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -33,39 +38,31 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _plan(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from quadopt import plugin
     from quadopt.errors import ParameterError
+    from quadopt.pipeline import plan
     from quadopt.planning import PlanningProblem
     from quadopt.world import load_world
 
-    check_output_file(args.plot)
-    world = load_world(args.world)
+    check_figure_file(args.plot)
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError(f"--time-limit must be > 0 s, got {args.time_limit}")
-    params = parse_params(args.param)
-    cls = plugin.load(plugin.PLANNERS, args.planner)
-    if args.seed is not None:
-        if any(p.name == "seed" for p in cls.spec.params):
-            params["seed"] = args.seed
-        else:
-            logger.warning("plan: planner %s takes no seed; --seed ignored", args.planner)
-    planner = plugin.create(plugin.PLANNERS, args.planner, **params)
+    world = load_world(args.world)
     problem = PlanningProblem.from_world(world, start=args.start, goal=args.goal,
                                          resolution=resolution_arg(args.resolution), margin=args.margin)
-    result = planner.solve(problem, args.time_limit)
-
+    result = plan(problem, args.planner, time_limit_s=args.time_limit, seed=args.seed, pruning=args.pruning,
+                  **parse_params(args.param))
     if args.plot:
+        from quadopt.outputs import save_figure
         from quadopt.plots import plot_plan
 
-        fig = plot_plan(world, result, problem.grid)
-        fig.savefig(args.plot, dpi=120)
+        save_figure(plot_plan(world, result, problem.grid), args.plot, dpi=120)
     grid = problem.grid
     res = grid.resolution
     out = {
         "status": result.status.value, "planner": args.planner, "world": world.name,
         "message": result.message,
         "resolution": float(res[0]) if np.all(res == res[0]) else res.tolist(), "margin": grid.margin,
-        "start": problem.start, "goal": problem.goal,
+        "start": problem.start, "goal": problem.goal, "pruning": result.pruning,
         "path_length_m": result.path_length_m, "pruned_length_m": result.pruned_length_m,
         "n_waypoints": int(result.waypoints.shape[0]), "planning_time_s": result.planning_time_s,
         "pruning_time_s": result.pruning_time_s, "expansions": result.expansions,
@@ -74,13 +71,15 @@ def _plan(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     elif result.success:
-        print(f"{args.planner} on {world.name}: solved, path {result.path_length_m:.3f} m "
-              f"({result.path.shape[0]} points), pruned {result.pruned_length_m:.3f} m "
-              f"({result.waypoints.shape[0]} waypoints), {result.planning_time_s * 1e3:.1f} ms"
-              + (f", {result.expansions} expansions" if result.expansions is not None else ""))
+        sys.stdout.write(f"{args.planner} on {world.name}: solved, path {result.path_length_m:.3f} m "
+                         f"({result.path.shape[0]} points), pruned {result.pruned_length_m:.3f} m "
+                         f"({result.waypoints.shape[0]} waypoints), {result.planning_time_s * 1e3:.1f} ms"
+                         + (f", {result.expansions} expansions" if result.expansions is not None else "") + "\n")
         for w in result.waypoints:
-            print("  " + " ".join(f"{v:8.3f}" for v in w))
+            sys.stdout.write("  " + " ".join(f"{v:8.3f}" for v in w) + "\n")
+    if args.plot and not args.json:
+        sys.stdout.write(f"wrote {args.plot}\n")
     if not result.success:
         sys.stderr.write(f"quadopt plan: no path: {result.message}\n")
         return EXIT_NO_PATH
-    return 0
+    return EXIT_OK

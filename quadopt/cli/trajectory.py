@@ -5,59 +5,61 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 from typing import Any
 
-from quadopt.cli import EXIT_FAILED
-from quadopt.cli._common import parse_params, print_json, resolution_arg
+from quadopt.cli import EXIT_FAILED, EXIT_OK
+from quadopt.cli._common import add_world_options, parse_params, print_json, resolution_arg
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``trajectory``."""
+    """Add ``trajectory`` to the subparsers ``sub``."""
+    from quadopt.generation import REPORT_ACCEL_M_S2, TimeAllocation
+
     p = sub.add_parser("trajectory", help="generate a trajectory through waypoints from a JSON file",
                        description="Generate a trajectory through the waypoints of FILE.json (a list of "
-                       "[x, y, z] in m) with a registered generator (`quadopt trajectories` lists them) and "
-                       "print duration_s, generation_time_s (imports and one-time compilation excluded) and "
-                       "n_segments. Exit 0 success, 4 generation failed (collision, infeasible), 2 bad input.")
-    p.add_argument("--waypoints", required=True, metavar="FILE.json", help="JSON list of [x, y, z], m")
+                       "[x, y, z] in m, or the object `quadopt plan --json` prints; - reads standard input) with a "
+                       "registered generator (`quadopt trajectories` lists them) and print duration_s, "
+                       "generation_time_s (imports and one-time compilation excluded) and n_segments. Exit 0 "
+                       "success, 4 generation failed (collision, infeasible), 2 bad input.")
+    p.add_argument("--waypoints", required=True, metavar="FILE.json",
+                   help="JSON list of [x, y, z] (m), or `quadopt plan --json` output; - for standard input")
     p.add_argument("--generator", default="minsnap", help="registered generator name (default: minsnap)")
     p.add_argument("--accel", type=float,
                    help="m/s^2: bang-bang's nominal acceleration, minimum snap/jerk's acceleration limit "
-                        "(default: the generator's, the report's 1.5)")
-    p.add_argument("--times", choices=("heuristic", "optimised"),
-                   help="segment time allocation (default: the generator's, heuristic)")
+                        f"(default: the generator's, the report's {REPORT_ACCEL_M_S2:g})")
+    p.add_argument("--times", choices=[t.value for t in TimeAllocation],
+                   help="segment time allocation (default: the generator's)")
     p.add_argument("--yaw", type=float, default=0.0, help="constant yaw, rad (default: 0)")
     p.add_argument("--param", nargs="+", default=[], metavar="KEY=VALUE",
                    help="other generator parameters (`quadopt trajectories` lists them), e.g. collision=repair")
-    p.add_argument("--world", help="shipped world name or JSON file: check and keep the trajectory "
-                   "collision-free against its obstacles inflated by --margin")
-    p.add_argument("--resolution", type=float, nargs="+", metavar="R",
-                   help="grid resolution with --world, m (default: world file, else 0.125)")
-    p.add_argument("--margin", type=float, help="safety margin with --world, m (default: world file, else 0.3)")
+    add_world_options(p, default_world=None, query=False)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
     p.set_defaults(func=_trajectory)
 
 
 def load_waypoints(path: str) -> Any:
-    """Waypoints (n, 3), m, from a JSON file holding a list of [x, y, z].
+    """Waypoints (n, 3), m, from the JSON file ``path`` (``-``: standard input) holding a list of [x, y, z] or the
+    object ``quadopt plan --json`` prints (its ``waypoints``).
 
     Raises:
-        TrajectoryError: missing or unreadable file, malformed JSON, wrong shape, non-finite value.
+        TrajectoryError: missing or unreadable file, malformed or too deeply nested JSON, a plan that
+            was not solved, wrong shape, non-finite value.
     """
     import numpy as np
 
     from quadopt.errors import TrajectoryError
     from quadopt.generation import check_waypoints
+    from quadopt.jsonable import read_json
 
-    p = Path(path)
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise TrajectoryError(f"--waypoints {path}: cannot read the file ({exc.strerror or exc})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise TrajectoryError(f"--waypoints {path}: not valid JSON ({exc})") from None
-    rule = f"--waypoints {path}: must be a JSON list of [x, y, z] numbers"
+    data = read_json(path, "--waypoints", TrajectoryError)
+    label = "standard input" if path == "-" else path
+    if isinstance(data, dict) and "waypoints" in data:  # the output of `quadopt plan --json`
+        if data.get("status") not in (None, "solved"):
+            raise TrajectoryError(f"--waypoints {label}: the plan holds no waypoints (its status is "
+                                  f"{data.get('status')!r}: {data.get('message', '')})")
+        data = data["waypoints"]
+    rule = f"--waypoints {label}: must be a JSON list of [x, y, z] numbers (or `quadopt plan --json` output)"
     if not isinstance(data, list):
         raise TrajectoryError(f"{rule}, got {json.dumps(data)[:60]}")
     for i, item in enumerate(data):
@@ -66,35 +68,44 @@ def load_waypoints(path: str) -> Any:
             raise TrajectoryError(f"{rule}; item {i} is {json.dumps(item)[:60]}")
     try:
         w = np.asarray(data, dtype=float) if data else np.zeros((0, 3))
-    except ValueError:  # rows of different lengths
-        raise TrajectoryError(f"{rule}; its items have different lengths") from None
+    except (ValueError, OverflowError):  # rows of different lengths, or huge integers
+        raise TrajectoryError(f"{rule}; its items have different lengths or values out of range") from None
     try:
         return check_waypoints(w)
     except TrajectoryError as exc:
-        raise TrajectoryError(f"--waypoints {path}: {exc}") from None
+        raise TrajectoryError(f"--waypoints {label}: {exc}") from None
 
 
 def _trajectory(args: argparse.Namespace) -> int:
-
-    from quadopt import plugin
+    from quadopt.errors import ParameterError
     from quadopt.flatness import check_feasibility
+    from quadopt.outputs import check_output_file
+    from quadopt.pipeline import make_generator
 
+    if args.world is None:
+        unused = [o for o, v in (("--resolution", args.resolution), ("--margin", args.margin)) if v is not None]
+        if unused:
+            raise ParameterError(f"{' and '.join(unused)} {'has' if len(unused) == 1 else 'have'} no effect without "
+                                 "--world; give --world to check the trajectory against its obstacles")
+    if args.export_crazyflie:
+        check_output_file(args.export_crazyflie, "--export-crazyflie")
     waypoints = load_waypoints(args.waypoints)
     params = parse_params(args.param)
+    twice = sorted({"accel", "times"} & set(params))
+    if twice:
+        raise ParameterError(f"--param {', '.join(twice)}: use --{' and --'.join(twice)} instead (one route)")
     params.update({k: v for k, v in (("accel", args.accel), ("times", args.times)) if v is not None})
-    generator = plugin.create(plugin.TRAJECTORIES, args.generator, **params)
+    generator = make_generator(args.generator, **params)
     grid = None
     if args.world is not None:
-        from quadopt.occupancy import OccupancyGrid
-        from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
+        from quadopt.planning import PlanningProblem
         from quadopt.world import load_world
 
-        world = load_world(args.world)
-        res = resolution_arg(args.resolution)
-        res = res if res is not None else (world.resolution if world.resolution is not None else REPORT_RESOLUTION_M)
-        margin = args.margin if args.margin is not None else (world.margin if world.margin is not None
-                                                               else REPORT_MARGIN_M)
-        grid = OccupancyGrid.build(world, res, margin)
+        # the grid `quadopt plan` and `quadopt fly` build for this start and goal (same defaults,
+        # same bounds-margin relaxation), so a plan from `quadopt plan` is judged by the same rule
+        problem = PlanningProblem.from_world(load_world(args.world), start=waypoints[0], goal=waypoints[-1],
+                                             resolution=resolution_arg(args.resolution), margin=args.margin)
+        grid = problem.grid
     # one-time work (lazy imports, first calls) before the timed call; generators load the grid's
     # compiled kernels themselves before their clock starts
     generator.generate(waypoints[:2], grid=None, yaw=args.yaw)
@@ -102,6 +113,7 @@ def _trajectory(args: argparse.Namespace) -> int:
 
     out: dict[str, Any] = {
         "status": result.status.value, "generator": args.generator, "message": result.message,
+        "params": dict(generator.params),
         "n_waypoints": int(waypoints.shape[0]), "n_segments": int(waypoints.shape[0] - 1),
         "generation_time_s": result.generation_time_s, "iterations": result.iterations,
         "n_repairs": result.n_repairs, "time_scale": result.time_scale,
@@ -122,12 +134,16 @@ def _trajectory(args: argparse.Namespace) -> int:
     if args.json:
         print_json(out)
     elif traj is not None:
-        print(f"{args.generator}: {result.status.value}, duration_s {out['duration_s']:.3f}, "
-              f"generation_time_s {out['generation_time_s']:.6f}, n_segments {out['n_segments']} "
-              f"({out['n_pieces']} pieces of degree {out['degree']}), peak speed {out['peak_speed_m_s']:.3f} m/s, "
-              f"peak acceleration {out['peak_acceleration_m_s2']:.3f} m/s^2")
-        print(f"  {result.message}")
+        sys.stdout.write(
+            f"{args.generator}: {result.status.value}, duration_s {out['duration_s']:.3f}, "
+            f"generation_time_s {out['generation_time_s']:.6f}, n_segments {out['n_segments']} "
+            f"({out['n_pieces']} pieces of degree {out['degree']}), peak speed {out['peak_speed_m_s']:.3f} m/s, "
+            f"peak acceleration {out['peak_acceleration_m_s2']:.3f} m/s^2\n  {result.message}\n")
+        for v in result.feasibility_violations:
+            sys.stdout.write(f"warning: feasibility: {v}\n")
+        if args.export_crazyflie:
+            sys.stdout.write(f"wrote {args.export_crazyflie}\n")
     if not result.success:
         sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
-    return 0
+    return EXIT_OK

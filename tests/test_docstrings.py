@@ -1,18 +1,34 @@
-"""Every public function of the core and planning modules has a docstring naming each of its arguments."""
+"""Every public function of every public module has a docstring naming each of its arguments
+(after python-control's docstrings test): the modules are discovered, so a new one is covered."""
 
 from __future__ import annotations
 
 import importlib
 import inspect
+import pkgutil
 
 import pytest
 
-MODULES = ["quadopt.planners", "quadopt.planners.pruning", "quadopt.planners.grid_astar", "quadopt.planners.python_astar",
-           "quadopt.planners.ompl_planners", "quadopt.planners._voxel_graph", "quadopt.plots", "quadopt.cli.plan",
-           "quadopt.world", "quadopt.occupancy", "quadopt.vehicle", "quadopt.dynamics", "quadopt.control",
-           "quadopt.sim", "quadopt.metrics", "quadopt.linear", "quadopt.step", "quadopt.trajectory",
-           "quadopt.plugin", "quadopt.planning", "quadopt.errors", "quadopt.cli", "quadopt.cli._common",
-           "quadopt.cli.step", "quadopt.cli.listing"]
+
+# installed as subpackages of quadopt from folders of their own (pyproject's package-dir)
+ROOTS = ("quadopt", "quadopt.planners", "quadopt.trajectories", "quadopt.studies")
+
+
+def _public_modules() -> list[str]:
+    names = set(ROOTS)
+    for root in ROOTS:
+        for info in pkgutil.walk_packages(importlib.import_module(root).__path__, root + "."):
+            if not any(part.startswith("_") for part in info.name.split(".")[1:]):
+                names.add(info.name)
+    return sorted(names)
+
+
+MODULES = _public_modules()
+
+
+def test_discovers_the_plugin_packages():
+    assert {"quadopt.planners.grid_astar", "quadopt.trajectories.min_snap_qp", "quadopt.studies.runner",
+            "quadopt.controllers.se3", "quadopt.cli.fly"} <= set(MODULES)
 
 
 def _public_callables(mod):

@@ -1,0 +1,7 @@
+"""Built-in controllers, plugins of the entry-point group ``quadopt.controllers``.
+
+- ``se3`` (:mod:`quadopt.controllers.se3`): the report's geometric controller, the default.
+
+The contract is :class:`quadopt.control.Controller`; ``quadopt/controllers/README.md`` shows a
+minimal controller of a third party. ``quadopt controllers`` lists what is installed.
+"""

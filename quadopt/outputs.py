@@ -1,0 +1,151 @@
+"""Writing results: outputs checked before the work starts, and written atomically.
+
+Every file quadopt writes (figures, CSV, JSON records, reports, the Crazyflie export) goes
+through :func:`atomic_write`: the content is written to a temporary file in the same folder,
+flushed to disk, then renamed over the final name with :func:`os.replace` (atomic on POSIX).
+A reader sees the whole file or none; a full disk (ENOSPC) or a kill leaves no zero-byte or
+half-written file under the final name, and the failure is an :class:`OutputError` naming the
+file. :func:`check_output_file` and :func:`check_output_dir` refuse, before planning or flying,
+an output that could not be written, so nobody waits for a flight and then loses it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from quadopt.errors import OutputError
+
+__all__ = ["OutputError", "check_output_file", "check_output_dir", "atomic_write", "write_text", "write_json",
+           "save_figure", "FIGURE_FORMATS"]
+
+#: Figure formats matplotlib writes without extra packages.
+FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+
+
+def _writable_dir(folder: Path, what: str) -> None:
+    if not folder.exists():
+        raise OutputError(f"{what}: folder {folder} does not exist")
+    if not folder.is_dir():
+        raise OutputError(f"{what}: {folder} is a file, not a folder")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(f"{what}: folder {folder} is not writable")
+
+
+def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] | None = None) -> Path:
+    """Refuse, before any work, a file ``path`` that cannot be written.
+
+    Args:
+        path: the file to be written.
+        option: the option or argument that named it, for the message (``--plot``).
+        suffixes: admissible suffixes without the dot (``("png", "pdf")``); None: any.
+    Returns:
+        ``path`` as a Path.
+    Raises:
+        OutputError: ``path`` is a folder, its folder is missing or not writable, the file
+            exists and is not writable, or its suffix is not admissible (a name without a
+            suffix would otherwise be written as ``NAME.png`` without a word).
+    """
+    p = Path(path)
+    what = f"{option} {path}"
+    if p.is_dir():
+        raise OutputError(f"{what}: is a folder; give a file name" +
+                          (f" ending in .{suffixes[0]}" if suffixes else ""))
+    if suffixes is not None:
+        suffix = p.suffix[1:].lower()
+        if suffix not in suffixes:
+            raise OutputError(f"{what}: " + (f"unknown format .{suffix}" if suffix else "no file suffix")
+                              + f"; use one of {', '.join('.' + s for s in suffixes)}")
+    _writable_dir(p.resolve().parent, what)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise OutputError(f"{what}: the file exists and is not writable")
+    return p
+
+
+def check_output_dir(path: str | Path, option: str, create: bool = True) -> Path:
+    """Refuse, before any work, a folder ``path`` that cannot be written; create it when it is
+    missing and its parent exists (``create``). ``option`` names it in the message.
+
+    Raises:
+        OutputError: ``path`` is a file, its parent folder is missing, or it is not writable.
+    """
+    p = Path(path)
+    what = f"{option} {path}"
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{what}: is a file, not a folder")
+    if not p.exists():
+        _writable_dir(p.resolve().parent, what)
+        if create:
+            try:
+                p.mkdir()
+            except OSError as exc:
+                raise OutputError(f"{what}: cannot create the folder: {exc.strerror or exc}") from None
+        return p
+    _writable_dir(p, what)
+    return p
+
+
+@contextlib.contextmanager
+def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path`` for writing; on success it replaces ``path`` atomically.
+
+    Args:
+        path: the final file.
+        mode: ``"w"`` (text, UTF-8) or ``"wb"``.
+    Raises:
+        OutputError: the write, the flush or the rename failed (full disk, permissions); the
+            temporary file is removed and ``path`` is left as it was.
+    """
+    p = Path(path)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    except OSError as exc:
+        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, mode, **({"encoding": "utf-8"} if "b" not in mode else {})) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, p)
+    except OSError as exc:
+        _unlink(tmp)
+        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+
+
+def _unlink(path: str) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+
+
+def write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically; returns the path."""
+    with atomic_write(path) as f:
+        f.write(text)
+    return Path(path)
+
+
+def write_json(path: str | Path, obj: Any, indent: int | None = 1) -> Path:
+    """Write ``obj`` (JSON-able, no NaN) as JSON to ``path`` atomically, indented by ``indent``
+    (None: one line); returns the path."""
+    with atomic_write(path) as f:
+        json.dump(obj, f, indent=indent, allow_nan=False)
+        f.write("\n")
+    return Path(path)
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 110) -> Path:
+    """Save the matplotlib figure ``fig`` to ``path`` atomically (format from the suffix), at ``dpi``."""
+    p = Path(path)
+    fmt = p.suffix[1:].lower() or "png"
+    with atomic_write(p, "wb") as f:
+        fig.savefig(f, dpi=dpi, format=fmt)
+    return p
+
