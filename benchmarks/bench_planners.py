@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from quadopt import plugin
+from quadopt.planning import seeded
 from quadopt.planning import PlanningProblem
 from quadopt.world import load_world, shipped_worlds
 
@@ -94,9 +95,7 @@ def _make_planner(name: str, seed: int) -> Any:
         from quadopt.planners.python_astar import PythonAStar
 
         return PythonAStar()
-    cls = plugin.load(plugin.PLANNERS, name)
-    params = {"seed": seed} if any(p.name == "seed" for p in cls.spec.params) else {}
-    return plugin.create(plugin.PLANNERS, name, **params)
+    return plugin.create(plugin.PLANNERS, name, **seeded(plugin.load(plugin.PLANNERS, name).spec, {}, seed))
 
 
 def run_one(cfg: RunConfig) -> RunRecord:
