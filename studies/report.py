@@ -1,8 +1,11 @@
 """``quadopt study report DIR``: a study folder's records -> runs.csv, summary.md and figures.
 
-Compute returns data (:func:`load_rows`, :func:`summarise`); plotting consumes it. Tracking
-error and flight time statistics are taken over the successful runs of a point (a collided
-flight's tracking error covers only part of the mission); the success rate over all of them.
+Compute, then render: :func:`~quadopt.studies.report_stats.analyse` turns the records into a
+:class:`~quadopt.studies.report_stats.StudyAnalysis` (what varied, pooled tables, paired
+comparisons with their verdicts, figure data); :func:`render_summary` formats it as markdown,
+choosing each sentence from a comparison's verdict and numbers, and
+:func:`~quadopt.studies.report_figures.study_figures` draws it. runs.csv keeps one row per
+run for spreadsheets.
 """
 
 from __future__ import annotations
@@ -11,27 +14,59 @@ import csv
 import json
 import logging
 import math
-from collections import Counter
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import Any, Sequence
 
 from quadopt.errors import StudyError
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records
+from quadopt.studies.report_figures import study_figures
+from quadopt.studies.report_stats import (METRIC_BY_KEY, MIN_PAIRS, SUCCESS_RATE, Better, Comparison, GroupStats,
+                                          MetricSpec, PairedTest, StudyAnalysis, Verdict, analyse, decimals_for,
+                                          format_mean_spread, format_number, runs_from_records)
 
-__all__ = ["load_rows", "PointStats", "summarise", "write_study_report", "plot_error_over_margin_accel",
-           "plot_time_vs_error", "plot_planners"]
+__all__ = ["load_records", "load_rows", "write_study_report", "render_summary", "comparison_sentence",
+           "FIGURE_PATTERNS"]
 
 logger = logging.getLogger(__name__)
 
 _RECORD_COLUMNS = ("run_id", "study", "repeat", "seed", "status", "message", "wall_time_s", "host", "pid",
                    "started_at", "finished_at", "quadopt_version", "python_version")
-#: Statistics of summary.md: (metric, label).
-SUMMARY_METRICS = (("position_rmse_m", "RMSE [m]"), ("max_position_error_m", "max error [m]"),
-                   ("flight_time_s", "flight time [s]"), ("path_length_m", "path [m]"),
-                   ("planning_time_s", "planning [s]"))
+#: File names of the figures this module writes (older ones that are no longer written are removed).
+FIGURE_PATTERNS = ("lines_vs_*.png", "heatmap_*.png", "pareto_flight_time_vs_max_error.png",
+                   "safety_min_clearance_vs_margin.png", "runs_by_world.png",
+                   # names of the report before issue 12
+                   "tracking_error_margin_accel.png", "flight_time_vs_tracking_error.png", "planners.png")
+
+
+# ------------------------------------------------------------------------------------------ records
+
+
+def load_records(out_dir: Path) -> tuple[list[RunRecord], dict[str, Any]]:
+    """The study folder ``out_dir``'s records (in the spec's run order) and its study.json.
+
+    Records of runs not in the current spec (an earlier version of it) are left out.
+
+    Raises:
+        StudyError: ``out_dir`` holds no records, or none of the spec's.
+    """
+    out_dir = Path(out_dir)
+    records = read_records(out_dir)
+    if not records:
+        raise StudyError(f"{out_dir}: no run records in {out_dir / 'runs'} (run `quadopt study run` first)")
+    info: dict[str, Any] = {}
+    if (out_dir / STUDY_FILE).is_file():
+        info = json.loads((out_dir / STUDY_FILE).read_text(encoding="utf-8"))
+    order = {rid: i for i, rid in enumerate(info.get("run_ids", []))}
+    if order:
+        stale = [rid for rid in records if rid not in order]
+        if stale:
+            logger.warning("studies: %s: leaving out %d records that are not runs of the current spec",
+                           out_dir, len(stale))
+        records = {rid: r for rid, r in records.items() if rid in order}
+        if not records:
+            raise StudyError(f"{out_dir}: none of the records are runs of the spec in {STUDY_FILE}")
+    recs = sorted(records.values(), key=lambda r: (order.get(r.run_id, len(order)), r.run_id))
+    return recs, info
 
 
 def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
@@ -56,97 +91,17 @@ def _row(rec: RunRecord) -> dict[str, Any]:
 
 
 def load_rows(out_dir: Path) -> tuple[list[dict[str, Any]], dict[str, Any], list[str]]:
-    """The study folder ``out_dir``'s records as flat rows (in the spec's run order), its study.json, and
-    the parameter columns (the records' ``params`` keys, in order).
+    """The study folder ``out_dir``'s records as flat rows (runs.csv's), its study.json, and the
+    parameter columns (the records' ``params`` keys, in order).
 
     Raises:
         StudyError: ``out_dir`` holds no records.
     """
-    out_dir = Path(out_dir)
-    records = read_records(out_dir)
-    if not records:
-        raise StudyError(f"{out_dir}: no run records in {out_dir / 'runs'} (run `quadopt study run` first)")
-    info: dict[str, Any] = {}
-    if (out_dir / STUDY_FILE).is_file():
-        info = json.loads((out_dir / STUDY_FILE).read_text(encoding="utf-8"))
-    order = {rid: i for i, rid in enumerate(info.get("run_ids", []))}
-    if order:  # records of an earlier version of the spec, not in the current one, are left out
-        stale = [rid for rid in records if rid not in order]
-        if stale:
-            logger.warning("studies: %s: leaving out %d records that are not runs of the current spec",
-                           out_dir, len(stale))
-        records = {rid: r for rid, r in records.items() if rid in order}
-        if not records:
-            raise StudyError(f"{out_dir}: none of the records are runs of the spec in {STUDY_FILE}")
-    recs = sorted(records.values(), key=lambda r: (order.get(r.run_id, len(order)), r.run_id))
+    recs, info = load_records(out_dir)
     param_keys: list[str] = []
     for r in recs:
         param_keys.extend(k for k in r.params if k not in param_keys)
     return [_row(r) for r in recs], info, param_keys
-
-
-@dataclass(frozen=True)
-class PointStats:
-    """Statistics of one parameter point over its repeats.
-
-    Attributes:
-        params: the point's swept parameters.
-        n: runs recorded.
-        n_success: runs with status success.
-        mean: mean of each :data:`SUMMARY_METRICS` metric over successful runs (NaN if none).
-        std: sample standard deviation (ddof 1; 0 for one run, NaN if none).
-        statuses: count of each status.
-    """
-
-    params: dict[str, Any]
-    n: int
-    n_success: int
-    mean: dict[str, float]
-    std: dict[str, float]
-    statuses: dict[str, int]
-
-    @property
-    def success_rate(self) -> float:
-        """Fraction of successful runs."""
-        return self.n_success / self.n if self.n else float("nan")
-
-
-def _varying(rows: list[dict[str, Any]], param_keys: list[str]) -> list[str]:
-    """The parameters that differ between rows (the study's swept keys), in spec order."""
-    return [k for k in param_keys if len({str(r.get(k)) for r in rows}) > 1]
-
-
-def _float(v: Any) -> float:
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return float("nan")
-    return x
-
-
-def summarise(rows: list[dict[str, Any]], keys: list[str]) -> list[PointStats]:
-    """Group ``rows`` by the values of ``keys`` (the swept parameters) and take statistics."""
-    groups: dict[tuple, list[dict[str, Any]]] = {}
-    for r in rows:
-        groups.setdefault(tuple(str(r.get(k)) for k in keys), []).append(r)
-    out = []
-    for members in groups.values():
-        ok = [r for r in members if r["status"] == "success"]
-        mean, std = {}, {}
-        for m, _ in SUMMARY_METRICS:
-            vals = np.array([_float(r.get(m)) for r in ok])
-            vals = vals[np.isfinite(vals)]
-            mean[m] = float(vals.mean()) if vals.size else float("nan")
-            std[m] = float(vals.std(ddof=1)) if vals.size > 1 else (0.0 if vals.size else float("nan"))
-        out.append(PointStats(params={k: members[0].get(k) for k in keys}, n=len(members), n_success=len(ok),
-                              mean=mean, std=std, statuses=dict(Counter(r["status"] for r in members))))
-    return out
-
-
-def _fmt(x: Any) -> str:
-    if isinstance(x, float):
-        return "nan" if not math.isfinite(x) else f"{x:.4g}"
-    return str(x)
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -160,157 +115,252 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
 
 
-def _grid(rows: list[dict[str, Any]], metric: str, generator: str) -> tuple[list[float], list[float], np.ndarray]:
-    ok = [r for r in rows if r.get("trajectory") == generator and r["status"] == "success"]
-    margins = sorted({_float(r.get("margin")) for r in rows if math.isfinite(_float(r.get("margin")))})
-    accels = sorted({_float(r.get("accel")) for r in rows if math.isfinite(_float(r.get("accel")))})
-    z = np.full((len(margins), len(accels)), np.nan)
-    for i, m in enumerate(margins):
-        for j, a in enumerate(accels):
-            v = [_float(r.get(metric)) for r in ok if _float(r.get("margin")) == m and _float(r.get("accel")) == a]
-            v = [x for x in v if math.isfinite(x)]
-            if v:
-                z[i, j] = float(np.mean(v))
-    return margins, accels, z
+# ------------------------------------------------------------------------------------------ sentences
 
 
-def plot_error_over_margin_accel(rows: list[dict[str, Any]]) -> Any:
-    """Heatmaps of mean tracking error (RMSE and max, m) over margin x acceleration, one column per generator.
-
-    Cells average the successful runs of every other parameter (worlds, repeats); returns the
-    figure, or None when the rows carry no margin or acceleration.
-    """
-    from matplotlib.figure import Figure
-
-    gens = sorted({r.get("trajectory") for r in rows if r.get("trajectory")})
-    margins = {_float(r.get("margin")) for r in rows} - {float("nan")}
-    accels = {_float(r.get("accel")) for r in rows}
-    if not gens or not any(math.isfinite(m) for m in margins) or not any(math.isfinite(a) for a in accels) \
-            or len({str(r.get("margin")) for r in rows}) * len({str(r.get("accel")) for r in rows}) < 2:
-        return None
-    metrics = (("position_rmse_m", "position RMSE [m]"), ("max_position_error_m", "max position error [m]"))
-    fig = Figure(figsize=(4.2 * len(gens) + 1, 7), constrained_layout=True)
-    axes = fig.subplots(len(metrics), len(gens), squeeze=False)
-    for row_i, (metric, label) in enumerate(metrics):
-        grids = [_grid(rows, metric, g) for g in gens]
-        finite = np.concatenate([g[2].ravel() for g in grids])
-        finite = finite[np.isfinite(finite)]
-        vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
-        for col, (g, (margins, accels, z)) in enumerate(zip(gens, grids)):
-            ax = axes[row_i, col]
-            im = ax.imshow(z, origin="lower", cmap="viridis", vmin=vmin, vmax=vmax, aspect="auto")
-            ax.set_xticks(range(len(accels)), [f"{a:g}" for a in accels])
-            ax.set_yticks(range(len(margins)), [f"{m:g}" for m in margins])
-            for i in range(z.shape[0]):
-                for j in range(z.shape[1]):
-                    txt = "-" if not np.isfinite(z[i, j]) else f"{z[i, j]:.3f}"
-                    ax.text(j, i, txt, ha="center", va="center", color="w", fontsize=8)
-            ax.set_xlabel("acceleration [m/s$^2$]")
-            ax.set_ylabel("safety margin [m]")
-            ax.set_title(f"{g}: {label}", fontsize=10)
-        fig.colorbar(im, ax=list(axes[row_i]), label=label, shrink=0.9)
-    return fig
+def _p(p: float) -> str:
+    if not math.isfinite(p):
+        return "–"
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
-def plot_time_vs_error(rows: list[dict[str, Any]]) -> Any:
-    """Flight time [s] against position RMSE [m] of every successful run, one colour per generator."""
-    from matplotlib.figure import Figure
-
-    ok = [r for r in rows if r["status"] == "success"]
-    if not ok:
-        return None
-    fig = Figure(figsize=(7, 5), constrained_layout=True)
-    ax = fig.subplots()
-    markers = "osD^v<>p*"
-    worlds = sorted({str(r.get("world")) for r in ok})
-    for k, g in enumerate(sorted({str(r.get("trajectory")) for r in ok})):
-        for w_i, w in enumerate(worlds):
-            pts = [(r["flight_time_s"], r["position_rmse_m"]) for r in ok
-                   if str(r.get("trajectory")) == g and str(r.get("world")) == w]
-            if pts:
-                x, y = zip(*pts)
-                ax.scatter(x, y, color=f"C{k}", marker=markers[w_i % len(markers)], s=22, alpha=0.75,
-                           label=f"{g}, {w}" if len(worlds) > 1 else g)
-    ax.set_xlabel("flight time [s]")
-    ax.set_ylabel("position RMSE [m]")
-    ax.set_title("Flight time against tracking error")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2 if len(worlds) > 1 else 1)
-    return fig
+def _diff(value_si: float, m: MetricSpec) -> str:
+    v = m.shown(value_si)
+    unit = "percentage points" if m.key == SUCCESS_RATE else m.unit
+    return f"{format_number(v, decimals_for(v, m))} {unit}"
 
 
-def plot_planners(rows: list[dict[str, Any]]) -> Any:
-    """Box plots per planner of path length [m], planning time [s] and flight time [s] (successful runs)."""
-    from matplotlib.figure import Figure
-
-    planners = list(dict.fromkeys(str(r.get("planner")) for r in rows))
-    ok = [r for r in rows if r["status"] == "success"]
-    if len(planners) < 2 or not ok:
-        return None
-    panels = (("path_length_m", "path length [m]"), ("planning_time_s", "planning time [s]"),
-              ("flight_time_s", "flight time [s]"))
-    fig = Figure(figsize=(4 * len(panels), 0.45 * len(planners) + 2.5), constrained_layout=True)
-    axes = fig.subplots(1, len(panels), sharey=True)
-    for ax, (metric, label) in zip(axes, panels):
-        data = [[_float(r.get(metric)) for r in ok if str(r.get("planner")) == p] for p in planners]
-        data = [[x for x in d if math.isfinite(x)] or [float("nan")] for d in data]
-        ax.boxplot(data, orientation="horizontal", tick_labels=planners)
-        ax.set_xlabel(label)
-        ax.grid(alpha=0.3, axis="x")
-    axes[0].set_title("Planners (all worlds)", fontsize=10)
-    return fig
+def _value(value_si: float, m: MetricSpec) -> str:
+    v = m.shown(value_si)
+    return f"{format_number(v, decimals_for(v, m))} {m.unit}"
 
 
-def _markdown(rows: list[dict[str, Any]], info: dict[str, Any], keys: list[str], stats: list[PointStats],
-              figures: list[Path]) -> str:
-    name = info.get("name") or rows[0]["study"]
-    counts = Counter(r["status"] for r in rows)
+def _word(better: Better) -> str:
+    return {Better.LOWER: "lower", Better.HIGHER: "higher", Better.CLOSER_TO_ZERO: "closer to zero"}[better]
+
+
+def _names(names: Sequence[str]) -> str:
+    q = [f"`{n}`" for n in names]
+    return q[0] if len(q) == 1 else ", ".join(q[:-1]) + " and " + q[-1]
+
+
+def _test_numbers(t: PairedTest, m: MetricSpec, adjusted: bool) -> str:
+    p = f"Holm-adjusted p = {_p(t.p_adjusted)}" if adjusted else f"p = {_p(t.p_adjusted)}"
+    return (f"better in {t.n_better} of {t.n_pairs} pairs, worse in {t.n_worse}; median paired difference "
+            f"{_diff(t.median_difference, m)}; rank-biserial r = {t.rank_biserial:+.2f}; Wilcoxon W = "
+            f"{t.statistic:g}, {p}")
+
+
+def comparison_sentence(c: Comparison) -> str:
+    """The sentence summary.md gives for ``c``, chosen by its verdict and filled with its numbers."""
+    m = METRIC_BY_KEY[c.metric]
+    head = f"**{m.label}** ({_word(c.better)} is better)"
+    if not c.tests:
+        only = f"only `{c.ranking[0]}` has values" if c.ranking else "no category has values"
+        return f"{head}: nothing to compare ({only})."
+    t = c.headline
+    several = len(c.tests) > 1
+    means = f"mean {_value(t.mean_best, m)} for `{t.best}`, {_value(t.mean_other, m)} for `{t.other}`"
+    if all(x.verdict is Verdict.NO_DIFFERENCE for x in c.tests):
+        every = "both" if len(c.ranking) == 2 else f"all {len(c.ranking)}"
+        return (f"{head}: no difference: {_names(c.ranking)} ({every}) give the same value in every pair "
+                f"({t.n_pairs} pairs; mean {_value(t.mean_best, m)}).")
+    if c.verdict is Verdict.WINNER:
+        if several:
+            worst_p = max(x.p_adjusted for x in c.tests)
+            s = (f"{head}: `{c.best}` wins, {_word(c.better)} than each of the other {len(c.tests)} "
+                 f"(Holm-adjusted p ≤ {_p(worst_p)}). Against the runner-up `{t.other}`: {means}; "
+                 f"{_test_numbers(t, m, True)}.")
+        else:
+            s = (f"{head}: `{c.best}` wins, {_word(c.better)} than `{t.other}`: {means}; "
+                 f"{_test_numbers(t, m, False)}.")
+        return s
+    if t.verdict is Verdict.NO_DIFFERENCE:
+        s = (f"{head}: no difference between `{t.best}` and `{t.other}`: the same value in all {t.n_pairs} pairs "
+             f"({means}).")
+    elif t.verdict is Verdict.TOO_FEW_PAIRS:
+        s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: {t.n_nonzero} non-zero paired "
+             f"differences of {t.n_pairs} pairs (the Wilcoxon test needs {MIN_PAIRS}); {means}; no winner claimed.")
+    elif t.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE:
+        s = (f"{head}: no significant difference between `{t.best}` (ranked first by mean) and `{t.other}`: {means}; "
+             f"{_test_numbers(t, m, several)}.")
+    else:  # the runner-up is beaten, another one is not
+        s = (f"{head}: `{t.best}` ranks first and is {_word(c.better)} than the runner-up `{t.other}` ({means}; "
+             f"{_test_numbers(t, m, several)}), but is not shown better than every other.")
+    if several:
+        rest = c.tests[1:]
+        beaten = [x for x in rest if x.verdict is Verdict.WINNER]
+        nsd = [x for x in rest if x.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE]
+        few = [x for x in rest if x.verdict is Verdict.TOO_FEW_PAIRS]
+        same = [x for x in rest if x.verdict is Verdict.NO_DIFFERENCE]
+        parts = []
+        if beaten:
+            parts.append(f"significantly {_word(c.better)} than {_names([x.other for x in beaten])} "
+                         f"(Holm-adjusted p ≤ {_p(max(x.p_adjusted for x in beaten))})")
+        if nsd:
+            parts.append(f"no significant difference from {_names([x.other for x in nsd])} "
+                         f"(Holm-adjusted p ≥ {_p(min(x.p_adjusted for x in nsd))})")
+        if few:
+            parts.append(f"too few pairs against {_names([x.other for x in few])}")
+        if same:
+            parts.append(f"the same values as {_names([x.other for x in same])}")
+        if parts:
+            s += f" `{t.best}` against the others: " + "; ".join(parts) + "."
+    return s
+
+
+# ------------------------------------------------------------------------------------------ markdown
+
+
+def _cell(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:g}"
+    return str(v).replace("|", "/")
+
+
+def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def _stat_columns(metrics: Sequence[MetricSpec]) -> list[str]:
+    head = ["runs", "successful runs"]
+    for m in metrics:
+        if m.key == SUCCESS_RATE:
+            continue
+        head.append(f"{m.column}, mean ± SD")
+        if m.safety:
+            head.append(f"{m.column}, lowest")
+    return head
+
+
+def _stat_cells(g: GroupStats, metrics: Sequence[MetricSpec]) -> list[str]:
+    cells = [str(g.n_runs), f"{g.n_success} ({format_number(100 * g.success_rate, 0)} %)"]
+    for m in metrics:
+        if m.key == SUCCESS_RATE:
+            continue
+        s = g.metrics[m.key]
+        cells.append(format_mean_spread(s.mean, s.sd, m) if s.n else "–")
+        if m.safety:
+            cells.append(_value(s.min, m).removesuffix(f" {m.unit}") if s.n else "–")
+    return cells
+
+
+def _which_runs(a: StudyAnalysis) -> str:
+    every = [m.label for m in a.metrics if m.over_all_runs]
+    text = "Metrics are taken over the successful runs"
+    if every:
+        text += f", {' and '.join(every)} over every run that has a value (a collision included)"
+    return text + ", the success rate over all runs."
+
+
+def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[RunRecord],
+                   figures: Sequence[tuple[Path, str]] = ()) -> str:
+    """summary.md of the analysis ``a``: study facts from ``info`` (study.json) and ``records``, the
+    comparisons' sentences, the pooled and per-world tables, the ``figures`` ((path, caption) pairs)
+    and the failed runs."""
+    d = a.design
+    name = info.get("name") or (records[0].study if records else "?")
     expected = info.get("n_runs")
     lines = [f"# Study `{name}`", ""]
     if info.get("description"):
         lines += [info["description"], ""]
-    lines += [f"- runs recorded: {len(rows)}" + (f" of {expected}" if expected else ""),
-              f"- statuses: {', '.join(f'{k} {v}' for k, v in sorted(counts.items()))}",
-              f"- spec: `{info.get('source', '?')}`; quadopt {', '.join(sorted({str(r['quadopt_version']) for r in rows}))}; "
-              f"hosts: {', '.join(sorted({str(r['host']) for r in rows}))}",
-              "- per-run table: [runs.csv](runs.csv)", ""]
-    for fig in figures:
-        lines += [f"![{fig.stem}]({fig.name})", ""]
-    lines += ["## Per parameter point", "",
-              "Mean ± standard deviation over the successful runs of each point; success rate over all.", ""]
-    head = keys + ["n", "success"] + [lab for _, lab in SUMMARY_METRICS]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for s in stats:
-        cells = [_fmt(s.params[k]) for k in keys] + [str(s.n), f"{100 * s.success_rate:.0f} %"]
-        cells += [f"{_fmt(s.mean[m])} ± {_fmt(s.std[m])}" for m, _ in SUMMARY_METRICS]
-        lines.append("| " + " | ".join(cells) + " |")
-    bad = [r for r in rows if r["status"] != "success"]
+    counts = ", ".join(f"{k} {v}" for k, v in sorted(a.statuses.items()))
+    lines += [f"- runs recorded: {a.n_runs}" + (f" of {expected}" if expected else "") + f" ({counts})",
+              f"- spec: `{info.get('source', '?')}`; quadopt "
+              f"{', '.join(sorted({str(getattr(r, 'quadopt_version', '?')) for r in records}))}; hosts: "
+              f"{', '.join(sorted({str(getattr(r, 'host', '?')) for r in records}))}"]
+    if d.compared_keys:
+        lines.append("- compared: " + "; ".join(f"{k} ({', '.join(d.values[k])})" for k in d.compared_keys))
+    if d.panel_key:
+        lines.append(f"- worlds, each its own panel: {', '.join(d.values[d.panel_key])}")
+    if d.numeric_keys:
+        lines.append("- swept: " + "; ".join(f"{k} ({', '.join(f'{v:g}' for v in d.values[k])})"
+                                             for k in d.numeric_keys))
+    if d.fixed:
+        lines.append("- fixed: " + ", ".join(f"{k} = {_cell(v)}" for k, v in d.fixed.items()))
+    lines += ["- per-run table: [runs.csv](runs.csv)", ""]
+
+    if a.comparisons:
+        lines += ["## Which is better", "",
+                  "Runs of two categories that share every other parameter (world, the swept values) and the repeat "
+                  "index form a pair; a block whose repeats reproduce one value in both (a deterministic metric such "
+                  "as flight time) gives one pair. The categories are ranked by their mean over the pairs every "
+                  "category has; the first is tested against each other one with the two-sided Wilcoxon signed-rank "
+                  f"test, Holm-corrected over those tests (not across metrics), at α = {a.alpha:g}. A test needs "
+                  f"{MIN_PAIRS} non-zero paired differences. Effect size: the matched-pairs rank-biserial "
+                  "correlation r "
+                  "(+1: the first is better in every pair) and the median paired difference (positive: the first is "
+                  "better). " + _which_runs(a), ""]
+        for key, comps in a.comparisons.items():
+            lines += [f"### {key}", ""]
+            lines += [f"- {comparison_sentence(c)}" for c in comps]
+            lines.append("")
+
+    for key, groups in a.pooled.items():
+        over = [x for x in ("worlds" if d.panel_key else None,
+                            *(k for k in d.compared_keys if k != key), *d.numeric_keys) if x]
+        lines += [f"## Pooled by {key}", "",
+                  "Over " + (", ".join(over) + " and " if over else "") + "repeats: mean ± SD. "
+                  + _which_runs(a) + (" The SD includes the differences between worlds and swept values (per world "
+                                      "below)." if over else ""), ""]
+        lines += _table([key] + _stat_columns(a.metrics), [[g.label] + _stat_cells(g, a.metrics) for g in groups])
+        lines.append("")
+    for key, groups in a.by_panel.items():
+        lines += [f"## By world and {key}", "", "Within each world: mean ± SD over "
+                  + (", ".join([*(k for k in d.compared_keys if k != key), *d.numeric_keys]) + " and " if
+                     [*(k for k in d.compared_keys if k != key), *d.numeric_keys] else "") + "repeats.", ""]
+        lines += _table(["world", key] + _stat_columns(a.metrics),
+                        [[str(g.panel), g.label] + _stat_cells(g, a.metrics) for g in groups])
+        lines.append("")
+    if not a.pooled:  # nothing compared: one table for the study
+        lines += ["## All runs", ""]
+        lines += _table(list(d.numeric_keys) + _stat_columns(a.metrics),
+                        [[f"{v:g}" for _, v in g.point] + _stat_cells(g, a.metrics) for g in a.points])
+        lines.append("")
+    if figures:
+        lines += ["## Figures", ""]
+        for f, caption in figures:
+            lines += [f"![{f.stem}]({f.name})", "", f"*{caption}*", ""]
+    bad = [r for r in records if r.status != "success"]
     if bad:
-        lines += ["", "## Runs that did not succeed", "", "| run | " + " | ".join(keys) + " | status | message |",
-                  "|" + "---|" * (len(keys) + 3)]
+        keys = list(d.compared_keys) + ([d.panel_key] if d.panel_key else []) + list(d.numeric_keys)
+        lines += ["## Runs that did not succeed", ""]
+        rows = []
         for r in bad[:50]:
-            msg = str(r.get("message", "")).replace("|", "/").replace("\n", " ")[:160]
-            lines.append(f"| {r['run_id']} | " + " | ".join(_fmt(r.get(k)) for k in keys) + f" | {r['status']} | {msg} |")
+            msg = str(r.message or "").replace("|", "/").replace("\n", " ")[:160]
+            rows.append([r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat), r.status, msg])
+        lines += _table(["run"] + keys + ["repeat", "status", "message"], rows)
         if len(bad) > 50:
-            lines.append(f"| ... {len(bad) - 50} more in runs.csv | |")
-    return "\n".join(lines) + "\n"
+            lines.append(f"\n... {len(bad) - 50} more in runs.csv")
+        lines.append("")
+    return "\n".join(lines)
 
 
 def write_study_report(out_dir: Path) -> list[Path]:
-    """Write ``runs.csv``, ``summary.md`` and the figures into the study folder ``out_dir``; returns their paths."""
+    """Write ``runs.csv``, ``summary.md`` and the figures into the study folder ``out_dir``; returns
+    their paths (runs.csv, summary.md, then the figures). Figures of an earlier report that this
+    one does not write (their data no longer varies) are removed.
+
+    Raises:
+        StudyError: ``out_dir`` holds no records of its spec.
+    """
     out_dir = Path(out_dir)
-    rows, info, param_keys = load_rows(out_dir)
-    keys = _varying(rows, param_keys)
-    stats = summarise(rows, keys)
-    written = [out_dir / "runs.csv"]
-    _write_csv(written[0], rows)
-    figures = []
-    for name, fig in (("tracking_error_margin_accel.png", plot_error_over_margin_accel(rows)),
-                      ("flight_time_vs_tracking_error.png", plot_time_vs_error(rows)),
-                      ("planners.png", plot_planners(rows))):
-        if fig is not None:
-            fig.savefig(out_dir / name, dpi=110)
-            figures.append(out_dir / name)
+    records, info = load_records(out_dir)
+    rows = [_row(r) for r in records]
+    csv_path = out_dir / "runs.csv"
+    _write_csv(csv_path, rows)
+    analysis = analyse(runs_from_records(records))
+    figures: list[tuple[Path, str]] = []
+    for sf in study_figures(analysis):
+        path = out_dir / sf.name
+        sf.figure.savefig(path, dpi=110)
+        figures.append((path, sf.caption))
+    written = [p for p, _ in figures]
+    for pattern in FIGURE_PATTERNS:
+        for old in out_dir.glob(pattern):
+            if old not in written:
+                logger.info("studies: %s: removing %s (not part of this report)", out_dir, old.name)
+                old.unlink()
     md = out_dir / "summary.md"
-    md.write_text(_markdown(rows, info, keys, stats, figures), encoding="utf-8")
-    return written + [md] + figures
+    md.write_text(render_summary(analysis, info, records, figures), encoding="utf-8")
+    return [csv_path, md, *written]

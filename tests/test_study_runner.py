@@ -245,32 +245,6 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_one_record_per_run(tmp_path
     assert len(points) == n
 
 
-def test_study_report_writes_csv_summary_and_figures(tmp_path: Path) -> None:
-    import csv
-
-    from quadopt.studies.report import write_study_report
-
-    data = json.loads(json.dumps(SMALL))
-    data["study"].update(trajectories=["bangbang", "minsnap"])
-    data["sweep"]["accel"] = [1.0, 2.0]
-    spec = spec_from_mapping(data, source="<test>")
-    run_study(spec, tmp_path, workers=0, progress=False)
-    paths = write_study_report(tmp_path)
-    names = {p.name for p in paths}
-    assert {"runs.csv", "summary.md", "tracking_error_margin_accel.png", "flight_time_vs_tracking_error.png"} <= names
-    rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
-    assert len(rows) == spec.n_runs == 16
-    for col in ("run_id", "status", "world", "trajectory", "margin", "accel", "plant.mocap_noise_m", "seed",
-                "position_rmse_m", "max_position_error_m", "flight_time_s", "mae_pct.z", "velocity_mae_pct.x",
-                "wall_time_s", "host", "quadopt_version"):
-        assert col in rows[0], col
-    md = (tmp_path / "summary.md").read_text(encoding="utf-8")
-    assert "| trajectory | margin | accel | n | success |" in md
-    assert md.count("| 2 | 100 % |") == spec.n_points  # one line per point, both repeats, all successful
-    for p in paths:
-        assert p.stat().st_size > 0
-
-
 def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     def cli(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run([sys.executable, "-m", "quadopt", *args], capture_output=True, text=True, timeout=120)
@@ -305,17 +279,3 @@ def test_an_output_path_that_is_a_file_is_a_clear_error(tmp_path: Path) -> None:
     (tmp_path / "taken").write_text("not a folder")
     with pytest.raises(StudyError, match="taken: cannot create the output folder"):
         run_study(small_spec(), tmp_path / "taken", workers=0, progress=False)
-
-
-def test_planner_figure_from_rows() -> None:
-    """plot_planners on hand-made rows: one box per planner per panel; no figure for one planner."""
-    from quadopt.studies.report import plot_planners
-
-    rows = [{"planner": p, "status": "success", "path_length_m": 10.0 + k, "planning_time_s": 0.01 * (k + 1),
-             "flight_time_s": 15.0 + k} for k, p in enumerate(["astar", "ompl-rrtconnect"]) for _ in range(3)]
-    fig = plot_planners(rows)
-    assert fig is not None and len(fig.axes) == 3
-    ax = fig.axes[0]
-    assert dict(zip(ax.get_yticks(), (t.get_text() for t in ax.get_yticklabels()))) == {1: "astar",
-                                                                                         2: "ompl-rrtconnect"}
-    assert plot_planners([r for r in rows if r["planner"] == "astar"]) is None

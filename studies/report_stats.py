@@ -1,0 +1,1127 @@
+"""The findings of a study folder, computed: what varied, statistics, paired comparisons, figure data.
+
+``quadopt study report`` computes one :class:`StudyAnalysis` from the records (:func:`analyse`)
+and hands it to renderers (:mod:`quadopt.studies.report` for summary.md,
+:mod:`quadopt.studies.report_figures` for the figures) that only format it.
+
+What varied is read off the records (:func:`study_design`): a swept key with two or more
+values is either *numeric* (margin, accel, time_limit_s, plant.KEY, ...: an axis of the
+figures) or *categorical*. The categorical keys other than ``world`` are the *compared*
+things (planner, trajectory, controller, ...: one colour each); ``world`` gives one panel
+per world, never pooled into a spread. With no other categorical key, the worlds are what
+is compared.
+
+Statistics: every metric of :data:`METRICS` the records carry, over the successful runs of
+a group, except :attr:`MetricSpec.over_all_runs` ones (min clearance: a collided flight is
+exactly the one it has to show) taken over every run that has a value, and the success rate
+over all runs.
+
+Comparisons (:func:`compare`): runs of two categories of a compared key that share every
+other parameter (world, the other compared keys, the swept values) and the repeat index
+form a pair. Where both categories reproduce one value over a block's repeats (a
+deterministic metric such as flight time), the block gives one pair, not one per repeat.
+The categories are ranked by their mean over the pairs every category has; the first is
+tested against each other one with the Wilcoxon signed-rank test (two-sided;
+:func:`signed_rank_test`), the p-values Holm-corrected for those k - 1 tests. The effect
+size is the matched-pairs rank-biserial correlation, oriented so that +1 means the first is
+better in every pair, and the median paired difference.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import Enum
+from itertools import product
+from typing import Any, Hashable, Iterable, Mapping, Sequence
+
+import numpy as np
+from scipy import stats as sps
+
+from quadopt.errors import StudyError
+
+__all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
+           "PARETO_METRICS", "MIN_PAIRS", "ALPHA", "Run", "runs_from_records", "StudyDesign", "study_design",
+           "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
+           "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
+           "ParetoPoint", "ParetoPlot", "pareto_front", "SafetyCurve", "SafetyPlot", "StripPlot", "StudyAnalysis",
+           "analyse", "MAX_HELD_LINES", "limits_with_floor", "decimals_for", "format_number", "format_mean_spread"]
+
+
+# ------------------------------------------------------------------------------------------ metrics
+
+
+class Better(Enum):
+    """Which way a metric improves."""
+
+    LOWER = "lower"
+    """Smaller is better (errors, flight time, planning time)."""
+    HIGHER = "higher"
+    """Larger is better (success rate, clearance)."""
+    CLOSER_TO_ZERO = "closer to zero"
+    """A signed quantity whose magnitude is the error (mean z error, altitude offset)."""
+
+    def oriented(self, value: np.ndarray) -> np.ndarray:
+        """``value`` turned into a lower-is-better quantity (negated, or its magnitude)."""
+        if self is Better.HIGHER:
+            return -value
+        if self is Better.CLOSER_TO_ZERO:
+            return np.abs(value)
+        return value
+
+
+@dataclass(frozen=True, slots=True)
+class MetricSpec:
+    """How the report shows and judges one metric.
+
+    Attributes:
+        key: the record's metric key (SI units), or :data:`SUCCESS_RATE`.
+        label: what the value is, as a column or axis name says it ("max 3-D position error").
+        unit: the unit shown ("mm", "s", "%").
+        scale: shown value per SI value (1000 for m -> mm).
+        better: which way it improves.
+        decimals: decimals shown, in ``unit``; None: four significant digits.
+        min_span: smallest range, SI, a colour scale or axis spans (a smaller difference is not
+            stretched over the full scale); None: the data's range.
+        over_all_runs: statistics over every run with a value, not only the successful ones.
+        safety: a safety metric (its worst case, the lowest value, is shown too).
+        lines: shown in the line plots against the swept numeric keys.
+        heatmap: shown in heatmaps over two swept numeric keys.
+        relevant_to: compared keys the metric is about (planning time: planner); compared and
+            shown in the figures only for them. Empty: always.
+        tolerance: differences up to this, SI, count as ties on the Pareto front (a point
+            slower by 0.01 s is not kept for being 0.2 mm more accurate); None: exact.
+        log_scale: drawn on a logarithmic axis when its values span more than a decade.
+    """
+
+    key: str
+    label: str
+    unit: str
+    scale: float
+    better: Better
+    decimals: int | None = 1
+    min_span: float | None = None
+    over_all_runs: bool = False
+    safety: bool = False
+    lines: bool = False
+    heatmap: bool = False
+    relevant_to: tuple[str, ...] = ()
+    tolerance: float | None = None
+    log_scale: bool = False
+
+    def relevant(self, keys: Iterable[str]) -> bool:
+        """Whether the metric is about one of the compared ``keys`` (see :attr:`relevant_to`)."""
+        return not self.relevant_to or bool(set(self.relevant_to) & set(keys))
+
+    @property
+    def column(self) -> str:
+        """``label [unit]``."""
+        return f"{self.label} [{self.unit}]"
+
+    def shown(self, value_si: float) -> float:
+        """``value_si`` in the shown unit."""
+        return value_si * self.scale
+
+
+SUCCESS_RATE = "success_rate"
+WORLD_KEY = "world"
+#: The swept key the safety panel puts on its x axis.
+SAFETY_KEY = "margin"
+#: The Pareto scatter: (x, y), both lower-is-better.
+PARETO_METRICS = ("flight_time_s", "max_position_error_m")
+#: Fewest non-zero paired differences the Wilcoxon test is run on (with 5, its smallest
+#: two-sided p-value is 0.0625).
+MIN_PAIRS = 6
+#: Significance level of the comparisons (after the Holm correction).
+ALPHA = 0.05
+
+_ERR = dict(unit="mm", scale=1e3, decimals=1, min_span=0.01, tolerance=0.001)
+#: Every metric the report knows, in the order it shows them; the one table of directions.
+METRICS: tuple[MetricSpec, ...] = (
+    MetricSpec(SUCCESS_RATE, "success rate", "%", 100.0, Better.HIGHER, decimals=0, min_span=0.2),
+    MetricSpec("max_position_error_m", "max 3-D position error", better=Better.LOWER, lines=True, heatmap=True, **_ERR),
+    MetricSpec("position_rmse_m", "3-D position RMSE", better=Better.LOWER, lines=True, heatmap=True, **_ERR),
+    MetricSpec("max_horizontal_error_m", "max x/y position error", better=Better.LOWER, **_ERR),
+    MetricSpec("max_vertical_error_m", "max z position error", better=Better.LOWER, **_ERR),
+    MetricSpec("mean_z_error_m", "mean z error", better=Better.CLOSER_TO_ZERO, **_ERR),
+    MetricSpec("altitude_offset_m", "altitude offset", better=Better.CLOSER_TO_ZERO, lines=True, **_ERR),
+    MetricSpec("min_clearance_m", "min clearance", better=Better.HIGHER, over_all_runs=True, safety=True,
+               lines=True, **_ERR),
+    MetricSpec("flight_time_s", "flight time", "s", 1.0, Better.LOWER, decimals=2, min_span=0.1, lines=True,
+               tolerance=0.05),
+    MetricSpec("path_length_m", "path length", "m", 1.0, Better.LOWER, decimals=2, min_span=0.1, lines=True,
+               relevant_to=("planner",)),
+    MetricSpec("planning_time_s", "planning time", "ms", 1e3, Better.LOWER, decimals=None, lines=True,
+               relevant_to=("planner",), log_scale=True),
+    MetricSpec("controller_solve_time_median_s", "median controller solve time", "ms", 1e3, Better.LOWER,
+               decimals=None, lines=True, relevant_to=("controller",), log_scale=True),
+)
+METRIC_BY_KEY: dict[str, MetricSpec] = {m.key: m for m in METRICS}
+
+
+# ------------------------------------------------------------------------------------------ runs
+
+
+@dataclass(frozen=True, slots=True)
+class Run:
+    """One run as the report reads it.
+
+    Attributes:
+        run_id: the run's id.
+        repeat: repeat index.
+        status: the run's status (``success`` or a failure).
+        params: the swept point, key -> value (lists as JSON text, so every value is hashable).
+        metrics: every numeric metric, flattened (``mae_m.x``), SI units, NaN when not defined.
+    """
+
+    run_id: str
+    repeat: int
+    status: str
+    params: Mapping[str, Hashable]
+    metrics: Mapping[str, float]
+
+    @property
+    def success(self) -> bool:
+        """Whether the run succeeded."""
+        return self.status == "success"
+
+    def value(self, metric: MetricSpec) -> float:
+        """The run's value of ``metric`` (SI): 1 or 0 for the success rate; NaN where the run has none
+        or (unless ``metric.over_all_runs``) did not succeed."""
+        if metric.key == SUCCESS_RATE:
+            return 1.0 if self.success else 0.0
+        if not (self.success or metric.over_all_runs):
+            return math.nan
+        return self.metrics.get(metric.key, math.nan)
+
+
+def _number(v: Any) -> float | None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return None
+    return float(v)
+
+
+def _flat_numbers(prefix: str, value: Any, out: dict[str, float]) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flat_numbers(f"{prefix}.{k}" if prefix else str(k), v, out)
+    elif value is None:
+        out[prefix] = math.nan
+    else:
+        x = _number(value)
+        if x is not None:
+            out[prefix] = x
+
+
+def _hashable(v: Any) -> Hashable:
+    return json.dumps(v, sort_keys=True) if isinstance(v, (list, dict)) else v
+
+
+def runs_from_records(records: Iterable[Any]) -> tuple[Run, ...]:
+    """:class:`Run` of each record (a :class:`~quadopt.studies.records.RunRecord` or anything with its
+    ``run_id``, ``repeat``, ``status``, ``params`` and ``metrics``), in the order given."""
+    out = []
+    for r in records:
+        flat: dict[str, float] = {}
+        _flat_numbers("", dict(r.metrics or {}), flat)
+        out.append(Run(run_id=str(r.run_id), repeat=int(r.repeat), status=str(r.status),
+                       params={k: _hashable(v) for k, v in dict(r.params).items()}, metrics=flat))
+    return tuple(out)
+
+
+# ------------------------------------------------------------------------------------------ design
+
+
+@dataclass(frozen=True, slots=True)
+class StudyDesign:
+    """What varied between the runs of a study.
+
+    Attributes:
+        compared_keys: categorical swept keys whose values are compared (planner, trajectory,
+            controller, ...; ``world`` when nothing else is), in the records' order.
+        panel_key: ``world`` when the worlds vary and are not compared (one panel each), else None.
+        numeric_keys: swept numeric keys with two or more values (the figures' axes).
+        values: each swept key's values: categorical in order of appearance, numeric ascending.
+        fixed: the parameters with one value, key -> value.
+        categories: the compared things, one label each (values of the compared keys, joined by
+            " / " when several are compared; "all runs" when nothing is).
+        panels: the panel values (worlds), or (None,) for one panel.
+    """
+
+    compared_keys: tuple[str, ...]
+    panel_key: str | None
+    numeric_keys: tuple[str, ...]
+    values: Mapping[str, tuple]
+    fixed: Mapping[str, Hashable]
+    categories: tuple[str, ...]
+    panels: tuple[str | None, ...]
+
+    def category(self, run: Run) -> str:
+        """The label of ``run``'s compared thing."""
+        if not self.compared_keys:
+            return "all runs"
+        return " / ".join(str(run.params.get(k)) for k in self.compared_keys)
+
+    def panel(self, run: Run) -> str | None:
+        """``run``'s panel (its world), or None for one panel."""
+        return None if self.panel_key is None else str(run.params.get(self.panel_key))
+
+    def point(self, run: Run) -> tuple[float, ...]:
+        """``run``'s values of :attr:`numeric_keys`."""
+        return tuple(float(run.params[k]) for k in self.numeric_keys)
+
+
+def study_design(runs: Sequence[Run]) -> StudyDesign:
+    """Read off ``runs`` which parameters varied and how (see :class:`StudyDesign`).
+
+    Raises:
+        StudyError: ``runs`` is empty.
+    """
+    if not runs:
+        raise StudyError("report: no runs to analyse")
+    keys: list[str] = []
+    for r in runs:
+        keys.extend(k for k in r.params if k not in keys)
+    values: dict[str, tuple] = {}
+    fixed: dict[str, Hashable] = {}
+    numeric: list[str] = []
+    categorical: list[str] = []
+    for k in keys:
+        vals = [r.params.get(k) for r in runs]
+        distinct = list(dict.fromkeys(vals))
+        if len(distinct) < 2:
+            fixed[k] = distinct[0]
+            continue
+        if all(_number(v) is not None for v in distinct):
+            values[k] = tuple(sorted(float(v) for v in distinct))
+            numeric.append(k)
+        else:
+            values[k] = tuple(str(v) for v in distinct)
+            categorical.append(k)
+    compared = [k for k in categorical if k != WORLD_KEY]
+    panel_key = WORLD_KEY if WORLD_KEY in categorical and compared else None
+    if not compared and WORLD_KEY in categorical:
+        compared = [WORLD_KEY]
+    if compared:
+        categories = tuple(dict.fromkeys(" / ".join(str(r.params.get(k)) for k in compared) for r in runs))
+    else:
+        categories = ("all runs",)
+    panels = values[panel_key] if panel_key else (None,)
+    return StudyDesign(compared_keys=tuple(compared), panel_key=panel_key, numeric_keys=tuple(numeric),
+                       values=values, fixed=fixed, categories=categories, panels=tuple(panels))
+
+
+# ------------------------------------------------------------------------------------------ statistics
+
+
+@dataclass(frozen=True, slots=True)
+class Summary:
+    """Statistics of one metric over a group's values (SI units; NaN when ``n`` is 0).
+
+    Attributes:
+        n: finite values.
+        mean: their mean.
+        sd: sample standard deviation (ddof 1; NaN for one value).
+        min: smallest.
+        max: largest.
+        median: median.
+    """
+
+    n: int
+    mean: float
+    sd: float
+    min: float
+    max: float
+    median: float
+
+    @classmethod
+    def of(cls, values: Iterable[float]) -> Summary:
+        """The statistics of the finite ones of ``values``."""
+        v = np.asarray([x for x in values if math.isfinite(x)], dtype=float)
+        if not v.size:
+            nan = math.nan
+            return cls(0, nan, nan, nan, nan, nan)
+        return cls(int(v.size), float(v.mean()), float(v.std(ddof=1)) if v.size > 1 else math.nan, float(v.min()),
+                   float(v.max()), float(np.median(v)))
+
+
+@dataclass(frozen=True, slots=True)
+class GroupStats:
+    """Statistics of a group of runs (a parameter point, or a category pooled over worlds).
+
+    Attributes:
+        label: the category (or the compared key's value) of the group.
+        panel: the world, or None when pooled over worlds.
+        point: the swept numeric values, (key, value) pairs; empty when pooled over them.
+        n_runs: runs in the group.
+        n_success: successful runs.
+        metrics: metric key -> statistics (see the module docstring for which runs count).
+        statuses: count of each status.
+    """
+
+    label: str
+    panel: str | None
+    point: tuple[tuple[str, float], ...]
+    n_runs: int
+    n_success: int
+    metrics: Mapping[str, Summary]
+    statuses: Mapping[str, int]
+
+    @property
+    def success_rate(self) -> float:
+        """Fraction of successful runs."""
+        return self.n_success / self.n_runs if self.n_runs else math.nan
+
+
+def group_stats(runs: Sequence[Run], metrics: Sequence[MetricSpec], label: str, panel: str | None = None,
+                point: tuple[tuple[str, float], ...] = ()) -> GroupStats:
+    """:class:`GroupStats` of ``runs`` over ``metrics``, named ``label``, ``panel`` and ``point``."""
+    return GroupStats(label=label, panel=panel, point=point, n_runs=len(runs),
+                      n_success=sum(r.success for r in runs),
+                      metrics={m.key: Summary.of(r.value(m) for r in runs) for m in metrics},
+                      statuses=dict(Counter(r.status for r in runs)))
+
+
+def _present(runs: Sequence[Run]) -> tuple[MetricSpec, ...]:
+    """The metrics of :data:`METRICS` some run has a finite value of (the success rate always)."""
+    out = []
+    for m in METRICS:
+        if m.key == SUCCESS_RATE or any(math.isfinite(r.metrics.get(m.key, math.nan)) for r in runs):
+            out.append(m)
+    return tuple(out)
+
+
+# ------------------------------------------------------------------------------------------ comparisons
+
+
+class Verdict(Enum):
+    """What a comparison found."""
+
+    WINNER = "winner"
+    """The first-ranked category is significantly better than every other one."""
+    NO_SIGNIFICANT_DIFFERENCE = "no significant difference"
+    """A test ran, and the first-ranked is not significantly better than at least one other."""
+    TOO_FEW_PAIRS = "too few pairs"
+    """Fewer than :data:`MIN_PAIRS` non-zero paired differences against some category: no test."""
+    NO_DIFFERENCE = "no difference"
+    """Every paired difference is zero: the categories give the same values."""
+
+
+@dataclass(frozen=True, slots=True)
+class PairedTest:
+    """The first-ranked category against one other, over their pairs.
+
+    Attributes:
+        best: the first-ranked category.
+        other: the category it is tested against.
+        n_pairs: pairs (a block whose repeats reproduce one value counts once).
+        n_better: pairs where ``best`` is better.
+        n_worse: pairs where ``other`` is better.
+        statistic: Wilcoxon's W (the smaller signed-rank sum); NaN when not tested.
+        p_value: two-sided p-value; NaN when not tested.
+        p_adjusted: Holm-adjusted p-value over the comparison's tests; NaN when not tested.
+        rank_biserial: matched-pairs rank-biserial correlation, +1: ``best`` better in every pair.
+        median_difference: median paired difference by which ``best`` is better, SI (positive:
+            ``best`` better; for :attr:`Better.CLOSER_TO_ZERO`, of the magnitudes).
+        mean_best: ``best``'s mean over the pairs, SI.
+        mean_other: ``other``'s mean over the pairs, SI.
+        verdict: WINNER (``best`` significantly better), NO_SIGNIFICANT_DIFFERENCE, TOO_FEW_PAIRS
+            or NO_DIFFERENCE.
+    """
+
+    best: str
+    other: str
+    n_pairs: int
+    n_better: int
+    n_worse: int
+    statistic: float
+    p_value: float
+    p_adjusted: float
+    rank_biserial: float
+    median_difference: float
+    mean_best: float
+    mean_other: float
+    verdict: Verdict
+
+    @property
+    def n_nonzero(self) -> int:
+        """Pairs with a non-zero difference."""
+        return self.n_better + self.n_worse
+
+    @property
+    def significant(self) -> bool:
+        """Whether ``best`` is significantly better than ``other``."""
+        return self.verdict is Verdict.WINNER
+
+
+@dataclass(frozen=True, slots=True)
+class Comparison:
+    """Which value of a compared key is best on one metric.
+
+    Attributes:
+        key: the compared key (planner, trajectory, controller, world).
+        metric: the metric key.
+        better: which way it improves.
+        ranking: the categories, best first (by their mean over the pairs every category has;
+            over each one's own runs where no pair has every category).
+        means: each ranked category's mean over those pairs (or runs), SI.
+        ranked_on: "common pairs" or "own runs": what :attr:`ranking` is based on.
+        tests: the first against each other, in :attr:`ranking` order.
+        verdict: WINNER when every test is; otherwise the runner-up test's verdict, or
+            NO_SIGNIFICANT_DIFFERENCE when that one is significant but another is not.
+        missing: categories with no value of the metric (not ranked).
+        alpha: significance level.
+    """
+
+    key: str
+    metric: str
+    better: Better
+    ranking: tuple[str, ...]
+    means: tuple[float, ...]
+    ranked_on: str
+    tests: tuple[PairedTest, ...]
+    verdict: Verdict
+    missing: tuple[str, ...] = ()
+    alpha: float = ALPHA
+
+    @property
+    def winner(self) -> str | None:
+        """The winning category, or None when there is no significant winner."""
+        return self.ranking[0] if self.verdict is Verdict.WINNER else None
+
+    @property
+    def best(self) -> str | None:
+        """The first-ranked category."""
+        return self.ranking[0] if self.ranking else None
+
+    @property
+    def runner_up(self) -> str | None:
+        """The second-ranked category."""
+        return self.ranking[1] if len(self.ranking) > 1 else None
+
+    @property
+    def headline(self) -> PairedTest | None:
+        """The test of the first against the runner-up."""
+        return self.tests[0] if self.tests else None
+
+    @property
+    def n_pairs(self) -> int:
+        """Pairs of the first and the runner-up."""
+        return self.tests[0].n_pairs if self.tests else 0
+
+    @property
+    def statistic(self) -> float:
+        """Wilcoxon's W of the first against the runner-up."""
+        return self.tests[0].statistic if self.tests else math.nan
+
+    @property
+    def p_value(self) -> float:
+        """Holm-adjusted p-value of the first against the runner-up."""
+        return self.tests[0].p_adjusted if self.tests else math.nan
+
+    @property
+    def effect_size(self) -> float:
+        """Rank-biserial correlation of the first against the runner-up."""
+        return self.tests[0].rank_biserial if self.tests else math.nan
+
+
+def holm(p_values: Sequence[float]) -> tuple[float, ...]:
+    """Holm-adjusted ``p_values`` (step-down, monotone, at most 1); NaN entries stay NaN, not counted."""
+    p = np.asarray(p_values, dtype=float)
+    out = np.full(p.shape, np.nan)
+    idx = [i for i in np.argsort(p, kind="stable") if np.isfinite(p[i])]
+    m = len(idx)
+    running = 0.0
+    for rank, i in enumerate(idx):
+        running = max(running, min(1.0, (m - rank) * p[i]))
+        out[i] = running
+    return tuple(float(x) for x in out)
+
+
+def rank_biserial(d: np.ndarray) -> float:
+    """Matched-pairs rank-biserial correlation of the paired differences ``d`` (zeros dropped):
+    (sum of the ranks of |d| where d > 0 minus where d < 0) / (sum of all ranks); NaN without
+    non-zero differences."""
+    d = np.asarray(d, dtype=float)
+    d = d[d != 0]
+    if not d.size:
+        return math.nan
+    ranks = sps.rankdata(np.abs(d))
+    return float((ranks[d > 0].sum() - ranks[d < 0].sum()) / ranks.sum())
+
+
+def signed_rank_test(d: np.ndarray) -> tuple[float, float]:
+    """Wilcoxon's signed-rank test of the non-zero paired differences ``d``: (W, two-sided p).
+
+    W is the smaller of the positive and the negative rank sums, as :func:`scipy.stats.wilcoxon`
+    gives it. Without ties, and with more than 50 differences, the p-value is scipy's (exact,
+    resp. normal with the tie correction). With tied magnitudes and at most 50 differences it is
+    the exact conditional p-value: the rank sum's distribution over all 2^n sign assignments of
+    the mid-ranks, counted by dynamic programming (for n <= 13 this is what scipy's permutation
+    test enumerates, without its cost of a second per call).
+    """
+    d = np.asarray(d, dtype=float)
+    ranks = sps.rankdata(np.abs(d))
+    t_plus, t_minus = float(ranks[d > 0].sum()), float(ranks[d < 0].sum())
+    ties = len(np.unique(ranks)) < len(ranks)
+    if not ties or d.size > 50:
+        res = sps.wilcoxon(d, method="exact" if not ties and d.size <= 50 else "asymptotic")
+        return float(res.statistic), float(res.pvalue)
+    doubled = np.rint(2 * ranks).astype(int)  # mid-ranks are multiples of 1/2
+    counts = np.zeros(int(doubled.sum()) + 1)
+    counts[0] = 1.0
+    for r in doubled:
+        shifted = np.zeros_like(counts)
+        shifted[r:] = counts[:-r]
+        counts = counts + shifted
+    centre = doubled.sum() / 2
+    k = np.arange(counts.size)
+    extreme = np.abs(k - centre) >= abs(2 * t_plus - centre) - 1e-9
+    return min(t_plus, t_minus), float(min(1.0, counts[extreme].sum() / counts.sum()))
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Elementwise: ``a`` and ``b`` are equal up to rounding (relative 1e-9)."""
+    return np.abs(a - b) <= 1e-9 * np.maximum(np.abs(a), np.abs(b))
+
+
+def _pairs(a: Mapping[tuple, float], b: Mapping[tuple, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Paired values of ``a`` and ``b`` (pair key: (block, repeat)); a block whose repeats reproduce
+    one value in both gives one pair."""
+    blocks: dict[tuple, list[tuple[float, float]]] = {}
+    for k in a.keys() & b.keys():
+        blocks.setdefault(k[0], []).append((a[k], b[k]))
+    xa, xb = [], []
+    for block in sorted(blocks, key=repr):
+        vals = np.asarray(blocks[block])
+        if len(vals) > 1 and _same(vals[:, 0], vals[0, 0]).all() and _same(vals[:, 1], vals[0, 1]).all():
+            vals = vals[:1]
+        xa.extend(vals[:, 0])
+        xb.extend(vals[:, 1])
+    return np.asarray(xa, dtype=float), np.asarray(xb, dtype=float)
+
+
+def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tuple, float],
+                 better: Better) -> PairedTest:
+    va, vb = _pairs(a, b)
+    oa, ob = better.oriented(va), better.oriented(vb)
+    d = ob - oa  # > 0: best better
+    d[_same(oa, ob)] = 0.0
+    nz = d[d != 0]
+    n_better, n_worse = int((d > 0).sum()), int((d < 0).sum())
+    stat = p = math.nan
+    if not d.size:
+        verdict = Verdict.TOO_FEW_PAIRS
+    elif not nz.size:
+        verdict = Verdict.NO_DIFFERENCE
+    elif nz.size < MIN_PAIRS:
+        verdict = Verdict.TOO_FEW_PAIRS
+    else:
+        stat, p = signed_rank_test(nz)
+        verdict = Verdict.NO_SIGNIFICANT_DIFFERENCE  # settled after the Holm correction
+    return PairedTest(best=best, other=other, n_pairs=int(d.size), n_better=n_better, n_worse=n_worse,
+                      statistic=stat, p_value=p, p_adjusted=math.nan, rank_biserial=rank_biserial(d),
+                      median_difference=float(np.median(d)) if d.size else math.nan,
+                      mean_best=float(va.mean()) if va.size else math.nan,
+                      mean_other=float(vb.mean()) if vb.size else math.nan, verdict=verdict)
+
+
+def compare(runs: Sequence[Run], key: str, metric: MetricSpec, alpha: float = ALPHA) -> Comparison:
+    """Compare the values of ``key`` on ``metric`` over ``runs`` (see the module docstring).
+
+    Args:
+        runs: the study's runs.
+        key: the compared key (a categorical parameter).
+        metric: the metric.
+        alpha: significance level, after the Holm correction.
+    """
+    cats = list(dict.fromkeys(str(r.params.get(key)) for r in runs))
+    values: dict[str, dict[tuple, float]] = {c: {} for c in cats}
+    for r in runs:
+        v = r.value(metric)
+        if not math.isfinite(v):
+            continue
+        block = tuple(sorted((k, repr(x)) for k, x in r.params.items() if k != key))
+        values[str(r.params.get(key))][(block, r.repeat)] = v
+    have = [c for c in cats if values[c]]
+    missing = tuple(c for c in cats if not values[c])
+    common = set.intersection(*(set(values[c]) for c in have)) if have else set()
+
+    def mean_of(c: str) -> float:
+        keys = common if common else values[c].keys()
+        return float(np.mean([values[c][k] for k in keys]))
+
+    means = {c: mean_of(c) for c in have}
+    order = sorted(have, key=lambda c: (float(metric.better.oriented(np.asarray(means[c]))), have.index(c)))
+    tests = [_paired_test(order[0], c, values[order[0]], values[c], metric.better) for c in order[1:]]
+    adjusted = holm([t.p_value for t in tests])
+    settled = []
+    for t, pa in zip(tests, adjusted):
+        verdict = t.verdict
+        if math.isfinite(pa):
+            verdict = Verdict.WINNER if pa < alpha and t.rank_biserial > 0 else Verdict.NO_SIGNIFICANT_DIFFERENCE
+        settled.append(PairedTest(**{**{f: getattr(t, f) for f in PairedTest.__dataclass_fields__},
+                                     "p_adjusted": pa, "verdict": verdict}))
+    if not settled:
+        verdict = Verdict.TOO_FEW_PAIRS
+    elif all(t.verdict is Verdict.WINNER for t in settled):
+        verdict = Verdict.WINNER
+    elif settled[0].verdict is Verdict.WINNER:
+        verdict = Verdict.NO_SIGNIFICANT_DIFFERENCE
+    else:
+        verdict = settled[0].verdict
+    return Comparison(key=key, metric=metric.key, better=metric.better, ranking=tuple(order),
+                      means=tuple(means[c] for c in order), ranked_on="common pairs" if common else "own runs",
+                      tests=tuple(settled), verdict=verdict, missing=missing, alpha=alpha)
+
+
+# ------------------------------------------------------------------------------------------ figure data
+
+
+@dataclass(frozen=True, slots=True)
+class LineSeries:
+    """One line of a line plot: a category in a panel, against the plot's swept key.
+
+    Attributes:
+        category: the compared thing.
+        panel: the world (None: one panel).
+        held: the other swept numeric keys' values along this line, (key, value) pairs (empty
+            when there are none or they are pooled).
+        x: the swept key's values, ascending.
+        stats: the metric's statistics over the repeats at each x.
+    """
+
+    category: str
+    panel: str | None
+    held: tuple[tuple[str, float], ...]
+    x: tuple[float, ...]
+    stats: tuple[Summary, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class LinePlot:
+    """Metrics against one swept numeric key: a row per metric, a panel per world, a line per category.
+
+    Attributes:
+        x_key: the swept key on the x axis.
+        metrics: metric keys, one row each.
+        series: metric key -> its lines.
+        held_keys: the other swept numeric keys, one line per combination of their values.
+        pooled_keys: other swept numeric keys pooled into each point (too many combinations to
+            draw a line each); their spread is then part of the point's spread.
+    """
+
+    x_key: str
+    metrics: tuple[str, ...]
+    series: Mapping[str, tuple[LineSeries, ...]]
+    held_keys: tuple[str, ...]
+    pooled_keys: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class HeatmapPanel:
+    """One category in one world over two swept keys.
+
+    Attributes:
+        category: the compared thing.
+        panel: the world (None: one panel).
+        mean: mean of the metric per cell, SI, shape=(len(y_values), len(x_values)); NaN where no run.
+        n: values per cell, shape=(len(y_values), len(x_values)).
+    """
+
+    category: str
+    panel: str | None
+    mean: np.ndarray
+    n: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Heatmap:
+    """A metric over two swept numeric keys, a panel per category and world, one colour scale.
+
+    Attributes:
+        metric: metric key.
+        y_key: swept key on the rows.
+        x_key: swept key on the columns.
+        y_values: its values, ascending.
+        x_values: its values, ascending.
+        panels: one per category and world.
+        limits: the colour scale's (low, high), SI: the data's range, widened to the metric's
+            ``min_span`` around its middle when narrower.
+        data_span: the data's range (max - min of the cells), SI.
+        pooled_keys: other swept numeric keys averaged into each cell.
+    """
+
+    metric: str
+    y_key: str
+    x_key: str
+    y_values: tuple[float, ...]
+    x_values: tuple[float, ...]
+    panels: tuple[HeatmapPanel, ...]
+    limits: tuple[float, float]
+    data_span: float
+    pooled_keys: tuple[str, ...]
+
+    @property
+    def floored(self) -> bool:
+        """Whether the colour scale was widened beyond the data's range."""
+        return self.limits[1] - self.limits[0] > self.data_span * (1 + 1e-9)
+
+
+@dataclass(frozen=True, slots=True)
+class ParetoPoint:
+    """A parameter point's mean flight time and error.
+
+    Attributes:
+        category: the compared thing.
+        panel: the world (None: one panel).
+        point: its swept numeric values, (key, value) pairs.
+        x: mean of :data:`PARETO_METRICS`\\[0] (flight time, s).
+        y: mean of :data:`PARETO_METRICS`\\[1] (max 3-D error, m).
+        on_front: not dominated by another point of its panel (lower-left is better).
+    """
+
+    category: str
+    panel: str | None
+    point: tuple[tuple[str, float], ...]
+    x: float
+    y: float
+    on_front: bool
+
+
+@dataclass(frozen=True, slots=True)
+class ParetoPlot:
+    """Flight time against max error, a panel per world, the Pareto front of each panel marked.
+
+    Attributes:
+        x_metric: metric key on x.
+        y_metric: metric key on y.
+        points: every parameter point with both means.
+    """
+
+    x_metric: str
+    y_metric: str
+    points: tuple[ParetoPoint, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyCurve:
+    """Min clearance against the margin for one category in one world.
+
+    Attributes:
+        category: the compared thing.
+        panel: the world (None: one panel).
+        margin: the margins, m, ascending.
+        stats: min clearance over every run at that margin (repeats and the other swept keys).
+    """
+
+    category: str
+    panel: str | None
+    margin: tuple[float, ...]
+    stats: tuple[Summary, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyPlot:
+    """Min clearance against the margin: the worst case (lowest) per category and world.
+
+    Attributes:
+        curves: one per category and world.
+        pooled_keys: other swept numeric keys whose runs each margin's statistics cover.
+    """
+
+    curves: tuple[SafetyCurve, ...]
+    pooled_keys: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class StripPlot:
+    """Every run's value per category, a panel per world (the spread within a world).
+
+    Attributes:
+        metrics: metric keys, one row each.
+        values: (metric, panel, category) -> the runs' values, SI.
+    """
+
+    metrics: tuple[str, ...]
+    values: Mapping[tuple[str, str | None, str], tuple[float, ...]]
+
+
+#: Most combinations of the other swept keys drawn as separate lines (one line style each).
+MAX_HELD_LINES = 4
+
+
+def limits_with_floor(lo: float, hi: float, min_span: float | None) -> tuple[float, float]:
+    """``(lo, hi)`` widened symmetrically to at least ``min_span`` (None: unchanged)."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return lo, hi
+    if min_span is not None and hi - lo < min_span:
+        mid = 0.5 * (lo + hi)
+        return mid - 0.5 * min_span, mid + 0.5 * min_span
+    return lo, hi
+
+
+def pareto_front(x: Sequence[float], y: Sequence[float], tol_x: float = 0.0, tol_y: float = 0.0) -> np.ndarray:
+    """Mask of the points not dominated when lower ``x`` and lower ``y`` are better; NaN points are
+    never on the front.
+
+    Point b dominates a when it is worse by at most the tolerance in both and better by more than
+    it in one (epsilon-dominance: b_x <= a_x + tol_x, b_y <= a_y + tol_y, and b_x < a_x - tol_x
+    or b_y < a_y - tol_y). With zero tolerances this is the usual dominance. Domination strictly
+    lowers x/tol_x + y/tol_y, so the front is never empty.
+
+    Args:
+        x: first objective.
+        y: second objective.
+        tol_x: differences in ``x`` up to this are ties.
+        tol_y: differences in ``y`` up to this are ties.
+    """
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    on = ok.copy()
+    for i in np.flatnonzero(ok):
+        dom = (ok & (x <= x[i] + tol_x) & (y <= y[i] + tol_y)
+               & ((x < x[i] - tol_x) | (y < y[i] - tol_y)))
+        on[i] = not dom.any()
+    return on
+
+
+def _figure_metrics(design: StudyDesign, present: Sequence[MetricSpec], flag: str) -> tuple[MetricSpec, ...]:
+    return tuple(m for m in present if getattr(m, flag) and m.relevant(design.compared_keys))
+
+
+def _line_plots(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec]) -> tuple[LinePlot, ...]:
+    plots = []
+    for xk in design.numeric_keys:
+        others = [k for k in design.numeric_keys if k != xk]
+        combos = list(product(*(design.values[k] for k in others)))
+        held = tuple(others) if len(combos) <= MAX_HELD_LINES else ()
+        pooled = () if held else tuple(others)
+        groups: dict[tuple, list[Run]] = {}
+        for r in runs:
+            h = tuple((k, float(r.params[k])) for k in held)
+            groups.setdefault((design.category(r), design.panel(r), h, float(r.params[xk])), []).append(r)
+        series: dict[str, tuple[LineSeries, ...]] = {}
+        for m in metrics:
+            lines = []
+            for cat, panel, h in dict.fromkeys(k[:3] for k in groups):
+                xs = [x for x in design.values[xk] if (cat, panel, h, x) in groups]
+                st = [Summary.of(r.value(m) for r in groups[(cat, panel, h, x)]) for x in xs]
+                keep = [(x, s) for x, s in zip(xs, st) if s.n]
+                if keep:
+                    lines.append(LineSeries(category=cat, panel=panel, held=h, x=tuple(x for x, _ in keep),
+                                            stats=tuple(s for _, s in keep)))
+            if lines:
+                series[m.key] = tuple(lines)
+        if series:
+            plots.append(LinePlot(x_key=xk, metrics=tuple(m.key for m in metrics if m.key in series),
+                                  series=series, held_keys=held, pooled_keys=pooled))
+    return tuple(plots)
+
+
+def _heatmaps(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec]) -> tuple[Heatmap, ...]:
+    keys = [k for k in design.numeric_keys if len(design.values[k]) >= 2]
+    out = []
+    for i, yk in enumerate(keys):
+        for xk in keys[i + 1:]:
+            yv, xv = design.values[yk], design.values[xk]
+            pooled = tuple(k for k in keys if k not in (yk, xk))
+            for m in metrics:
+                panels = []
+                for cat in design.categories:
+                    for panel in design.panels:
+                        mean = np.full((len(yv), len(xv)), np.nan)
+                        n = np.zeros((len(yv), len(xv)), dtype=int)
+                        for a, y in enumerate(yv):
+                            for b, x in enumerate(xv):
+                                s = Summary.of(r.value(m) for r in runs
+                                               if design.category(r) == cat and design.panel(r) == panel
+                                               and float(r.params[yk]) == y and float(r.params[xk]) == x)
+                                mean[a, b], n[a, b] = s.mean, s.n
+                        if n.any():
+                            panels.append(HeatmapPanel(category=cat, panel=panel, mean=mean, n=n))
+                if not panels:
+                    continue
+                cells = np.concatenate([p.mean.ravel() for p in panels])
+                cells = cells[np.isfinite(cells)]
+                lo, hi = float(cells.min()), float(cells.max())
+                out.append(Heatmap(metric=m.key, y_key=yk, x_key=xk, y_values=yv, x_values=xv,
+                                   panels=tuple(panels), limits=limits_with_floor(lo, hi, m.min_span),
+                                   data_span=hi - lo, pooled_keys=pooled))
+    return tuple(out)
+
+
+def _pareto(points: Sequence[GroupStats]) -> ParetoPlot | None:
+    xm, ym = PARETO_METRICS
+    pts = [p for p in points if xm in p.metrics and ym in p.metrics and p.metrics[xm].n and p.metrics[ym].n]
+    if not pts:
+        return None
+    out = []
+    for panel in dict.fromkeys(p.panel for p in pts):
+        mine = [p for p in pts if p.panel == panel]
+        front = pareto_front([p.metrics[xm].mean for p in mine], [p.metrics[ym].mean for p in mine],
+                             METRIC_BY_KEY[xm].tolerance or 0.0, METRIC_BY_KEY[ym].tolerance or 0.0)
+        out.extend(ParetoPoint(category=p.label, panel=panel, point=p.point, x=p.metrics[xm].mean,
+                               y=p.metrics[ym].mean, on_front=bool(f)) for p, f in zip(mine, front))
+    return ParetoPlot(x_metric=xm, y_metric=ym, points=tuple(out))
+
+
+def _safety(runs: Sequence[Run], design: StudyDesign) -> SafetyPlot | None:
+    m = METRIC_BY_KEY["min_clearance_m"]
+    if SAFETY_KEY not in design.numeric_keys:
+        return None
+    curves = []
+    for cat in design.categories:
+        for panel in design.panels:
+            mine = [r for r in runs if design.category(r) == cat and design.panel(r) == panel]
+            xs, st = [], []
+            for x in design.values[SAFETY_KEY]:
+                s = Summary.of(r.value(m) for r in mine if float(r.params[SAFETY_KEY]) == x)
+                if s.n:
+                    xs.append(x)
+                    st.append(s)
+            if xs:
+                curves.append(SafetyCurve(category=cat, panel=panel, margin=tuple(xs), stats=tuple(st)))
+    if not curves:
+        return None
+    return SafetyPlot(curves=tuple(curves), pooled_keys=tuple(k for k in design.numeric_keys if k != SAFETY_KEY))
+
+
+def _strips(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec]) -> StripPlot | None:
+    if len(design.categories) < 2 or design.numeric_keys:  # the line plots show the categories then
+        return None
+    values: dict[tuple[str, str | None, str], tuple[float, ...]] = {}
+    keys = []
+    for m in metrics:
+        if m.key == SUCCESS_RATE:
+            continue
+        for panel in design.panels:
+            for cat in design.categories:
+                v = tuple(x for x in (r.value(m) for r in runs if design.category(r) == cat
+                                      and design.panel(r) == panel) if math.isfinite(x))
+                if v:
+                    values[(m.key, panel, cat)] = v
+                    if m.key not in keys:
+                        keys.append(m.key)
+    return StripPlot(metrics=tuple(keys), values=values) if values else None
+
+
+# ------------------------------------------------------------------------------------------ analysis
+
+
+@dataclass(frozen=True, slots=True)
+class StudyAnalysis:
+    """Everything ``quadopt study report`` says about a study, computed.
+
+    Attributes:
+        design: what varied.
+        metrics: the metrics the records carry, in :data:`METRICS` order.
+        n_runs: runs analysed.
+        statuses: count of each status.
+        points: statistics per category, world and swept numeric values (over the repeats).
+        pooled: compared key -> statistics per value, pooled over worlds, swept values and repeats.
+        by_panel: compared key -> statistics per world and value (empty without world panels).
+        comparisons: compared key -> one comparison per metric relevant to it.
+        line_plots: one per swept numeric key with two or more values.
+        heatmaps: one per metric and pair of swept numeric keys (none with fewer than two keys).
+        pareto: the flight time vs max error scatter, or None without those metrics.
+        safety: min clearance against the margin, or None when the margin does not vary.
+        strips: every run's value per category and world; None with one category, or when a
+            numeric key is swept (the line plots show each category per world then).
+        alpha: significance level of the comparisons.
+    """
+
+    design: StudyDesign
+    metrics: tuple[MetricSpec, ...]
+    n_runs: int
+    statuses: Mapping[str, int]
+    points: tuple[GroupStats, ...]
+    pooled: Mapping[str, tuple[GroupStats, ...]]
+    by_panel: Mapping[str, tuple[GroupStats, ...]]
+    comparisons: Mapping[str, tuple[Comparison, ...]]
+    line_plots: tuple[LinePlot, ...]
+    heatmaps: tuple[Heatmap, ...]
+    pareto: ParetoPlot | None
+    safety: SafetyPlot | None
+    strips: StripPlot | None
+    alpha: float = ALPHA
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+
+def analyse(runs: Sequence[Run], alpha: float = ALPHA) -> StudyAnalysis:
+    """Compute the report's findings from ``runs`` (see the module docstring).
+
+    Args:
+        runs: the study's runs (:func:`runs_from_records`).
+        alpha: significance level of the comparisons.
+
+    Raises:
+        StudyError: ``runs`` is empty, or ``alpha`` is not in (0, 1).
+    """
+    if not 0.0 < alpha < 1.0:
+        raise StudyError(f"report: alpha must be in (0, 1), got {alpha!r}")
+    runs = tuple(runs)
+    design = study_design(runs)
+    present = _present(runs)
+
+    groups: dict[tuple, list[Run]] = {}
+    for r in runs:
+        groups.setdefault((design.category(r), design.panel(r), design.point(r)), []).append(r)
+    points = tuple(group_stats(g, present, cat, panel, tuple(zip(design.numeric_keys, pt)))
+                   for (cat, panel, pt), g in groups.items())
+
+    pooled, by_panel, comparisons = {}, {}, {}
+    for key in design.compared_keys:
+        vals = design.values[key]
+        pooled[key] = tuple(group_stats([r for r in runs if str(r.params.get(key)) == v], present, v)
+                            for v in vals)
+        if design.panel_key is not None:
+            by_panel[key] = tuple(
+                group_stats(g, present, v, w) for w in design.panels for v in vals
+                if (g := [r for r in runs if str(r.params.get(key)) == v and design.panel(r) == w]))
+        comparisons[key] = tuple(compare(runs, key, m, alpha) for m in present if m.relevant([key]))
+
+    return StudyAnalysis(
+        design=design, metrics=present, n_runs=len(runs), statuses=dict(Counter(r.status for r in runs)),
+        points=points, pooled=pooled, by_panel=by_panel, comparisons=comparisons,
+        line_plots=_line_plots(runs, design, _figure_metrics(design, present, "lines")),
+        heatmaps=_heatmaps(runs, design, _figure_metrics(design, present, "heatmap")),
+        pareto=_pareto(points), safety=_safety(runs, design),
+        strips=_strips(runs, design, _figure_metrics(design, present, "lines")), alpha=alpha)
+
+
+# ------------------------------------------------------------------------------------------ numbers
+
+
+def decimals_for(value: float, metric: MetricSpec | None = None, digits: int = 4) -> int:
+    """Decimals to show ``value`` (already in the shown unit) with: the metric's, or enough for
+    ``digits`` significant digits."""
+    if metric is not None and metric.decimals is not None:
+        return metric.decimals
+    if not math.isfinite(value) or value == 0:
+        return digits - 1
+    rounded = abs(float(f"{value:.{digits}g}"))  # 9.9999 -> 10: the exponent of what is shown
+    return max(0, digits - 1 - int(math.floor(math.log10(rounded))))
+
+
+def format_number(value: float, decimals: int) -> str:
+    """``value`` with ``decimals`` decimals; "nan" shown as "–", and a value that rounds to zero as "0"."""
+    if not math.isfinite(value):
+        return "–"
+    text = f"{value:.{decimals}f}"
+    if float(text) == 0:
+        return "0"
+    return text
+
+
+def format_mean_spread(mean_si: float, spread_si: float, metric: MetricSpec) -> str:
+    """``mean_si ± spread_si`` (SI) in ``metric``'s unit, the spread with the mean's decimals (a
+    spread that rounds to zero, such as 2e-15, shows as 0); the mean alone when the spread is NaN
+    (one value); "–" for a NaN mean."""
+    m, s = metric.shown(mean_si), metric.shown(spread_si)
+    if not math.isfinite(m):
+        return "–"
+    d = decimals_for(m, metric)
+    return f"{format_number(m, d)} ± {format_number(s, d)}" if math.isfinite(s) else format_number(m, d)

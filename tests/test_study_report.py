@@ -1,0 +1,514 @@
+"""``quadopt study report``: statistics against numpy/scipy on synthetic records with known numbers,
+sentences chosen from the numbers, figures that follow what varied, and a real (small) study."""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import inspect
+import json
+import math
+from dataclasses import dataclass, field
+from itertools import product
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from quadopt.studies.records import STUDY_FILE, RunRecord, write_json_atomic, write_record
+from quadopt.studies.report import comparison_sentence, render_summary, write_study_report
+from quadopt.studies.report_figures import category_styles, study_figures
+from quadopt.studies.report_stats import (METRIC_BY_KEY, MIN_PAIRS, Better, Verdict, analyse, compare,
+                                          format_mean_spread, holm, limits_with_floor, pareto_front, rank_biserial,
+                                          runs_from_records, signed_rank_test, study_design)
+
+
+# ------------------------------------------------------------------------------------------ synthetic records
+
+
+@dataclass
+class Rec:
+    """What the report reads of a record."""
+
+    run_id: str
+    repeat: int
+    status: str
+    params: dict[str, Any]
+    metrics: dict[str, Any]
+    message: str = ""
+    study: str = "synthetic"
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def synthetic(metric_fn: Callable[..., dict[str, float]], *, key: str = "trajectory", cats=("a", "b"),
+              worlds=("w1", "w2", "w3"), sweep: dict[str, tuple] | None = None, repeats: int = 3,
+              status_fn: Callable[..., str] | None = None, fixed: dict[str, Any] | None = None,
+              extra_keys: dict[str, tuple] | None = None) -> list[Rec]:
+    """One record per (category, extra key values, world, sweep point, repeat); its metrics are
+    ``metric_fn(cat=..., world=..., point=..., rep=..., extra=...)``."""
+    sweep = sweep if sweep is not None else {"accel": (1.0, 2.0)}
+    extra_keys = extra_keys or {}
+    recs = []
+    for cat, ex, world, point, rep in product(cats, product(*extra_keys.values()), worlds,
+                                              product(*sweep.values()), range(repeats)):
+        params = {"world": world, key: cat, **dict(zip(extra_keys, ex)), **(fixed or {"planner": "astar"}),
+                  **dict(zip(sweep, point))}
+        kw = dict(cat=cat, world=world, point=dict(zip(sweep, point)), rep=rep, extra=dict(zip(extra_keys, ex)))
+        status = status_fn(**kw) if status_fn else "success"
+        recs.append(Rec(run_id=f"r{len(recs):05d}", repeat=rep, status=status, params=params,
+                        metrics=metric_fn(**kw)))
+    return recs
+
+
+def write_folder(tmp: Path, recs: list[Rec], name: str = "synthetic") -> Path:
+    """A study folder holding ``recs`` as run records, as ``quadopt study run`` writes it."""
+    for r in recs:
+        write_record(tmp, RunRecord(run_id=r.run_id, study=name, repeat=r.repeat, seed=r.repeat, params=r.params,
+                                    config={}, status=r.status, message=r.message or r.status, error=None,
+                                    metrics=r.metrics, wall_time_s=0.01, host="test", pid=1,
+                                    started_at="2026-01-01T00:00:00+00:00", finished_at="2026-01-01T00:00:01+00:00",
+                                    quadopt_version="0.1.0", python_version="3.11"))
+    write_json_atomic(tmp / STUDY_FILE, {"name": name, "description": "synthetic records", "source": "<test>",
+                                         "n_runs": len(recs), "run_ids": [r.run_id for r in recs]})
+    return tmp
+
+
+WORLD_OFFSET = {"w1": 0.0, "w2": 0.02, "w3": 0.05}
+
+
+def tracking(better: str = "a", gap: float = 0.01, noise: float = 0.001, seed: int = 0):
+    """Metrics where ``better`` has a max 3-D error ``gap`` m below the other (per pair), with noise."""
+    rng = np.random.default_rng(seed)
+
+    def fn(cat, world, point, rep, extra):
+        base = 0.05 + WORLD_OFFSET[world] + 0.02 * point.get("accel", 1.0)
+        err = base + (0.0 if cat == better else gap) + noise * rng.standard_normal()
+        return {"max_position_error_m": err, "position_rmse_m": 0.5 * err, "max_horizontal_error_m": 0.9 * err,
+                "max_vertical_error_m": 0.1 * err, "min_clearance_m": 0.3 - err,
+                "flight_time_s": 10.0 + 5.0 / point.get("accel", 1.0) + (0.5 if cat == "b" else 0.0),
+                "path_length_m": 12.0}
+    return fn
+
+
+def runs_of(recs):
+    return runs_from_records(recs)
+
+
+# ------------------------------------------------------------------------------------------ design and statistics
+
+
+def test_design_reads_what_varied() -> None:
+    recs = synthetic(tracking(), sweep={"accel": (1.0, 2.0), "margin": (0.2,)})
+    d = study_design(runs_of(recs))
+    assert d.compared_keys == ("trajectory",) and d.categories == ("a", "b")
+    assert d.panel_key == "world" and d.panels == ("w1", "w2", "w3")
+    assert d.numeric_keys == ("accel",) and d.values["accel"] == (1.0, 2.0)  # margin has one value: fixed
+    assert d.fixed == {"planner": "astar", "margin": 0.2}
+    # only worlds vary: the worlds are what is compared, one panel
+    only = study_design(runs_of(synthetic(tracking(), cats=("a",))))
+    assert only.compared_keys == ("world",) and only.panel_key is None and only.panels == (None,)
+    # two compared keys (a controller dimension): one category per combination
+    two = study_design(runs_of(synthetic(tracking(), extra_keys={"controller": ("pid", "mpc")})))
+    assert two.compared_keys == ("trajectory", "controller")
+    assert two.categories == ("a / pid", "a / mpc", "b / pid", "b / mpc")
+
+
+def test_pooled_and_point_statistics_match_numpy() -> None:
+    recs = synthetic(tracking(noise=0.002, seed=3))
+    a = analyse(runs_of(recs))
+    for g in a.pooled["trajectory"]:
+        v = np.array([r.metrics["max_position_error_m"] for r in recs if r.params["trajectory"] == g.label])
+        s = g.metrics["max_position_error_m"]
+        assert s.n == v.size == 18 and s.mean == pytest.approx(v.mean()) and s.sd == pytest.approx(v.std(ddof=1))
+        assert s.min == v.min() and s.max == v.max()
+    for p in a.points:
+        v = np.array([r.metrics["position_rmse_m"] for r in recs if r.params["trajectory"] == p.label
+                      and r.params["world"] == p.panel and r.params["accel"] == dict(p.point)["accel"]])
+        assert p.n_runs == 3 and p.metrics["position_rmse_m"].mean == pytest.approx(v.mean())
+    for g in a.by_panel["trajectory"]:
+        v = [r.metrics["flight_time_s"] for r in recs if r.params["trajectory"] == g.label
+             and r.params["world"] == g.panel]
+        assert g.metrics["flight_time_s"].mean == pytest.approx(np.mean(v))
+
+
+def test_failed_runs_count_for_success_rate_and_clearance_only() -> None:
+    def status(cat, world, point, rep, extra):
+        return "collision" if (cat == "b" and rep == 0) else "success"
+
+    def metrics(cat, world, point, rep, extra):
+        m = tracking()(cat, world, point, rep, extra)
+        if cat == "b" and rep == 0:
+            m.update(max_position_error_m=5.0, min_clearance_m=-0.01)  # a crash: huge error, negative clearance
+        return m
+
+    recs = synthetic(metrics, status_fn=status)
+    a = analyse(runs_of(recs))
+    b = {g.label: g for g in a.pooled["trajectory"]}["b"]
+    assert b.n_runs == 18 and b.n_success == 12 and b.success_rate == pytest.approx(2 / 3)
+    assert b.metrics["max_position_error_m"].max < 1.0  # the collided flights' error is left out
+    assert b.metrics["min_clearance_m"].n == 18 and b.metrics["min_clearance_m"].min == -0.01  # ... not their clearance
+    comps = {c.metric: c for c in a.comparisons["trajectory"]}
+    sr = comps["success_rate"]
+    assert sr.ranking == ("a", "b") and sr.headline.n_pairs == 18 and sr.headline.n_better == 6
+    assert sr.verdict is Verdict.WINNER and sr.winner == "a"
+
+
+def _independent_pairs(recs, metric: str, key: str, first: str, other: str):
+    """The pairs, computed here without the module: same world, sweep point and repeat."""
+    by = {}
+    for r in recs:
+        if r.status != "success":
+            continue
+        k = (r.params["world"], json.dumps({p: v for p, v in r.params.items() if p not in (key, "world")},
+                                           sort_keys=True), r.repeat)
+        by.setdefault(k, {})[r.params[key]] = r.metrics[metric]
+    pairs = [(v[first], v[other]) for v in by.values() if first in v and other in v]
+    return np.array(pairs)
+
+
+def test_comparison_matches_scipy_and_an_independent_effect_size() -> None:
+    recs = synthetic(tracking(better="a", gap=0.002, noise=0.003, seed=11))
+    c = compare(runs_of(recs), "trajectory", METRIC_BY_KEY["max_position_error_m"])
+    pairs = _independent_pairs(recs, "max_position_error_m", "trajectory", "a", "b")
+    d = pairs[:, 1] - pairs[:, 0]  # positive: a better (lower)
+    assert c.ranking == ("a", "b") and c.ranked_on == "common pairs"
+    t = c.headline
+    assert t.n_pairs == len(d) == 18 and t.n_better == (d > 0).sum() and t.n_worse == (d < 0).sum()
+    ref = sps.wilcoxon(pairs[:, 0], pairs[:, 1])
+    assert t.statistic == pytest.approx(ref.statistic) and t.p_value == pytest.approx(ref.pvalue)
+    assert t.p_adjusted == pytest.approx(ref.pvalue)  # one test: Holm changes nothing
+    # rank-biserial from the signed-rank sums T+ and T- (no ties in continuous data): (T+ - T-) / (n(n+1)/2)
+    order = np.argsort(np.abs(d))
+    ranks = np.empty(len(d))
+    ranks[order] = np.arange(1, len(d) + 1)
+    t_plus, t_minus = ranks[d > 0].sum(), ranks[d < 0].sum()
+    assert t.rank_biserial == pytest.approx((t_plus - t_minus) / (len(d) * (len(d) + 1) / 2))
+    assert min(t_plus, t_minus) == pytest.approx(ref.statistic)
+    assert t.median_difference == pytest.approx(np.median(d))
+    assert t.mean_best == pytest.approx(pairs[:, 0].mean()) and t.mean_other == pytest.approx(pairs[:, 1].mean())
+    assert c.statistic == t.statistic and c.effect_size == t.rank_biserial and c.n_pairs == 18
+
+
+def test_signed_rank_test_with_ties_is_scipys_exact_permutation_test() -> None:
+    rng = np.random.default_rng(1)
+    for n in (6, 9, 13):  # scipy enumerates every sign assignment for n <= 13 when magnitudes tie
+        d = rng.choice([-3.0, -1.0, 1.0, 2.0, 2.0, 4.0, 5.0], size=n)
+        ref = sps.wilcoxon(d)
+        assert signed_rank_test(d) == pytest.approx((ref.statistic, ref.pvalue))
+    d = rng.standard_normal(20)  # no ties: scipy's exact test
+    ref = sps.wilcoxon(d)
+    assert signed_rank_test(d) == pytest.approx((ref.statistic, ref.pvalue))
+    d = np.array([1.0] * 30 + [-1.0] * 10)  # ties beyond 13: the exact conditional p, two-sided binomial here
+    assert signed_rank_test(d)[1] == pytest.approx(sps.binomtest(30, 40).pvalue)
+
+
+def test_rank_biserial_and_holm() -> None:
+    assert rank_biserial(np.array([1.0, 2.0, 3.0])) == 1.0
+    assert rank_biserial(np.array([-1.0, -2.0, 0.0])) == -1.0
+    assert rank_biserial(np.array([1.0, -2.0])) == pytest.approx((1 - 2) / 3)
+    assert math.isnan(rank_biserial(np.zeros(4)))
+    # Holm: sorted p * (m - rank), running maximum, capped at 1
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx((0.03, 0.06, 0.06))
+    assert holm([0.5, float("nan"), 0.2]) == pytest.approx((0.5, float("nan"), 0.4), nan_ok=True)
+    assert holm([0.9, 0.8]) == (1.0, 1.0)
+
+
+def test_several_categories_best_against_each_with_holm() -> None:
+    gaps = {"fast": 0.0, "mid": 0.004, "slow": 0.02}
+    rng = np.random.default_rng(5)
+
+    def fn(cat, world, point, rep, extra):
+        return {"max_position_error_m": 0.05 + WORLD_OFFSET[world] + gaps[cat] + 0.001 * rng.standard_normal()}
+
+    recs = synthetic(fn, key="planner", cats=("slow", "mid", "fast"), fixed={"trajectory": "minsnap"})
+    c = compare(runs_of(recs), "planner", METRIC_BY_KEY["max_position_error_m"])
+    assert c.ranking == ("fast", "mid", "slow") and [t.other for t in c.tests] == ["mid", "slow"]
+    raw = [sps.wilcoxon(*_independent_pairs(recs, "max_position_error_m", "planner", "fast", o).T).pvalue
+           for o in ("mid", "slow")]
+    assert [t.p_value for t in c.tests] == pytest.approx(raw)
+    assert [t.p_adjusted for t in c.tests] == pytest.approx(holm(raw))
+    assert c.verdict is Verdict.WINNER and c.winner == "fast"
+    s = comparison_sentence(c)
+    assert "`fast` wins" in s and "each of the other 2" in s and "runner-up `mid`" in s
+
+
+def _verdict_and_sentence(recs, metric="max_position_error_m"):
+    c = compare(runs_of(recs), "trajectory", METRIC_BY_KEY[metric])
+    return c, comparison_sentence(c)
+
+
+def test_the_winner_sentence_follows_the_numbers() -> None:
+    c, s = _verdict_and_sentence(synthetic(tracking(better="a", gap=0.01, noise=1e-5)))
+    assert c.winner == "a" and s.startswith("**max 3-D position error** (lower is better): `a` wins, lower than `b`")
+    assert "better in 18 of 18 pairs" in s and "median paired difference 10.0 mm" in s and "r = +1.00" in s
+    c, s = _verdict_and_sentence(synthetic(tracking(better="b", gap=0.01)))  # swap which is better
+    assert c.winner == "b" and "`b` wins, lower than `a`" in s
+    c, s = _verdict_and_sentence(synthetic(tracking(better="a", gap=0.0, noise=0.002, seed=1)))  # it vanishes
+    assert c.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE and c.winner is None
+    assert "no significant difference between" in s and "wins" not in s
+    c, s = _verdict_and_sentence(synthetic(tracking(better="a", gap=0.0, noise=0.0)))  # identical values
+    assert c.verdict is Verdict.NO_DIFFERENCE and "no difference" in s and "give the same value in every pair" in s
+    # too few pairs: one world, one point, 3 repeats -> 3 pairs
+    c, s = _verdict_and_sentence(synthetic(tracking(gap=0.01), worlds=("w1",), sweep={"accel": (1.0,)}))
+    assert c.verdict is Verdict.TOO_FEW_PAIRS and c.winner is None and c.headline.n_pairs == 3 < MIN_PAIRS
+    assert "too few pairs for a test" in s and "no winner claimed" in s
+    assert math.isnan(c.p_value) and math.isnan(c.statistic)
+
+
+def test_higher_and_closer_to_zero_are_better_where_declared() -> None:
+    c, s = _verdict_and_sentence(synthetic(tracking(better="b", gap=0.01)), "min_clearance_m")
+    assert c.better is Better.HIGHER and c.winner == "b" and "higher is better" in s and "higher than `a`" in s
+    rng = np.random.default_rng(2)
+
+    def offset(cat, world, point, rep, extra):  # a sits 2 mm below, b 8 mm above: a is closer to zero
+        return {"mean_z_error_m": (-0.002 if cat == "a" else 0.008) + 1e-4 * rng.standard_normal()}
+
+    c, s = _verdict_and_sentence(synthetic(offset), "mean_z_error_m")
+    assert c.winner == "a" and c.headline.median_difference == pytest.approx(0.006, abs=5e-4)
+    assert "closer to zero" in s
+
+
+def test_a_deterministic_metric_gives_one_pair_per_block() -> None:
+    recs = synthetic(tracking(), repeats=4)  # flight time ignores the repeat
+    c = compare(runs_of(recs), "trajectory", METRIC_BY_KEY["flight_time_s"])
+    assert c.headline.n_pairs == 3 * 2  # worlds x accels, not x 4 repeats
+    assert c.verdict is Verdict.WINNER and c.winner == "a"
+    e = compare(runs_of(recs), "trajectory", METRIC_BY_KEY["max_position_error_m"])
+    assert e.headline.n_pairs == 3 * 2 * 4  # noisy: every repeat is a pair
+
+
+def test_irrelevant_and_absent_metrics_are_not_compared_or_shown() -> None:
+    recs = synthetic(lambda **kw: {"max_position_error_m": 0.05, "planning_time_s": 0.002})
+    a = analyse(runs_of(recs))
+    keys = {c.metric for c in a.comparisons["trajectory"]}
+    assert keys == {"success_rate", "max_position_error_m"}  # planning time is about planners
+    assert [m.key for m in a.metrics] == ["success_rate", "max_position_error_m", "planning_time_s"]
+    md = render_summary(a, {"name": "x"}, recs)
+    assert "min clearance [mm]" not in md and "flight time [s]" not in md and a.safety is None and a.pareto is None
+    assert "max 3-D position error [mm], mean ± SD" in md and "planning time [ms], mean ± SD" in md
+
+
+def test_controller_dimension_is_compared_on_its_own_metrics() -> None:
+    def fn(cat, world, point, rep, extra):
+        m = tracking()(cat, world, point, rep, extra)
+        m["controller_solve_time_median_s"] = (2e-4 if extra["controller"] == "mpc" else 1e-5) * (1 + 0.1 * rep)
+        m["altitude_offset_m"] = -0.01 if extra["controller"] == "pid" else -0.001
+        return m
+
+    a = analyse(runs_of(synthetic(fn, extra_keys={"controller": ("pid", "mpc")})))
+    assert set(a.comparisons) == {"trajectory", "controller"}
+    ctl = {c.metric: c for c in a.comparisons["controller"]}
+    assert ctl["controller_solve_time_median_s"].winner == "pid" and ctl["altitude_offset_m"].winner == "mpc"
+    assert "controller_solve_time_median_s" not in {c.metric for c in a.comparisons["trajectory"]}
+    assert {g.label for g in a.pooled["controller"]} == {"pid", "mpc"}
+
+
+# ------------------------------------------------------------------------------------------ numbers
+
+
+def test_numbers_are_formatted_to_their_precision() -> None:
+    ft, err = METRIC_BY_KEY["flight_time_s"], METRIC_BY_KEY["max_position_error_m"]
+    pt = METRIC_BY_KEY["planning_time_s"]
+    assert format_mean_spread(13.82, 2.176e-15, ft) == "13.82 ± 0"
+    assert format_mean_spread(13.8249, 0.1234, ft) == "13.82 ± 0.12"
+    assert format_mean_spread(0.04231, 0.00049, err) == "42.3 ± 0.5"
+    assert format_mean_spread(0.04231, 0.00001, err) == "42.3 ± 0"
+    assert format_mean_spread(0.002190, 0.000576, pt) == "2.190 ± 0.576"  # ms, four significant digits
+    assert format_mean_spread(-0.00001, 0.0, err) == "0 ± 0"
+    assert format_mean_spread(float("nan"), float("nan"), err) == "–"
+
+
+def test_colour_limits_have_a_floor() -> None:
+    assert limits_with_floor(0.0420, 0.0425, 0.01) == pytest.approx((0.03725, 0.04725))
+    assert limits_with_floor(0.01, 0.10, 0.01) == (0.01, 0.10)
+    assert limits_with_floor(1.0, 2.0, None) == (1.0, 2.0)
+
+
+def test_pareto_front_against_brute_force() -> None:
+    rng = np.random.default_rng(0)
+    x, y = rng.random(60), rng.random(60)
+    front = pareto_front(x, y)
+    brute = [not any((x[j] <= x[i] and y[j] <= y[i] and (x[j] < x[i] or y[j] < y[i])) for j in range(60))
+             for i in range(60)]
+    assert front.tolist() == brute
+    # with tolerances: a point slower by 1 s that is only 0.2 mm better is not on the front
+    f = pareto_front([10.0, 11.0, 20.0], [0.050, 0.0498, 0.030], tol_x=0.05, tol_y=0.001)
+    assert f.tolist() == [True, False, True]
+    assert pareto_front([1.0, 1.0 + 1e-3], [1.0, 1.0 + 1e-3], 0.01, 0.01).any()  # never empty
+    assert not pareto_front([np.nan], [1.0]).any()
+
+
+# ------------------------------------------------------------------------------------------ figures
+
+
+def _legend_pairs(fig) -> list[tuple[str, str, str]]:
+    out = []
+    for leg in fig.legends:
+        for h, t in zip(leg.legend_handles, leg.get_texts()):
+            if h.get_marker() not in (None, "None", "none", ""):
+                out.append((t.get_text(), str(h.get_color()), str(h.get_marker())))
+    return out
+
+
+def test_figures_follow_what_varied(tmp_path: Path) -> None:
+    one = analyse(runs_of(synthetic(tracking(), sweep={"accel": (1.0, 2.0, 3.0)})))
+    names = [f.name for f in study_figures(one)]
+    assert names == ["lines_vs_accel.png", "pareto_flight_time_vs_max_error.png"]  # one swept key: no heatmap
+    assert one.heatmaps == ()
+    two = analyse(runs_of(synthetic(tracking(), sweep={"margin": (0.2, 0.3), "accel": (1.0, 2.0, 3.0)})))
+    names = [f.name for f in study_figures(two)]
+    assert {"lines_vs_margin.png", "lines_vs_accel.png", "heatmap_max_position_error_margin_x_accel.png",
+            "heatmap_position_rmse_margin_x_accel.png", "safety_min_clearance_vs_margin.png"} <= set(names)
+    hm = two.heatmaps[0]
+    assert (hm.y_key, hm.x_key) == ("margin", "accel")
+    assert len(hm.panels) == 2 * 3 and hm.panels[0].mean.shape == (2, 3)
+    # a swept key with one value gets no line plot, and nothing at all is swept: per-world strips
+    flat = analyse(runs_of(synthetic(tracking(), sweep={"accel": (1.5,)})))
+    assert [f.name for f in study_figures(flat)] == ["pareto_flight_time_vs_max_error.png", "runs_by_world.png"]
+
+
+def test_heatmap_scale_does_not_stretch_a_sub_millimetre_difference() -> None:
+    def fn(cat, world, point, rep, extra):  # cells differ by at most 0.5 mm
+        return {"max_position_error_m": 0.042 + 0.0005 * (point["margin"] == 0.3) * (point["accel"] == 2.0)}
+
+    a = analyse(runs_of(synthetic(fn, sweep={"margin": (0.2, 0.3), "accel": (1.0, 2.0)})))
+    hm = next(h for h in a.heatmaps if h.metric == "max_position_error_m")
+    assert hm.data_span == pytest.approx(0.0005) and hm.limits[1] - hm.limits[0] == pytest.approx(0.01)
+    assert hm.floored
+    fig = next(f.figure for f in study_figures(a) if f.name.startswith("heatmap_max_position"))
+    texts = {t.get_text() for ax in fig.axes for t in ax.texts}
+    assert {"42.0", "42.5"} <= texts  # the values are printed in the cells, in mm
+    cbar = fig.axes[-1]
+    assert "scale widened to 10 mm" in cbar.get_ylabel()
+
+
+@pytest.mark.parametrize("n_cats", [2, 7, 12])
+def test_categories_are_distinguishable_in_every_figure(n_cats: int) -> None:
+    cats = tuple(f"p{i}" for i in range(n_cats))
+    recs = synthetic(tracking(better="p0"), key="planner", cats=cats, fixed={"trajectory": "minsnap"},
+                     sweep={"margin": (0.2, 0.3), "time_limit_s": (0.25, 1.0)}, repeats=2)
+    a = analyse(runs_of(recs))
+    styles = category_styles(a.design)
+    assert len({(s.colour, s.marker) for s in styles.values()}) == n_cats
+    figs = study_figures(a)
+    assert {f.name for f in figs} >= {"lines_vs_margin.png", "lines_vs_time_limit_s.png",
+                                      "pareto_flight_time_vs_max_error.png", "safety_min_clearance_vs_margin.png"}
+    for f in figs:
+        if f.name.startswith("heatmap_"):  # one panel per category, titled by it
+            titles = {ax.get_title().split(",")[0] for ax in f.figure.axes if ax.get_title()}
+            assert set(cats) <= titles
+            continue
+        pairs = [p for p in _legend_pairs(f.figure) if p[0] in cats]
+        assert [p[0] for p in pairs] == list(cats), f.name
+        assert len({p[1:] for p in pairs}) == n_cats, f.name
+        panel_titles = [ax.get_title() for ax in f.figure.axes if ax.get_title()]
+        assert {"w1", "w2", "w3"} <= set(panel_titles), f.name  # a panel per world, not pooled
+
+
+def test_a_line_per_category_and_held_value_with_the_repeat_spread() -> None:
+    recs = synthetic(tracking(noise=0.002, seed=4), sweep={"margin": (0.2, 0.3), "accel": (1.0, 2.0, 3.0)})
+    a = analyse(runs_of(recs))
+    lp = next(p for p in a.line_plots if p.x_key == "accel")
+    assert lp.held_keys == ("margin",) and lp.pooled_keys == ()
+    series = lp.series["max_position_error_m"]
+    assert len(series) == 2 * 3 * 2  # categories x worlds x margins
+    s = next(x for x in series if x.category == "b" and x.panel == "w2" and x.held == (("margin", 0.3),))
+    v = [r.metrics["max_position_error_m"] for r in recs if r.params["trajectory"] == "b"
+         and r.params["world"] == "w2" and r.params["margin"] == 0.3 and r.params["accel"] == 2.0]
+    st = s.stats[s.x.index(2.0)]
+    assert st.n == 3 and st.mean == pytest.approx(np.mean(v)) and (st.min, st.max) == (min(v), max(v))
+
+
+# ------------------------------------------------------------------------------------------ the whole report
+
+
+def test_report_of_a_synthetic_folder(tmp_path: Path) -> None:
+    recs = synthetic(tracking(better="a", gap=0.01), sweep={"margin": (0.2, 0.3), "accel": (1.0, 2.0)})
+    (tmp_path / "tracking_error_margin_accel.png").write_bytes(b"old")  # a figure of the old report
+    paths = write_study_report(write_folder(tmp_path, recs))
+    names = [p.name for p in paths]
+    assert names[:2] == ["runs.csv", "summary.md"] and not (tmp_path / "tracking_error_margin_accel.png").exists()
+    assert all(p.is_file() and p.stat().st_size > 0 for p in paths)
+    rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
+    assert len(rows) == len(recs)
+    assert {"run_id", "trajectory", "margin", "accel", "max_horizontal_error_m"} <= set(rows[0])
+    md = (tmp_path / "summary.md").read_text(encoding="utf-8")
+    assert "- **max 3-D position error** (lower is better): `a` wins, lower than `b`" in md
+    assert "## Pooled by trajectory" in md and "## By world and trajectory" in md
+    head = next(line for line in md.splitlines() if line.startswith("| trajectory |"))
+    cols = [c.strip() for c in head.strip("|").split("|")]
+    assert cols[:3] == ["trajectory", "runs", "successful runs"]
+    assert {"max 3-D position error [mm], mean ± SD", "max x/y position error [mm], mean ± SD",
+            "min clearance [mm], mean ± SD", "min clearance [mm], lowest", "flight time [s], mean ± SD"} <= set(cols)
+    # the x/y column holds the horizontal error, not the 3-D one
+    row_a = next(line for line in md.splitlines() if line.startswith("| a |"))
+    cells = dict(zip(cols, (c.strip() for c in row_a.strip("|").split("|"))))
+    a3d = [r.metrics["max_position_error_m"] for r in recs if r.params["trajectory"] == "a"]
+    axy = [r.metrics["max_horizontal_error_m"] for r in recs if r.params["trajectory"] == "a"]
+    assert cells["max 3-D position error [mm], mean ± SD"].startswith(f"{1000 * np.mean(a3d):.1f} ± ")
+    assert cells["max x/y position error [mm], mean ± SD"].startswith(f"{1000 * np.mean(axy):.1f} ± ")
+    assert cells["successful runs"] == "36 (100 %)"  # 3 worlds x 2 margins x 2 accels x 3 repeats
+    assert md.count("\n| ") < 30  # tables per category, not a row per parameter point
+    for p in paths[2:]:
+        assert f"]({p.name})" in md
+
+
+def test_failed_runs_are_listed(tmp_path: Path) -> None:
+    recs = synthetic(tracking(), status_fn=lambda cat, rep, **kw: "no_path" if cat == "b" and rep == 1 else "success")
+    for r in recs:
+        if r.status != "success":
+            r.metrics = {}
+            r.message = "no path | blocked"
+    write_study_report(write_folder(tmp_path, recs))
+    md = (tmp_path / "summary.md").read_text(encoding="utf-8")
+    assert "## Runs that did not succeed" in md and md.count("| no_path | no path / blocked |") == 6
+
+
+def test_study_report_writes_csv_summary_and_figures(tmp_path: Path) -> None:
+    """A real, small study (moved here from test_study_runner): two generators, two swept keys."""
+    from quadopt.studies.runner import run_study
+    from quadopt.studies.spec import spec_from_mapping
+
+    data = {"study": {"name": "small", "worlds": ["maze1"], "planners": ["astar"],
+                      "trajectories": ["bangbang", "minsnap"], "repeats": 2, "seed": 7},
+            "sweep": {"margin": [0.2, 0.3], "accel": [1.0, 2.0]}, "plant": {"mocap_noise_m": 0.0005}}
+    spec = spec_from_mapping(data, source="<test>")
+    run_study(spec, tmp_path, workers=0, progress=False)
+    paths = write_study_report(tmp_path)
+    names = {p.name for p in paths}
+    assert {"runs.csv", "summary.md", "lines_vs_margin.png", "lines_vs_accel.png",
+            "heatmap_max_position_error_margin_x_accel.png", "pareto_flight_time_vs_max_error.png",
+            "safety_min_clearance_vs_margin.png"} <= names
+    rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
+    assert len(rows) == spec.n_runs == 16
+    for col in ("run_id", "status", "world", "trajectory", "margin", "accel", "plant.mocap_noise_m", "seed",
+                "position_rmse_m", "max_position_error_m", "flight_time_s", "mae_pct.z", "velocity_mae_pct.x",
+                "wall_time_s", "host", "quadopt_version"):
+        assert col in rows[0], col
+    md = (tmp_path / "summary.md").read_text(encoding="utf-8")
+    assert "| bangbang | 8 | 8 (100 %) |" in md and "| minsnap | 8 | 8 (100 %) |" in md
+    assert "### trajectory" in md and "**max 3-D position error**" in md
+    for p in paths:
+        assert p.stat().st_size > 0
+
+
+MODULES = ["quadopt.studies.report", "quadopt.studies.report_stats", "quadopt.studies.report_figures"]
+
+
+@pytest.mark.parametrize("modname", MODULES)
+def test_public_functions_document_their_arguments(modname: str) -> None:
+    mod = importlib.import_module(modname)
+    assert mod.__doc__
+    missing = []
+    for name, obj in vars(mod).items():
+        if name.startswith("_") or getattr(obj, "__module__", None) != mod.__name__:
+            continue
+        if not obj.__doc__:
+            missing.append(f"{name}: no docstring")
+        elif inspect.isfunction(obj):
+            for p in inspect.signature(obj).parameters:
+                if p not in obj.__doc__:
+                    missing.append(f"{name}: argument {p!r} undocumented")
+    assert not missing, "\n".join(missing)
