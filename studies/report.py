@@ -153,6 +153,13 @@ def _test_numbers(t: PairedTest, m: MetricSpec, adjusted: bool) -> str:
 
 def comparison_sentence(c: Comparison) -> str:
     """The sentence summary.md gives for ``c``, chosen by its verdict and filled with its numbers."""
+    s = _comparison_sentence(c)
+    if c.missing:
+        s += f" No values for {_names(c.missing)} (no run that counts)."
+    return s
+
+
+def _comparison_sentence(c: Comparison) -> str:
     m = METRIC_BY_KEY[c.metric]
     head = f"**{m.label}** ({_word(c.better)} is better)"
     if not c.tests:

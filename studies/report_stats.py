@@ -32,7 +32,7 @@ from __future__ import annotations
 import json
 import math
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import Enum
 from itertools import product
 from typing import Any, Hashable, Iterable, Mapping, Sequence
@@ -928,6 +928,10 @@ def _heatmaps(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[Metric
         for xk in keys[i + 1:]:
             yv, xv = design.values[yk], design.values[xk]
             pooled = tuple(k for k in keys if k not in (yk, xk))
+            cells: dict[tuple, list[Run]] = {}
+            for r in runs:
+                cells.setdefault((design.category(r), design.panel(r), float(r.params[yk]), float(r.params[xk])),
+                                 []).append(r)
             for m in metrics:
                 panels = []
                 for cat in design.categories:
@@ -936,17 +940,15 @@ def _heatmaps(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[Metric
                         n = np.zeros((len(yv), len(xv)), dtype=int)
                         for a, y in enumerate(yv):
                             for b, x in enumerate(xv):
-                                s = Summary.of(r.value(m) for r in runs
-                                               if design.category(r) == cat and design.panel(r) == panel
-                                               and float(r.params[yk]) == y and float(r.params[xk]) == x)
+                                s = Summary.of(r.value(m) for r in cells.get((cat, panel, y, x), ()))
                                 mean[a, b], n[a, b] = s.mean, s.n
                         if n.any():
                             panels.append(HeatmapPanel(category=cat, panel=panel, mean=mean, n=n))
                 if not panels:
                     continue
-                cells = np.concatenate([p.mean.ravel() for p in panels])
-                cells = cells[np.isfinite(cells)]
-                lo, hi = float(cells.min()), float(cells.max())
+                z = np.concatenate([p.mean.ravel() for p in panels])
+                z = z[np.isfinite(z)]
+                lo, hi = float(z.min()), float(z.max())
                 out.append(Heatmap(metric=m.key, y_key=yk, x_key=xk, y_values=yv, x_values=xv,
                                    panels=tuple(panels), limits=limits_with_floor(lo, hi, m.min_span),
                                    data_span=hi - lo, pooled_keys=pooled))
@@ -1047,7 +1049,6 @@ class StudyAnalysis:
     safety: SafetyPlot | None
     strips: StripPlot | None
     alpha: float = ALPHA
-    extra: Mapping[str, Any] = field(default_factory=dict)
 
 
 def analyse(runs: Sequence[Run], alpha: float = ALPHA) -> StudyAnalysis:

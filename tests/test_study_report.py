@@ -155,6 +155,19 @@ def test_failed_runs_count_for_success_rate_and_clearance_only() -> None:
     assert sr.verdict is Verdict.WINNER and sr.winner == "a"
 
 
+def test_a_category_that_never_succeeds_is_named_not_ranked() -> None:
+    recs = synthetic(tracking(), status_fn=lambda cat, **kw: "no_path" if cat == "b" else "success")
+    for r in recs:
+        if r.status != "success":
+            r.metrics = {}
+    comps = {c.metric: c for c in analyse(runs_of(recs)).comparisons["trajectory"]}
+    err = comps["max_position_error_m"]
+    assert err.ranking == ("a",) and err.missing == ("b",) and err.verdict is Verdict.TOO_FEW_PAIRS
+    assert comparison_sentence(err).endswith("nothing to compare (only `a` has values). No values for `b` "
+                                             "(no run that counts).")
+    assert comps["success_rate"].winner == "a"
+
+
 def _independent_pairs(recs, metric: str, key: str, first: str, other: str):
     """The pairs, computed here without the module: same world, sweep point and repeat."""
     by = {}
@@ -232,6 +245,23 @@ def test_several_categories_best_against_each_with_holm() -> None:
     assert c.verdict is Verdict.WINNER and c.winner == "fast"
     s = comparison_sentence(c)
     assert "`fast` wins" in s and "each of the other 2" in s and "runner-up `mid`" in s
+
+
+def test_best_beats_the_runner_up_but_not_every_other() -> None:
+    rng = np.random.default_rng(8)
+    gaps = {"fast": 0.0, "mid": 0.01, "rare": 0.02}
+
+    def fn(cat, world, point, rep, extra):
+        return {"max_position_error_m": 0.05 + gaps[cat] + 0.001 * rng.standard_normal()}
+
+    recs = [r for r in synthetic(fn, key="planner", cats=("fast", "mid", "rare"), fixed={"trajectory": "minsnap"})
+            if r.params["planner"] != "rare" or (r.params["world"] == "w1" and r.params["accel"] == 1.0)]
+    c = compare(runs_of(recs), "planner", METRIC_BY_KEY["max_position_error_m"])
+    assert c.ranking == ("fast", "mid", "rare") and [t.verdict for t in c.tests] == [Verdict.WINNER,
+                                                                                     Verdict.TOO_FEW_PAIRS]
+    assert c.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE and c.winner is None
+    s = comparison_sentence(c)
+    assert "`fast` ranks first and is lower than the runner-up `mid`" in s and "too few pairs against `rare`" in s
 
 
 def _verdict_and_sentence(recs, metric="max_position_error_m"):
