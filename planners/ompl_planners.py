@@ -186,7 +186,9 @@ class OMPLPlanner:
                 path = np.array([[sol.getState(i)[a] for a in range(3)] for i in range(sol.getStateCount())])
                 del sol
             elapsed = time.perf_counter() - t0
-            if self._planner_data:
+            if hasattr(planner, "milestoneCount"):  # PRM*: its roadmap's size, without copying it
+                vertices = int(planner.milestoneCount())
+            elif self._planner_data:
                 data = ob.PlannerData(si)
                 planner.getPlannerData(data)
                 vertices = int(data.numVertices())

@@ -189,19 +189,24 @@ class FeasibilityLimits:
             gyroscope's 2000 deg/s full scale (the firmware configures the MPU-9250 at
             ``MPU6500_GYRO_FS_2000``): 1000 deg/s = 17.45 rad/s.
         max_yaw_rate_rad_s: largest |r|, rad/s; same source and value.
+        max_speed_m_s: largest speed, m/s. Bitcraze publishes no top speed; 10 m/s is our
+            assumption: half the simulator's 20 m/s divergence threshold, and the speed at which
+            the rotor drag (7.3e-3 N/(m/s) near hover, RotorPy 3.0.0's k_d) reaches a quarter of
+            the 0.294 N weight, beyond which the unmodelled aerodynamics would dominate.
     """
 
     thrust_fraction: float = 0.8
     max_tilt_rad: float = math.radians(45.0)
     max_body_rate_rad_s: float = math.radians(1000.0)
     max_yaw_rate_rad_s: float = math.radians(1000.0)
+    max_speed_m_s: float = 10.0
 
     def __post_init__(self) -> None:
         if not (0 < self.thrust_fraction <= 1):
             raise ParameterError(f"feasibility: thrust_fraction must lie in (0, 1], got {self.thrust_fraction!r}")
         if not (0 < self.max_tilt_rad <= math.pi):
             raise ParameterError(f"feasibility: max_tilt_rad must lie in (0, pi], got {self.max_tilt_rad!r}")
-        for name in ("max_body_rate_rad_s", "max_yaw_rate_rad_s"):
+        for name in ("max_body_rate_rad_s", "max_yaw_rate_rad_s", "max_speed_m_s"):
             x = getattr(self, name)
             if not (x > 0):
                 raise ParameterError(f"feasibility: {name} must be positive, got {x!r}")
@@ -221,6 +226,7 @@ class FeasibilityReport:
         max_body_rate_rad_s: largest roll-pitch rate, rad/s.
         max_yaw_rate_rad_s: largest |body yaw rate|, rad/s.
         max_acceleration_m_s2: largest |acceleration|, m/s^2.
+        max_speed_m_s: largest speed, m/s.
         max_acceleration_jump_m_s2: largest jump of acceleration at a breakpoint, m/s^2
             (bang-bang switches; the body rate there is an impulse the samples cannot show).
         n_samples: number of samples.
@@ -236,6 +242,7 @@ class FeasibilityReport:
     max_body_rate_rad_s: float
     max_yaw_rate_rad_s: float
     max_acceleration_m_s2: float
+    max_speed_m_s: float
     max_acceleration_jump_m_s2: float
     n_samples: int
     dt_s: float
@@ -268,8 +275,8 @@ def _acceleration_jump(traj: Trajectory) -> float:
     return float(np.max(np.linalg.norm(acc_end - acc_start, axis=1)))
 
 
-def _report(acc: np.ndarray, jrk: np.ndarray, psi: np.ndarray, dpsi: np.ndarray, v: VehicleParams,
-            lim: FeasibilityLimits, jump: float, dt: float) -> FeasibilityReport:
+def _report(vel: np.ndarray, acc: np.ndarray, jrk: np.ndarray, psi: np.ndarray, dpsi: np.ndarray,
+            v: VehicleParams, lim: FeasibilityLimits, jump: float, dt: float) -> FeasibilityReport:
     k = _kinematics(acc, jrk, psi, dpsi, v.gravity)
     thrust = v.mass * k.nrm
     tilt = np.arccos(np.clip(k.b3[:, 2], -1.0, 1.0))
@@ -279,7 +286,8 @@ def _report(acc: np.ndarray, jrk: np.ndarray, psi: np.ndarray, dpsi: np.ndarray,
                  max_tilt_rad=float(tilt.max()),
                  max_body_rate_rad_s=float(np.hypot(omega[:, 0], omega[:, 1]).max()),
                  max_yaw_rate_rad_s=float(np.abs(omega[:, 2]).max()),
-                 max_acceleration_m_s2=float(np.linalg.norm(acc, axis=1).max()))
+                 max_acceleration_m_s2=float(np.linalg.norm(acc, axis=1).max()),
+                 max_speed_m_s=float(np.linalg.norm(vel, axis=1).max()))
     out = []
     if peaks["max_thrust_n"] > thrust_limit:
         out.append(f"thrust {peaks['max_thrust_n']:.4f} N exceeds {lim.thrust_fraction:g} of the maximum "
@@ -292,6 +300,8 @@ def _report(acc: np.ndarray, jrk: np.ndarray, psi: np.ndarray, dpsi: np.ndarray,
                    f"{lim.max_body_rate_rad_s:.2f} rad/s")
     if peaks["max_yaw_rate_rad_s"] > lim.max_yaw_rate_rad_s:
         out.append(f"yaw rate {peaks['max_yaw_rate_rad_s']:.2f} rad/s exceeds {lim.max_yaw_rate_rad_s:.2f} rad/s")
+    if peaks["max_speed_m_s"] > lim.max_speed_m_s:
+        out.append(f"speed {peaks['max_speed_m_s']:.3g} m/s exceeds {lim.max_speed_m_s:g} m/s")
     return FeasibilityReport(feasible=not out, violations=tuple(out), thrust_limit_n=thrust_limit,
                              max_acceleration_jump_m_s2=jump, n_samples=int(acc.shape[0]), dt_s=dt, **peaks)
 
@@ -304,17 +314,18 @@ def _check_dt(dt: float) -> float:
 
 
 def _samples(traj: Trajectory, dt: float, samples_per_piece: int | None) -> tuple[np.ndarray, ...]:
-    """Acceleration, jerk (N, 3), yaw and yaw rate (N,) at the check's sample times, and the
-    largest spacing (s)."""
+    """Velocity, acceleration, jerk (N, 3), yaw and yaw rate (N,) at the check's sample times, and
+    the largest spacing (s)."""
     t = _sample_times(traj, _check_dt(dt), samples_per_piece)
     d0, d1, d2, d3 = (traj(t, nu) for nu in range(4))
-    return d2[:, :3], d3[:, :3], d0[:, 3], d1[:, 3], float(np.max(np.diff(t))) if t.size > 1 else 0.0
+    return (d1[:, :3], d2[:, :3], d3[:, :3], d0[:, 3], d1[:, 3],
+            float(np.max(np.diff(t))) if t.size > 1 else 0.0)
 
 
 def check_feasibility(traj: Trajectory, vehicle: VehicleParams | None = None,
                       limits: FeasibilityLimits | None = None, dt: float = 0.01,
                       samples_per_piece: int | None = None) -> FeasibilityReport:
-    """Compare thrust, tilt and body rates of ``traj`` with ``limits`` for ``vehicle``.
+    """Compare thrust, tilt, body rates and speed of ``traj`` with ``limits`` for ``vehicle``.
 
     Args:
         traj: the reference.
@@ -326,8 +337,8 @@ def check_feasibility(traj: Trajectory, vehicle: VehicleParams | None = None,
     """
     v = vehicle or crazyflie2()
     lim = limits or FeasibilityLimits()
-    acc, jrk, psi, dpsi, spacing = _samples(traj, dt, samples_per_piece)
-    return _report(acc, jrk, psi, dpsi, v, lim, _acceleration_jump(traj), spacing)
+    vel, acc, jrk, psi, dpsi, spacing = _samples(traj, dt, samples_per_piece)
+    return _report(vel, acc, jrk, psi, dpsi, v, lim, _acceleration_jump(traj), spacing)
 
 
 def feasibility_time_scale(traj: Trajectory, vehicle: VehicleParams | None = None,
@@ -344,10 +355,10 @@ def feasibility_time_scale(traj: Trajectory, vehicle: VehicleParams | None = Non
     """
     v = vehicle or crazyflie2()
     lim = limits or FeasibilityLimits()
-    acc, jrk, psi, dpsi, spacing = _samples(traj, dt, samples_per_piece)
+    vel, acc, jrk, psi, dpsi, spacing = _samples(traj, dt, samples_per_piece)
 
     def ok(k: float) -> bool:
-        return _report(acc / k**2, jrk / k**3, psi, dpsi / k, v, lim, 0.0, spacing).feasible
+        return _report(vel / k, acc / k**2, jrk / k**3, psi, dpsi / k, v, lim, 0.0, spacing).feasible
 
     if ok(1.0):
         return 1.0

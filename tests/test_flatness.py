@@ -144,3 +144,19 @@ def test_bad_limits_and_dt():
         FeasibilityLimits(max_tilt_rad=0.0)
     with pytest.raises(ParameterError):
         check_feasibility(hover([0, 0, 1], 1.0), dt=0.0)
+
+
+def test_speed_limit_is_checked_and_enforced():
+    """Far-apart waypoints at a modest acceleration: bang-bang's peak speed sqrt(a L) far exceeds the
+    10 m/s limit, which the report now says; stretching time brings it to the limit."""
+    from quadopt.pipeline import generate
+
+    w = np.array([[0.0, 0.0, 1.0], [1000.0, 0.0, 1.0]])
+    r = generate(w, "bangbang", accel=1.5)
+    peak = np.sqrt(1.5 * 1000.0)  # rest to rest: v_max = a T / 2 = sqrt(a L)
+    assert r.trajectory.peak_norm(1) == pytest.approx(peak, rel=1e-9)
+    assert any(v.startswith(f"speed {peak:.3g} m/s exceeds 10 m/s") for v in r.feasibility_violations)
+    fixed = generate(w, "bangbang", accel=1.5, enforce_feasibility=True)
+    assert not fixed.feasibility_violations
+    assert fixed.trajectory.peak_norm(1) == pytest.approx(10.0, rel=0.01)
+    assert fixed.time_scale == pytest.approx(peak / 10.0, rel=0.01)
