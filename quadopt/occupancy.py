@@ -21,7 +21,7 @@ import numpy as np
 from quadopt.errors import ParameterError
 from quadopt.world import World
 
-__all__ = ["OccupancyGrid", "as_resolution", "segment_hits_boxes"]
+__all__ = ["OccupancyGrid", "as_resolution", "segment_hits_boxes", "box_index", "segment_hits_indexed"]
 
 logger = logging.getLogger(__name__)
 
@@ -223,6 +223,31 @@ class OccupancyGrid:
         return np.unique(buf[:n], axis=0)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi, k):  # pragma: no cover - compiled
+    """Slab test: True if the segment a -> b touches the closed box ``[lo[k], hi[k]]``."""
+    a = (ax, ay, az)
+    d = (bx - ax, by - ay, bz - az)
+    t0 = 0.0
+    t1 = 1.0
+    for i in range(3):
+        if d[i] == 0.0:
+            if a[i] < lo[k, i] or a[i] > hi[k, i]:
+                return False
+        else:
+            ta = (lo[k, i] - a[i]) / d[i]
+            tb = (hi[k, i] - a[i]) / d[i]
+            if ta > tb:
+                ta, tb = tb, ta
+            if ta > t0:
+                t0 = ta
+            if tb < t1:
+                t1 = tb
+            if t0 > t1:
+                return False
+    return True
+
+
 @numba.njit(cache=True, nogil=True)
 def segment_hits_boxes(ax, ay, az, bx, by, bz, lo, hi):  # pragma: no cover - compiled
     """Compiled kernel: True if the segment a -> b (m) touches any closed box ``[lo[k], hi[k]]``.
@@ -230,31 +255,101 @@ def segment_hits_boxes(ax, ay, az, bx, by, bz, lo, hi):  # pragma: no cover - co
     The slab test behind :meth:`OccupancyGrid.segments_in_collision`, on scalars, for callers
     that test one segment at a time from compiled code (OMPL's motion validator).
     """
-    a = (ax, ay, az)
-    d = (bx - ax, by - ay, bz - az)
     for k in range(lo.shape[0]):
-        t0 = 0.0
-        t1 = 1.0
-        hit = True
-        for i in range(3):
-            if d[i] == 0.0:
-                if a[i] < lo[k, i] or a[i] > hi[k, i]:
-                    hit = False
-                    break
-            else:
-                ta = (lo[k, i] - a[i]) / d[i]
-                tb = (hi[k, i] - a[i]) / d[i]
-                if ta > tb:
-                    ta, tb = tb, ta
-                if ta > t0:
-                    t0 = ta
-                if tb < t1:
-                    t1 = tb
-                if t0 > t1:
-                    hit = False
-                    break
-        if hit:
+        if _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi, k):
             return True
+    return False
+
+
+# A box spanning more cells than this is tested by every query instead of being listed per cell.
+_BIG_BOX_CELLS = 64
+# Most cells of a box index.
+_MAX_INDEX_CELLS = 2_000_000
+
+
+def box_index(lo: np.ndarray, hi: np.ndarray, bounds_lower: np.ndarray,
+              bounds_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A uniform-grid index of the boxes ``[lo[k], hi[k]]`` (m, (n, 3)) over the bounds, for
+    :func:`segment_hits_indexed`: short segments then test only the boxes of the cells they
+    touch, so a world of 100,000 blocks costs a simulator step what a maze does.
+
+    Returns:
+        ``(cells, geom)``: int64 ``[nx, ny, nz, n_big, big ids..., start (nx ny nz + 1)..., box ids...]``
+        and float64 ``[origin (3), cell size (3)]``, m.
+    """
+    lo = np.asarray(lo, dtype=float).reshape(-1, 3)
+    hi = np.asarray(hi, dtype=float).reshape(-1, 3)
+    origin = np.asarray(bounds_lower, dtype=float)
+    ext = np.maximum(np.asarray(bounds_upper, dtype=float) - origin, 1e-9)
+    n = lo.shape[0]
+    h = max((float(np.prod(ext)) / max(n, 1)) ** (1.0 / 3.0) * 2.0, 1e-3)
+    dims = np.clip(np.ceil(ext / h), 1, None).astype(np.int64)
+    while int(np.prod(dims)) > _MAX_INDEX_CELLS:
+        dims = np.maximum(dims // 2, 1)
+    cell = ext / dims
+    if n == 0:
+        return np.concatenate([dims, [0], np.zeros(int(np.prod(dims)) + 1, dtype=np.int64)]), \
+            np.concatenate([origin, cell])
+    i0 = np.clip(np.floor((lo - origin) / cell), 0, dims - 1).astype(np.int64)
+    i1 = np.clip(np.floor((hi - origin) / cell), 0, dims - 1).astype(np.int64)
+    span = np.prod(i1 - i0 + 1, axis=1)
+    big = np.flatnonzero(span > _BIG_BOX_CELLS)
+    small = np.flatnonzero(span <= _BIG_BOX_CELLS)
+    start, ids = _fill_index(i0[small], i1[small], small.astype(np.int64), dims)
+    return np.concatenate([dims, [big.size], big, start, ids]).astype(np.int64), np.concatenate([origin, cell])
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_index(i0, i1, ids, dims):  # pragma: no cover - compiled
+    """CSR lists of the boxes ``ids`` per cell (cells row-major over ``dims``)."""
+    nc = dims[0] * dims[1] * dims[2]
+    count = np.zeros(nc + 1, dtype=np.int64)
+    for k in range(ids.shape[0]):
+        for x in range(i0[k, 0], i1[k, 0] + 1):
+            for y in range(i0[k, 1], i1[k, 1] + 1):
+                for z in range(i0[k, 2], i1[k, 2] + 1):
+                    count[(x * dims[1] + y) * dims[2] + z + 1] += 1
+    for c in range(nc):
+        count[c + 1] += count[c]
+    out = np.empty(count[nc], dtype=np.int64)
+    fill = count[:nc].copy()
+    for k in range(ids.shape[0]):
+        for x in range(i0[k, 0], i1[k, 0] + 1):
+            for y in range(i0[k, 1], i1[k, 1] + 1):
+                for z in range(i0[k, 2], i1[k, 2] + 1):
+                    c = (x * dims[1] + y) * dims[2] + z
+                    out[fill[c]] = ids[k]
+                    fill[c] += 1
+    return count, out
+
+
+@numba.njit(cache=True, nogil=True)
+def segment_hits_indexed(ax, ay, az, bx, by, bz, lo, hi, cells, geom):  # pragma: no cover - compiled
+    """Compiled kernel: :func:`segment_hits_boxes` through the index of :func:`box_index`
+    (``cells``, ``geom``): the same answer, testing only the boxes near the segment."""
+    nx, ny, nz, nbig = cells[0], cells[1], cells[2], cells[3]
+    for j in range(nbig):
+        if _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi, cells[4 + j]):
+            return True
+    base = 4 + nbig
+    ids = base + nx * ny * nz + 1
+    dmax = (nx - 1, ny - 1, nz - 1)
+    a = (ax, ay, az)
+    b = (bx, by, bz)
+    r0 = np.empty(3, dtype=np.int64)
+    r1 = np.empty(3, dtype=np.int64)
+    for i in range(3):
+        u = (min(a[i], b[i]) - geom[i]) / geom[3 + i]
+        v = (max(a[i], b[i]) - geom[i]) / geom[3 + i]
+        r0[i] = min(max(np.int64(np.floor(u)), 0), dmax[i])
+        r1[i] = min(max(np.int64(np.floor(v)), 0), dmax[i])
+    for x in range(r0[0], r1[0] + 1):
+        for y in range(r0[1], r1[1] + 1):
+            for z in range(r0[2], r1[2] + 1):
+                c = (x * ny + y) * nz + z
+                for e in range(cells[base + c], cells[base + c + 1]):
+                    if _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi, cells[ids + e]):
+                        return True
     return False
 
 

@@ -40,7 +40,7 @@ from quadopt.control import (CMD_SIZE, CONTROLLER_SIGNATURE, MEAS_SIZE, REF_SIZE
 from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hover_state, pack_plant
 from quadopt.errors import ControllerError, ParameterError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.occupancy import segment_hits_boxes
+from quadopt.occupancy import box_index, segment_hits_indexed
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import Plant, VehicleParams, crazyflie2
 from quadopt.world import World
@@ -199,12 +199,13 @@ class Flight:
 # ---------------------------------------------------------------- compiled pieces
 
 @numba.njit(cache=True, nogil=True)
-def _in_collision(px, py, pz, p, blo, bhi, wlo, whi):  # pragma: no cover - compiled
-    """The step from (px, py, pz) to ``p``: outside the bounds, or touching a closed block (however thin)."""
+def _in_collision(px, py, pz, p, blo, bhi, bcells, bgeom, wlo, whi):  # pragma: no cover - compiled
+    """The step from (px, py, pz) to ``p``: outside the bounds, or touching a closed block (however
+    thin); the blocks near the step come from the index ``bcells``, ``bgeom``."""
     for a in range(3):
         if p[a] < wlo[a] or p[a] > whi[a]:
             return _OUT_OF_BOUNDS
-    if segment_hits_boxes(px, py, pz, p[0], p[1], p[2], blo, bhi):
+    if segment_hits_indexed(px, py, pz, p[0], p[1], p[2], blo, bhi, bcells, bgeom):
         return _COLLISION
     return _OK
 
@@ -223,7 +224,7 @@ def _measure(hist, head, latency_steps, noise, meas):  # pragma: no cover - comp
 
 @numba.njit(cache=True, nogil=True)
 def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work, ncmd, rdes,
-             blo, bhi, wlo, whi, check_world, vmax, wmax, counters):  # pragma: no cover - compiled
+             blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, counters):  # pragma: no cover - compiled
     """One offboard period under ``cmd``: ``n_att`` onboard ticks of ``n_phys`` RK4 steps each.
 
     Updates ``x`` and the ring buffer; ``counters`` = [physics steps taken]. Returns
@@ -251,7 +252,7 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
             elif wr > wmax * wmax:
                 status = _DIVERGED_RATE
             elif check_world:
-                status = _in_collision(px, py, pz, x, blo, bhi, wlo, whi)
+                status = _in_collision(px, py, pz, x, blo, bhi, bcells, bgeom, wlo, whi)
             if status != _OK:
                 return status, head
     return _OK, head
@@ -267,7 +268,7 @@ def _command_ok(cmd):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
-              dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
+              dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
               log_c):  # pragma: no cover - compiled
     """Fly one flight with the compiled controller ``step``; returns (status, ticks, steps, end time)."""
     n_ticks = ref.shape[0]
@@ -306,7 +307,7 @@ def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, late
         if not _command_ok(cmd):
             return _CONTROLLER, ticks, counters[0], counters[0] * dt
         status, head = _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work,
-                                ncmd, rdes, blo, bhi, wlo, whi, check_world, vmax, wmax, counters)
+                                ncmd, rdes, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, counters)
         if status != _OK:
             return status, ticks, counters[0], counters[0] * dt
     return status, ticks, counters[0], counters[0] * dt
@@ -321,27 +322,27 @@ _RESULT = types.Tuple((types.int64, types.int64, types.int64, types.float64))
 
 
 @numba.njit(_RESULT(_STEP, _F2, _F1, _F1, _F1, _F1, _F1, _F1, _F2, types.int64, types.int64, types.int64,
-                    types.float64, types.float64, types.float64, _F2, _F2, _F1, _F1, types.boolean, types.float64,
-                    types.float64, _F2, _F2, _F2, _F2), cache=True, nogil=True)
+                    types.float64, types.float64, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean,
+                    types.float64, types.float64, _F2, _F2, _F2, _F2), cache=True, nogil=True)
 def _fly_one(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
-             dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
+             dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
              log_c):  # pragma: no cover - compiled
     """One flight (explicit signature: compiled once for every controller, cached on disk)."""
     return _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys,
-                     dt, t0, dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c)
+                     dt, t0, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c)
 
 
 @numba.njit(types.void(_STEP, _F3, _I1, _F2, _F2, _F1, _F1, _F1, _F1, _F3, _I1, types.int64, types.int64,
-                       types.float64, _F1, types.float64, _F2, _F2, _F1, _F1, types.boolean, types.float64,
+                       types.float64, _F1, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean, types.float64,
                        types.float64, _F3, _F3, _F3, _F3, _F2), cache=True, parallel=True)
 def _fly_batch(step, refs, n_ticks, x0s, plants, model, onboard, cparams, cstate, noises, latencies, n_att, n_phys,
-               dt, t0s, dt_pos, blo, bhi, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c,
+               dt, t0s, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c,
                out):  # pragma: no cover - compiled
     for f in numba.prange(refs.shape[0]):
         n = n_ticks[f]
         s, ticks, steps, tend = _fly_core(step, refs[f, :n], x0s[f], plants[f], model, onboard, cparams, cstate,
                                           noises[f, :n], latencies[f], n_att, n_phys, dt, t0s[f], dt_pos, blo, bhi,
-                                          wlo, whi, check_world, vmax, wmax, log_x[f, :n], log_cmd[f, :n],
+                                          bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x[f, :n], log_cmd[f, :n],
                                           log_meas[f, :n], log_c[f, :n])
         out[f, 0] = s
         out[f, 1] = ticks
@@ -399,12 +400,16 @@ def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float 
 
 
 def _world_arrays(world: World | None):
+    """Blocks, their index (:func:`quadopt.occupancy.box_index`), bounds, and whether to check."""
     if world is None:
         inf = np.full(3, np.inf)
-        return np.zeros((0, 3)), np.zeros((0, 3)), -inf, inf, False
+        cells, geom = box_index(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3), np.ones(3))
+        return np.zeros((0, 3)), np.zeros((0, 3)), cells, geom, -inf, inf, False
     # writable copies: the world's arrays are read-only, and the kernels' signatures take writable ones
-    return (np.array(world.blocks_lower, dtype=float), np.array(world.blocks_upper, dtype=float),
-            np.array(world.bounds_lower, dtype=float), np.array(world.bounds_upper, dtype=float), True)
+    lo, hi = np.array(world.blocks_lower, dtype=float), np.array(world.blocks_upper, dtype=float)
+    cells, geom = box_index(lo, hi, world.bounds_lower, world.bounds_upper)
+    return (lo, hi, cells, geom, np.array(world.bounds_lower, dtype=float),
+            np.array(world.bounds_upper, dtype=float), True)
 
 
 _MESSAGES = {
@@ -544,7 +549,7 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
     n_log = len(cc.log_names)
     model = pack_model(setup.model)
     onboard = pack_attitude_loop(setup.attitude_loop)
-    blo, bhi, wlo, whi, check = _world_arrays(world)
+    blo, bhi, bcells, bgeom, wlo, whi, check = _world_arrays(world)
     dt = 1.0 / config.physics_rate_hz
     dt_pos = 1.0 / config.position_rate_hz
     logs = [_Logs(np.zeros((n_max, STATE_SIZE)), np.zeros((n_max, CMD_SIZE)), np.zeros((n_max, 3)),
@@ -565,14 +570,14 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
                    np.array([p.x0 for p in preps]), np.array([p.plant for p in preps]), model, onboard, cc.params,
                    cc.state0, noises, np.array([p.latency_steps for p in preps], dtype=np.int64),
                    config.attitude_substeps, config.physics_substeps, dt, np.array([p.t[0] for p in preps]), dt_pos,
-                   blo, bhi, wlo, whi, check, config.max_speed, config.max_body_rate, lx, lc, lm, lg, out)
+                   blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed, config.max_body_rate, lx, lc, lm, lg, out)
         logs = [_Logs(lx[i], lc[i], lm[i], lg[i]) for i in range(nf)]
     else:
         for i, p in enumerate(preps):
             lg_ = logs[i]
             out[i] = _fly_one(cc.step, p.ref, p.x0, p.plant, model, onboard, cc.params, cc.state0, p.noise,
                               p.latency_steps, config.attitude_substeps, config.physics_substeps, dt, float(p.t[0]),
-                              dt_pos, blo, bhi, wlo, whi, check, config.max_speed, config.max_body_rate, lg_.x,
+                              dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed, config.max_body_rate, lg_.x,
                               lg_.cmd, lg_.meas, lg_.ctrl)
     wall = (time.perf_counter() - t0) / nf
     return [_flight(p, int(out[i, 1]), int(out[i, 0]), int(out[i, 2]), float(out[i, 3]), wall, logs[i], config,
@@ -588,7 +593,7 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
     step_times = np.zeros(n)
     model = pack_model(setup.model)
     onboard = pack_attitude_loop(setup.attitude_loop)
-    blo, bhi, wlo, whi, check = _world_arrays(world)
+    blo, bhi, bcells, bgeom, wlo, whi, check = _world_arrays(world)
     dt = 1.0 / config.physics_rate_hz
     lat = p.latency_steps
     x = p.x0.copy()
@@ -625,7 +630,7 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
             code = _CONTROLLER
             break
         code, head = _advance(x, cmd, p.plant, model, onboard, config.attitude_substeps, config.physics_substeps, dt,
-                              hist, head, lat, work, ncmd, rdes, blo, bhi, wlo, whi, check, config.max_speed,
+                              hist, head, lat, work, ncmd, rdes, blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed,
                               config.max_body_rate, counters)
         if code != _OK:
             break

@@ -32,6 +32,11 @@ __all__ = ["World", "load_world", "shipped_worlds"]
 logger = logging.getLogger(__name__)
 
 _WORLD_PACKAGE = "quadopt.worlds"
+# World.clearance: points per chunk, near blocks measured first, blocks per exact batch
+# (a batch is chunk x boxes x 3 floats: 256 x 2048 x 3 x 8 B = 12.6 MB).
+_CLEARANCE_CHUNK = 256
+_CLEARANCE_NEAR = 16
+_CLEARANCE_BOXES = 2048
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -204,13 +209,30 @@ class World:
 
         Positive in free space, zero on a surface, negative inside a block or outside
         the bounds (minus the penetration depth). Shape of ``points``: (..., 3).
+
+        Memory stays small whatever the number of blocks: points go in chunks, and for each
+        chunk only the blocks that can be nearest (their distance to the chunk's bounding box
+        is under the chunk's worst distance to a few near blocks) are measured exactly.
         """
         p = np.asarray(points, dtype=float)
-        to_bounds = np.minimum(p - self.bounds_lower, self.bounds_upper - p).min(axis=-1)
-        if self.n_blocks == 0:
-            return to_bounds
-        d = _box_signed_distance(p[..., None, :], self.blocks_lower, self.blocks_upper)
-        return np.minimum(to_bounds, d.min(axis=-1))
+        q = p.reshape(-1, 3)
+        out = np.minimum(q - self.bounds_lower, self.bounds_upper - q).min(axis=-1)
+        if self.n_blocks == 0 or q.shape[0] == 0:
+            return out.reshape(p.shape[:-1])
+        lo, hi = self.blocks_lower, self.blocks_upper
+        for start in range(0, q.shape[0], _CLEARANCE_CHUNK):
+            c = q[start:start + _CLEARANCE_CHUNK]
+            # lower bound of every block's distance to any point of the chunk
+            gap = np.maximum(np.maximum(lo - c.max(axis=0), c.min(axis=0) - hi), 0.0)
+            bound = np.sqrt((gap * gap).sum(axis=1))
+            near = np.argpartition(bound, min(_CLEARANCE_NEAR, bound.size - 1))[:_CLEARANCE_NEAR]
+            best = _box_signed_distance(c[:, None, :], lo[near], hi[near]).min(axis=1)
+            cand = np.flatnonzero(bound <= best.max())
+            for k in range(0, cand.size, _CLEARANCE_BOXES):
+                idx = cand[k:k + _CLEARANCE_BOXES]
+                best = np.minimum(best, _box_signed_distance(c[:, None, :], lo[idx], hi[idx]).min(axis=1))
+            out[start:start + c.shape[0]] = np.minimum(out[start:start + c.shape[0]], best)
+        return out.reshape(p.shape[:-1])
 
     def in_collision(self, points: np.ndarray) -> np.ndarray:
         """True where one of ``points`` (..., 3), m, is strictly inside a block or outside the bounds."""

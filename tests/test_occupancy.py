@@ -167,3 +167,24 @@ def test_shipped_world_starts_free() -> None:
         w = load_world(name)
         g = OccupancyGrid.build(w, w.resolution, w.margin)
         assert not g.points_in_collision(w.start) and not g.points_in_collision(w.goal), name
+
+
+def test_box_index_gives_the_brute_force_answer():
+    """The simulator's indexed segment test equals the slab test over every box: short and long
+    segments, inside and outside the bounds, small boxes and boxes spanning many cells."""
+    from quadopt.occupancy import box_index, segment_hits_boxes, segment_hits_indexed
+
+    rng = np.random.default_rng(0)
+    for n in (0, 1, 50, 5000):
+        lo = rng.uniform(0, 9.5, (n, 3))
+        hi = lo + rng.uniform(0, 0.5, (n, 3))
+        hi[:3] = lo[:3] + 8.0  # a few boxes over many cells
+        cells, geom = box_index(lo, hi, np.zeros(3), np.full(3, 10.0))
+        hits = 0
+        for k in range(4000):
+            a = rng.uniform(-1, 11, 3)
+            b = a + rng.normal(0, 0.05 if k % 2 else 3.0, 3)
+            want = segment_hits_boxes(*a, *b, lo, hi)
+            assert segment_hits_indexed(*a, *b, lo, hi, cells, geom) == want
+            hits += want
+        assert n == 0 or 0 < hits < 4000

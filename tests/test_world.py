@@ -130,3 +130,22 @@ def test_clearance_signed_distance() -> None:
     # outside the bounds
     assert w.clearance(np.array([-0.2, 5.0, 5.0])) == pytest.approx(-0.2)
     assert w.in_collision(np.array([[4.5, 5, 5], [1, 1, 1]])).tolist() == [True, False]
+
+
+def test_clearance_equals_brute_force_whatever_the_number_of_blocks():
+    """The chunked, pruned clearance is the brute-force minimum over every block and bound face,
+    for points in free space, inside blocks and outside the bounds."""
+    from quadopt.world import _box_signed_distance
+
+    rng = np.random.default_rng(1)
+    for nb in (0, 1, 7, 300, 3000):
+        lo = rng.uniform(0, 9, (nb, 3))
+        hi = lo + rng.uniform(0.01, 1.5, (nb, 3))
+        w = World.from_dict({"bounds": {"extents": [0, 10, 0, 10, 0, 10]},
+                             "blocks": [{"extents": [a[0], b[0], a[1], b[1], a[2], b[2]]} for a, b in zip(lo, hi)]})
+        pts = rng.uniform(-0.5, 10.5, (1000, 3))
+        ref = np.minimum(pts, 10 - pts).min(axis=1)
+        if nb:
+            ref = np.minimum(ref, _box_signed_distance(pts[:, None, :], lo, hi).min(axis=1))
+        np.testing.assert_allclose(w.clearance(pts), ref, rtol=0, atol=1e-12)
+        assert w.clearance(pts.reshape(10, 100, 3)).shape == (10, 100)
