@@ -269,7 +269,8 @@ _MAX_INDEX_CELLS = 2_000_000
 
 def box_index(lo: np.ndarray, hi: np.ndarray, bounds_lower: np.ndarray,
               bounds_upper: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A uniform-grid index of the boxes ``[lo[k], hi[k]]`` (m, (n, 3)) over the bounds, for
+    """A uniform-grid index of the boxes ``[lo[k], hi[k]]`` (m, (n, 3)) over the bounds
+    ``bounds_lower`` .. ``bounds_upper`` (m, (3,)), for
     :func:`segment_hits_indexed`: short segments then test only the boxes of the cells they
     touch, so a world of 100,000 blocks costs a simulator step what a maze does.
 

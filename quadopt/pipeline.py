@@ -17,30 +17,34 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import json
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from quadopt import plugin
 from quadopt.control import Controller
-from quadopt.errors import ParameterError
+from quadopt.errors import ParameterError, QuadoptError
+from quadopt.jsonable import to_jsonable
 from quadopt.generation import GenerationResult, TimeAllocation
 from quadopt.metrics import MissionMetrics, mission_metrics
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem, PlanResult, seeded
 from quadopt.plugin import Params
 from quadopt.pruning import PruningMethod
-from quadopt.sim import Flight, FlightStatus, SimConfig, simulate
+from quadopt.sim import Flight, FlightStatus, SimConfig, simulate_batch
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import make_plant
-from quadopt.world import World, load_world
+from quadopt.world import World, load_world, world_digest
 
-__all__ = ["FlyConfig", "FlyStatus", "FlyResult", "fly", "plan", "generate", "make_planner", "make_generator",
-           "make_controller", "DEFAULT_CONTROLLER"]
+__all__ = ["FlyConfig", "FlyStatus", "FlyResult", "fly", "fly_batch", "plan", "generate", "make_planner",
+           "make_generator", "make_controller", "DEFAULT_CONTROLLER"]
 
 logger = logging.getLogger(__name__)
 
@@ -326,47 +330,144 @@ def fly(config: FlyConfig) -> FlyResult:
     Every plugin is created (its parameters checked) and the plant built before planning, so
     bad input fails at once.
     """
-    world = load_world(config.world)
-    plant = make_plant(**config.plant)
-    pcls = plugin.load(plugin.PLANNERS, config.planner)
-    planner = pcls(**seeded(pcls.spec, config.planner_params, config.seed))
-    generator = make_generator(config.trajectory, **config.generator_params())
-    controller = make_controller(config.controller, **config.controller_params)
-    problem = PlanningProblem.from_world(world, start=config.start, goal=config.goal,
-                                         resolution=config.resolution, margin=config.margin)
-    result = planner.solve(problem, time_limit=config.time_limit_s).pruned(problem.grid, config.pruning)
-    meta: dict[str, Any] = dict(config=config, world=world, problem=problem, plan=result,
-                                planner_params=planner.params, generator_params=generator.params,
-                                controller_params=controller.params)
-    if not result.success:
-        return FlyResult(status=FlyStatus.NO_PATH, message=result.message,
-                         metrics=mission_metrics(result, None, None, world, problem.goal, config.goal_tolerance_m),
-                         **meta)
-    gen = generator.generate(result.waypoints, grid=problem.grid, yaw=0.0)
-    if not gen.success or gen.trajectory is None:
-        return FlyResult(status=FlyStatus.INFEASIBLE, message=gen.message, generation=gen,
-                         metrics=mission_metrics(result, gen, None, world, problem.goal, config.goal_tolerance_m),
-                         **meta)
+    return fly_batch([config])[0]
+
+
+def _key(*parts: Any) -> str:
+    return json.dumps(to_jsonable(parts), sort_keys=True, default=repr)
+
+
+@dataclass
+class _Mission:
+    """One configuration's stages while a batch flies (internal)."""
+
+    config: FlyConfig
+    world: World
+    plant: Any
+    planner: Any
+    generator: Any
+    controller: Controller
+    problem: PlanningProblem | None = None
+    plan: PlanResult | None = None
+    generation: GenerationResult | None = None
+    plan_key: str = ""
+    generation_key: str = ""
+
+
+def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
+              parallel: bool = True) -> list[Any]:
+    """Fly many missions, sharing the work they have in common; the results are those of
+    :func:`fly` for each configuration, in order.
+
+    Missions with the same planning input (world content, planner and its parameters, seed where
+    the planner takes one, resolution, margin, start, goal, time limit, pruning) are planned
+    once; those that also share the generator and its parameters are generated once; those
+    that then also share the controller, its parameters, the pre-roll and the settle time fly
+    in one call of the batched simulator (their plants and noise seeds may differ).
+
+    Args:
+        configs: the missions.
+        return_exceptions: put the exception a configuration raised (bad input) in its place
+            instead of raising it, so one bad run costs no other.
+        parallel: let the batched simulator fly on numba's threads.
+    Raises:
+        QuadoptError: the first configuration that cannot be used, unless ``return_exceptions``.
+    """
+    out: list[Any] = [None] * len(configs)
+    worlds: dict[str, World] = {}
+    missions: dict[int, _Mission] = {}
+    plans: dict[str, tuple[PlanningProblem, PlanResult]] = {}
+    gens: dict[str, GenerationResult] = {}
+
+    def fail(i: int, exc: Exception) -> None:
+        if not return_exceptions:
+            raise exc
+        out[i] = exc
+        missions.pop(i, None)
+
+    for i, c in enumerate(configs):  # validate everything, then plan (once per planning input)
+        try:
+            name = c.world_name if isinstance(c.world, World) else str(Path(c.world))
+            world = c.world if isinstance(c.world, World) else worlds.get(name) or load_world(c.world)
+            if not isinstance(c.world, World):
+                worlds[name] = world
+            pcls = plugin.load(plugin.PLANNERS, c.planner)
+            m = _Mission(config=c, world=world, plant=make_plant(**c.plant),
+                         planner=pcls(**seeded(pcls.spec, c.planner_params, c.seed)),
+                         generator=make_generator(c.trajectory, **c.generator_params()),
+                         controller=make_controller(c.controller, **c.controller_params))
+            missions[i] = m
+            m.plan_key = _key(world_digest(world), c.planner, dict(m.planner.params), c.resolution, c.margin, c.start,
+                              c.goal, c.time_limit_s, c.pruning)
+            if m.plan_key not in plans:
+                problem = PlanningProblem.from_world(world, start=c.start, goal=c.goal, resolution=c.resolution,
+                                                     margin=c.margin)
+                logger.info("pipeline: planning with %s on %s", c.planner, world.name)
+                plans[m.plan_key] = (problem, m.planner.solve(problem, time_limit=c.time_limit_s)
+                                     .pruned(problem.grid, c.pruning))
+            m.problem, m.plan = plans[m.plan_key]
+        except QuadoptError as exc:
+            fail(i, exc)
+    for i, m in list(missions.items()):  # generate, once per generation input
+        if not m.plan.success:
+            continue
+        m.generation_key = _key(m.plan_key, m.config.trajectory, dict(m.generator.params))
+        try:
+            if m.generation_key not in gens:
+                logger.info("pipeline: generating with %s", m.config.trajectory)
+                gens[m.generation_key] = m.generator.generate(m.plan.waypoints, grid=m.problem.grid, yaw=0.0)
+            m.generation = gens[m.generation_key]
+        except QuadoptError as exc:
+            fail(i, exc)
+    batches: dict[str, list[int]] = {}
+    for i, m in missions.items():
+        if m.generation is not None and m.generation.success and m.generation.trajectory is not None:
+            c = m.config
+            k = _key(m.generation_key, c.controller, dict(m.controller.params), c.preroll_s, c.settle_time_s)
+            batches.setdefault(k, []).append(i)
+    flights: dict[int, Flight] = {}
+    for members in batches.values():  # fly, one batched call per shared reference and controller
+        first = missions[members[0]]
+        c = first.config
+        traj = first.generation.trajectory
+        reference = _with_preroll(traj, c.preroll_s) if c.preroll_s > 0 else traj
+        t0 = time.perf_counter()
+        logger.info("pipeline: flying %d mission(s) with %s", len(members), c.controller)
+        done = simulate_batch([reference] * len(members), plants=[missions[i].plant for i in members],
+                              controller=first.controller, config=SimConfig(settle_time_s=c.settle_time_s),
+                              world=first.world, seeds=[missions[i].config.seed for i in members], parallel=parallel)
+        logger.info("pipeline: flew %d x %.2f s of trajectory in %.4f s wall time", len(members), traj.duration,
+                    time.perf_counter() - t0)
+        for i, f in zip(members, done):
+            flights[i] = f.since(traj.t_start) if c.preroll_s > 0 else f
+    for i, m in missions.items():
+        out[i] = _result(m, flights.get(i))
+    return out
+
+
+def _result(m: _Mission, flight: Flight | None) -> FlyResult:
+    """The FlyResult of one mission from its stages."""
+    c, plan_result, gen = m.config, m.plan, m.generation
+    meta: dict[str, Any] = dict(config=c, world=m.world, problem=m.problem, plan=plan_result,
+                                planner_params=m.planner.params, generator_params=m.generator.params,
+                                controller_params=m.controller.params, generation=gen, flight=flight)
+    metrics = mission_metrics(plan_result, gen, flight, m.world, m.problem.goal, c.goal_tolerance_m)
+    if not plan_result.success:
+        return FlyResult(status=FlyStatus.NO_PATH, message=plan_result.message, metrics=metrics, **meta)
+    if flight is None:
+        return FlyResult(status=FlyStatus.INFEASIBLE, message=gen.message, metrics=metrics, **meta)
     traj = gen.trajectory
-    t0 = time.perf_counter()
-    reference = _with_preroll(traj, config.preroll_s) if config.preroll_s > 0 else traj
-    flight = simulate(reference, plant=plant, controller=controller,
-                      config=SimConfig(settle_time_s=config.settle_time_s), world=world, seed=config.seed)
-    if config.preroll_s > 0:
-        flight = flight.since(traj.t_start)
-    logger.info("pipeline: flew %.2f s of trajectory in %.4f s wall time", traj.duration, time.perf_counter() - t0)
-    metrics = mission_metrics(result, gen, flight, world, problem.goal, config.goal_tolerance_m)
     status = _FLIGHT_STATUS.get(flight.status, FlyStatus.SUCCESS)
     if status is FlyStatus.SUCCESS and not metrics.reached_goal:
         status = FlyStatus.MISSED_GOAL
     if flight.success:
-        msg = (f"flew {traj.duration:.2f} s through {result.waypoints.shape[0]} waypoints; ended "
+        msg = (f"flew {traj.duration:.2f} s through {plan_result.waypoints.shape[0]} waypoints; ended "
                f"{metrics.goal_error_m:.3f} m from the goal")
         if status is FlyStatus.MISSED_GOAL:
-            msg += f", farther than the {config.goal_tolerance_m:g} m tolerance"
+            msg += f", farther than the {c.goal_tolerance_m:g} m tolerance"
     else:
         msg = flight.message
-    return FlyResult(status=status, message=msg, generation=gen, flight=flight, metrics=metrics, **meta)
+    return FlyResult(status=status, message=msg, metrics=metrics, **meta)
 
 
 def config_from_dict(d: dict[str, Any]) -> FlyConfig:

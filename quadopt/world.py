@@ -13,9 +13,11 @@ the field.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import math
+import weakref
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -27,7 +29,7 @@ from quadopt.errors import WorldError
 from quadopt.jsonable import read_json
 from quadopt.outputs import write_text
 
-__all__ = ["World", "load_world", "shipped_worlds"]
+__all__ = ["World", "load_world", "shipped_worlds", "world_digest"]
 
 logger = logging.getLogger(__name__)
 
@@ -322,6 +324,24 @@ class _Validator:
         if x < 0:
             self.fail(fieldname, f"must be >= 0, got {value!r}")
         return x
+
+
+def world_digest(world: World) -> str:
+    """A digest of ``world``'s content (bounds, blocks, start, goal, resolution, margin; not its
+    name): equal for equal worlds, different when a file is edited in place. Cached per object."""
+    cached = _DIGESTS.get(world)
+    if cached is not None:
+        return cached
+    d = world.to_dict()
+    content = {k: d[k] for k in ("bounds", "blocks", "start", "goal", "resolution", "margin") if k in d}
+    for b in content.get("blocks", []):
+        b.pop("color", None)
+    digest = hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()[:16]
+    _DIGESTS[world] = digest
+    return digest
+
+
+_DIGESTS: weakref.WeakKeyDictionary[World, str] = weakref.WeakKeyDictionary()
 
 
 def shipped_worlds() -> list[str]:

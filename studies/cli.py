@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
+from quadopt.errors import StudyError
 
 __all__ = ["register"]
 
@@ -34,6 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "(needs quadopt[cluster])")
     r.add_argument("--retry-errors", action="store_true", help="run again the runs recorded with status error")
     r.add_argument("--dry-run", action="store_true", help="validate the spec and print its size; run nothing")
+    r.add_argument("--max-runs", type=int, metavar="N", help="refuse a study of more runs than this "
+                   "(default 1,000,000, about 1 GB while it runs)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--report", action="store_true", help="write the study report (runs.csv, summary.md, "
                    "figures) when done")
@@ -66,8 +69,16 @@ def _run(args: argparse.Namespace) -> int:
     from quadopt.studies.runner import run_study
     from quadopt.studies.spec import load_spec
 
-    spec = load_spec(args.spec)
+    from quadopt.errors import OutputError
+    from quadopt.outputs import check_output_dir
+
+    spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
+    if not args.dry_run:
+        try:  # before any run: a folder that cannot be written would lose every record
+            check_output_dir(out, "--out", create=False)
+        except OutputError as exc:
+            raise StudyError(str(exc)) from None
     if args.dry_run:
         sys.stdout.write(f"{spec.name} ({spec.source}): {spec.n_points} points x {spec.repeats} repeats = "
                          f"{spec.n_runs} runs; swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
@@ -92,6 +103,11 @@ def _run(args: argparse.Namespace) -> int:
 
         for path in write_study_report(out):
             sys.stdout.write(f"wrote {path}\n")
+    errors = summary.status_counts.get("error", 0)
+    if summary.n_recorded and errors == summary.n_recorded:
+        sys.stderr.write(f"quadopt study run: every one of the {errors} runs raised an error; the first messages: "
+                         + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
+        return EXIT_FAILED
     return EXIT_FAILED if summary.n_lost else EXIT_OK
 
 

@@ -18,7 +18,9 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from quadopt.errors import StudyError
-from quadopt.studies.records import STUDY_FILE, RunRecord, read_records
+from quadopt.errors import OutputError
+from quadopt.outputs import atomic_write, check_output_dir, save_figure, write_text
+from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
 from quadopt.studies.report_figures import study_figures
 from quadopt.studies.report_stats import (METRIC_BY_KEY, MIN_PAIRS, SUCCESS_RATE, Better, Comparison, GroupStats,
                                           MetricSpec, PairedTest, StudyAnalysis, Verdict, analyse, decimals_for,
@@ -42,26 +44,32 @@ FIGURE_PATTERNS = ("lines_vs_*.png", "heatmap_*.png", "pareto_flight_time_vs_max
 
 
 def load_records(out_dir: Path) -> tuple[list[RunRecord], dict[str, Any]]:
-    """The study folder ``out_dir``'s records (in the spec's run order) and its study.json.
+    """The study folder ``out_dir``'s records (in the spec's run order) and its study.json
+    (empty when missing or damaged).
 
-    Records of runs not in the current spec (an earlier version of it) are left out.
+    Records of runs not in the current spec (another spec, or an earlier version of this one,
+    run into the same folder) are left out, and the warning says how many and why; they are
+    named in ``info["left_out"]`` (run ids) for the summary.
 
     Raises:
-        StudyError: ``out_dir`` holds no records, or none of the spec's.
+        StudyError: ``out_dir`` is not a folder, holds no records, or none of the spec's.
     """
     out_dir = Path(out_dir)
+    if not out_dir.is_dir():
+        raise StudyError(f"{out_dir}: not a study folder (it does not exist or is a file)")
     records = read_records(out_dir)
     if not records:
-        raise StudyError(f"{out_dir}: no run records in {out_dir / 'runs'} (run `quadopt study run` first)")
-    info: dict[str, Any] = {}
-    if (out_dir / STUDY_FILE).is_file():
-        info = json.loads((out_dir / STUDY_FILE).read_text(encoding="utf-8"))
-    order = {rid: i for i, rid in enumerate(info.get("run_ids", []))}
+        raise StudyError(f"{out_dir}: no run records in it (run `quadopt study run SPEC --out {out_dir}` first)")
+    info: dict[str, Any] = read_study_file(out_dir) or {}
+    run_ids = info.get("run_ids") if isinstance(info.get("run_ids"), list) else []
+    order = {rid: i for i, rid in enumerate(run_ids)}
     if order:
-        stale = [rid for rid in records if rid not in order]
+        stale = sorted(rid for rid in records if rid not in order)
         if stale:
-            logger.warning("studies: %s: leaving out %d records that are not runs of the current spec",
-                           out_dir, len(stale))
+            logger.warning("studies: %s: leaving out %d records that are not runs of the spec in %s (another spec, "
+                           "or this spec before its parameters, worlds or seed changed): %s%s", out_dir,
+                           len(stale), STUDY_FILE, ", ".join(stale[:5]), " ..." if len(stale) > 5 else "")
+        info["left_out"] = stale
         records = {rid: r for rid, r in records.items() if rid in order}
         if not records:
             raise StudyError(f"{out_dir}: none of the records are runs of the spec in {STUDY_FILE}")
@@ -105,11 +113,9 @@ def load_rows(out_dir: Path) -> tuple[list[dict[str, Any]], dict[str, Any], list
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    columns: list[str] = []
-    for r in rows:
-        columns.extend(k for k in r if k not in columns)
-    with open(path, "w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+    columns: list[str] = list(dict.fromkeys(k for r in rows for k in r))
+    with atomic_write(path) as f:
+        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
@@ -285,6 +291,11 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                                              for k in d.numeric_keys))
     if d.fixed:
         lines.append("- fixed: " + ", ".join(f"{k} = {_cell(v)}" for k, v in d.fixed.items()))
+    left_out = info.get("left_out") or []
+    if left_out:
+        lines.append(f"- left out: {len(left_out)} records in this folder that are not runs of this spec (another "
+                     "spec, or this one before its parameters, worlds or seed changed): "
+                     + ", ".join(f"`{r}`" for r in left_out[:10]) + (" ..." if len(left_out) > 10 else ""))
     lines += ["- per-run table: [runs.csv](runs.csv)", ""]
 
     if a.comparisons:
@@ -353,6 +364,10 @@ def write_study_report(out_dir: Path) -> list[Path]:
     """
     out_dir = Path(out_dir)
     records, info = load_records(out_dir)
+    try:
+        check_output_dir(out_dir, "study report", create=False)
+    except OutputError as exc:
+        raise StudyError(str(exc)) from None
     rows = [_row(r) for r in records]
     csv_path = out_dir / "runs.csv"
     _write_csv(csv_path, rows)
@@ -360,7 +375,7 @@ def write_study_report(out_dir: Path) -> list[Path]:
     figures: list[tuple[Path, str]] = []
     for sf in study_figures(analysis):
         path = out_dir / sf.name
-        sf.figure.savefig(path, dpi=110)
+        save_figure(sf.figure, path, dpi=110)
         figures.append((path, sf.caption))
     written = [p for p, _ in figures]
     for pattern in FIGURE_PATTERNS:
@@ -369,5 +384,5 @@ def write_study_report(out_dir: Path) -> list[Path]:
                 logger.info("studies: %s: removing %s (not part of this report)", out_dir, old.name)
                 old.unlink()
     md = out_dir / "summary.md"
-    md.write_text(render_summary(analysis, info, records, figures), encoding="utf-8")
+    write_text(md, render_summary(analysis, info, records, figures))
     return [csv_path, md, *written]

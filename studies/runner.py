@@ -1,23 +1,29 @@
 """The sweep runner: every run of a study on a :class:`concurrent.futures.Executor`, resumable.
 
-Each run is one full mission, :func:`quadopt.pipeline.fly` (plan -> prune -> trajectory ->
-closed-loop flight -> metrics), executed by :func:`run_point`, a module-level function that
-takes one picklable :class:`~quadopt.studies.spec.RunSpec` and returns one
-:class:`~quadopt.studies.records.RunRecord`, so a local process pool and a Dask cluster run the same
-code. A run that raises becomes a record with status ``"error"`` and its message; it never
-stops the sweep.
+Each run is one full mission (plan -> prune -> trajectory -> closed-loop flight -> metrics).
+Runs go to the workers in batches (:func:`batches`) of runs that share their plan and
+trajectory and differ in plant, controller or repeat; :func:`run_batch`, a module-level
+function taking picklable :class:`~quadopt.studies.spec.RunSpec` objects and returning
+:class:`~quadopt.studies.records.RunRecord` objects, flies a batch with
+:func:`quadopt.pipeline.fly_batch`: one plan per distinct planning input, one trajectory per
+distinct generation input, one batched simulator call per shared reference and controller. A
+local process pool and a Dask cluster run the same code, and a record is the same whether its
+run was batched or flown alone. A run that raises becomes a record with status ``"error"`` and
+its message; it never stops the sweep.
 
-The parent process writes each record atomically (:mod:`quadopt.studies.records`) the moment its
-future completes, so remote workers need no shared disk. Running the same study into the same
-folder again skips every run whose record exists: after a crash, a SIGKILL or Ctrl-C the sweep
-resumes, and no finished run is lost or run twice. Seeds derive from the study seed and the
-run id, so the same spec gives the same metrics wherever and in whatever order it runs.
+The parent process commits each batch's records (:mod:`quadopt.studies.records`, SQLite in WAL
+mode) the moment its future completes, so remote workers need no shared disk. Running the same
+study into the same folder again skips every run whose record exists: after a crash, a SIGKILL
+or Ctrl-C the sweep resumes, and no finished run is lost or run twice. Seeds derive from the
+study seed and the run id (which includes the world's content, so a world edited in place is
+flown again), so the same spec gives the same metrics wherever and in whatever order it runs.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import json
 import logging
 import multiprocessing
 import os
@@ -28,19 +34,25 @@ import threading
 import time
 import traceback
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
+from functools import partial
 from pathlib import Path
 from typing import Any, Callable
 
 import quadopt
 from quadopt.errors import StudyError
-from quadopt.pipeline import FlyConfig, config_to_dict, fly
-from quadopt.studies.records import (STUDY_FILE, RunRecord, read_records, to_jsonable, write_json_atomic,
-                             write_record)
+from quadopt.jsonable import to_jsonable
+from quadopt.pipeline import FlyConfig, config_to_dict, fly, fly_batch
+from quadopt.studies.records import RecordStore, RunRecord, read_records, read_study_file, write_study_file
 from quadopt.studies.spec import RunSpec, StudySpec
 
-__all__ = ["run_point", "run_study", "SweepSummary", "warm_up", "package_version", "InlineExecutor"]
+__all__ = ["run_point", "run_batch", "run_each", "run_study", "SweepSummary", "warm_up", "package_version",
+           "InlineExecutor", "BATCH_RUNS"]
+
+#: Most runs in one batch (one task of the pool): they share plans, trajectories and simulator calls.
+BATCH_RUNS = 64
 
 logger = logging.getLogger(__name__)
 
@@ -56,6 +68,65 @@ def _now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
 
 
+def _record(run: RunSpec, status: str, message: str, config: dict[str, Any], metrics: dict[str, Any],
+            error: str | None, wall_s: float, started: str) -> RunRecord:
+    return RunRecord(run_id=run.run_id, study=run.study, repeat=run.repeat, seed=run.seed,
+                     params=dict(run.params), config=to_jsonable(config), status=status, message=message,
+                     error=error, metrics=to_jsonable(metrics), wall_time_s=wall_s,
+                     host=socket.gethostname(), pid=os.getpid(), started_at=started, finished_at=_now(),
+                     quadopt_version=package_version(), python_version=platform.python_version())
+
+
+def _error(run: RunSpec, exc: BaseException, config: dict[str, Any], wall_s: float, started: str) -> RunRecord:
+    message = f"{type(exc).__name__}: {exc}"
+    logger.warning("studies: run %s (%s) raised %s", run.run_id, run.params, message)
+    tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=20))
+    return _record(run, "error", message, config, {}, tb, wall_s, started)
+
+
+def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
+    """Fly the runs of a batch with :func:`quadopt.pipeline.fly_batch` (sharing plans,
+    trajectories and simulator calls) and return one record per run, in order; never raises
+    for a failing run.
+
+    Each record's ``wall_time_s`` is its share of the batch's wall time. A run that raises is a
+    record with status ``"error"``, its message and traceback; the others are unaffected.
+    """
+    started = _now()
+    t0 = time.perf_counter()
+    configs: list[FlyConfig | None] = []
+    errors: dict[int, BaseException] = {}
+    for i, run in enumerate(runs):
+        try:
+            configs.append(run.config())
+        except Exception as exc:  # a run that cannot be posed is recorded, not fatal
+            configs.append(None)
+            errors[i] = exc
+    valid = [i for i, c in enumerate(configs) if c is not None]
+    try:
+        results = fly_batch([configs[i] for i in valid], return_exceptions=True)
+    except Exception:  # noqa: BLE001 - an unexpected failure: fly the runs one by one to isolate it
+        results = []
+        for i in valid:
+            try:
+                results.append(fly_batch([configs[i]], return_exceptions=True)[0])
+            except Exception as exc:  # noqa: BLE001
+                results.append(exc)
+    share = (time.perf_counter() - t0) / max(len(runs), 1)
+    out: list[RunRecord] = []
+    by_index = dict(zip(valid, results))
+    for i, run in enumerate(runs):
+        config = config_to_dict(configs[i]) if configs[i] is not None else {}
+        res = errors.get(i, by_index.get(i))
+        if isinstance(res, BaseException):
+            out.append(_error(run, res, config, share, started))
+            continue
+        summary = res.summary()
+        out.append(_record(run, str(summary["status"]), str(summary["message"]), config, summary, None, share,
+                           started))
+    return out
+
+
 def run_point(run: RunSpec) -> RunRecord:
     """Fly one run of a study and return its record; never raises for a failing run.
 
@@ -65,26 +136,12 @@ def run_point(run: RunSpec) -> RunRecord:
         The record: ``quadopt fly --json``'s metrics and status, or status ``"error"`` with the
         exception's message and traceback when planning, generation or flight raised.
     """
-    started = _now()
-    t0 = time.perf_counter()
-    config: dict[str, Any] = {}
-    metrics: dict[str, Any] = {}
-    error = None
-    try:
-        cfg = run.config()
-        config = config_to_dict(cfg)
-        result = fly(cfg)
-        metrics = result.summary()
-        status, message = str(metrics["status"]), str(metrics["message"])
-    except Exception as exc:  # a failed run is recorded, not fatal
-        status, message = "error", f"{type(exc).__name__}: {exc}"
-        error = traceback.format_exc(limit=20)
-        logger.warning("studies: run %s (%s) raised %s", run.run_id, run.params, message)
-    return RunRecord(run_id=run.run_id, study=run.study, repeat=run.repeat, seed=run.seed,
-                     params=dict(run.params), config=to_jsonable(config), status=status, message=message,
-                     error=error, metrics=to_jsonable(metrics), wall_time_s=time.perf_counter() - t0,
-                     host=socket.gethostname(), pid=os.getpid(), started_at=started, finished_at=_now(),
-                     quadopt_version=package_version(), python_version=platform.python_version())
+    return run_batch([run])[0]
+
+
+def run_each(run_fn: Callable[[RunSpec], RunRecord], runs: Sequence[RunSpec]) -> list[RunRecord]:
+    """Apply a per-run function to the runs of a batch (for :func:`run_study`'s ``run_fn``)."""
+    return [run_fn(r) for r in runs]
 
 
 def crash_record(run: RunSpec) -> RunRecord:
@@ -172,6 +229,7 @@ class SweepSummary:
         n_recorded: runs run and recorded by this call.
         n_lost: runs whose worker failed (not recorded; a re-run does them).
         status_counts: statuses of the runs recorded by this call.
+        error_messages: (message, count) of the runs that raised, most frequent first.
         wall_time_s: wall time of the whole call (start-up and warm-up included), s.
         steady_time_s: wall time from the first recorded run to the last, s.
         compute_time_s: sum of the recorded runs' own wall times, s.
@@ -186,6 +244,7 @@ class SweepSummary:
     n_recorded: int
     n_lost: int
     status_counts: dict[str, int] = field(default_factory=dict)
+    error_messages: tuple[tuple[str, int], ...] = ()
     wall_time_s: float = 0.0
     steady_time_s: float = 0.0
     compute_time_s: float = 0.0
@@ -271,15 +330,33 @@ def _backend(workers: int | None, scheduler: str | None, executor: cf.Executor |
     return _process_pool(n, trajectories, mp_context)
 
 
-def _completed(executor: cf.Executor, run_fn: Callable[[RunSpec], RunRecord], runs: list[RunSpec]):
-    """Yield (run, finished future) pairs as runs end (one at a time on the inline executor)."""
+def _completed(executor: cf.Executor, unit_fn: Callable[[Sequence[RunSpec]], list[RunRecord]],
+               units: list[tuple[RunSpec, ...]]):
+    """Yield (unit, finished future) pairs as units end (one at a time on the inline executor)."""
     if isinstance(executor, InlineExecutor):
-        for r in runs:
-            yield r, executor.submit(run_fn, r)
+        for u in units:
+            yield u, executor.submit(unit_fn, u)
         return
-    futures = {executor.submit(run_fn, r): r for r in runs}
+    futures = {executor.submit(unit_fn, u): u for u in units}
     for fut in cf.as_completed(futures):
         yield futures.pop(fut), fut
+
+
+def _sharing_key(run: RunSpec) -> str:
+    """Runs with the same key share their plan and trajectory (they differ in plant, controller,
+    repeat): the batches are built from them."""
+    keep = {k: v for k, v in run.params.items()
+            if not (k.startswith("plant.") or k == "controller" or k.startswith("controller_params."))}
+    return json.dumps(keep, sort_keys=True, default=repr)
+
+
+def batches(runs: Sequence[RunSpec], size: int = BATCH_RUNS) -> list[tuple[RunSpec, ...]]:
+    """The runs in batches of at most ``size``, each of runs that share their plan and trajectory
+    (the same point but for plant, controller and repeat), in the runs' order of first appearance."""
+    groups: dict[str, list[RunSpec]] = {}
+    for r in runs:
+        groups.setdefault(_sharing_key(r), []).append(r)
+    return [tuple(g[i:i + size]) for g in groups.values() for i in range(0, len(g), size)]
 
 
 @contextlib.contextmanager
@@ -309,29 +386,42 @@ def _cpu_count() -> int:
 
 
 def _write_study_file(spec: StudySpec, out_dir: Path, runs: list[RunSpec]) -> None:
-    write_json_atomic(out_dir / STUDY_FILE, to_jsonable({
+    """Write study.json; warn when the folder holds the runs of another spec (or another version of it)."""
+    old = read_study_file(out_dir)
+    raw = to_jsonable(spec.raw)
+    if old is not None and old.get("spec") is not None and old.get("spec") != raw:
+        logger.warning("studies: %s held the runs of another spec (%s, written %s); its records are kept, runs of "
+                       "this spec that match theirs (same point, world content, seed) are reused, the others are "
+                       "left out of this spec's report", out_dir, old.get("source", "?"), old.get("written_at", "?"))
+    write_study_file(out_dir, {
         "name": spec.name, "source": spec.source, "description": spec.description,
         "n_points": spec.n_points, "n_runs": spec.n_runs, "swept_keys": list(spec.swept_keys),
-        "spec": spec.raw, "run_ids": [r.run_id for r in runs], "written_at": _now(),
-        "quadopt_version": package_version()}))
+        "spec": raw, "run_ids": [r.run_id for r in runs], "written_at": _now(),
+        "quadopt_version": package_version()})
 
 
 def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               executor: cf.Executor | None = None, progress: bool = True, retry_errors: bool = False,
-              run_fn: Callable[[RunSpec], RunRecord] = run_point, mp_context: str = "spawn",
-              max_pool_restarts: int = 3, on_record: Callable[[RunRecord], None] | None = None,
-              connect_timeout_s: float = 10.0) -> SweepSummary:
-    """Run every unfinished run of ``spec`` and store one record per run in ``out_dir/runs/``.
+              run_fn: Callable[[RunSpec], RunRecord] | None = None, batch_size: int = BATCH_RUNS,
+              mp_context: str = "spawn", max_pool_restarts: int = 3,
+              on_record: Callable[[RunRecord], None] | None = None, connect_timeout_s: float = 10.0) -> SweepSummary:
+    """Run every unfinished run of ``spec`` and store one record per run in ``out_dir/runs.sqlite``.
+
+    Runs go to the workers in batches of runs that share their plan and trajectory
+    (:func:`batches`), flown by :func:`run_batch`; each batch's records are committed together
+    as it ends.
 
     Args:
         spec: the validated study.
-        out_dir: output folder (created); records already in it are skipped.
+        out_dir: output folder (created if its parent exists); records already in it are skipped.
         workers: process-pool size (default: every core); 0 runs in this process.
         scheduler: a Dask scheduler address (``tcp://HOST:PORT``): run on that cluster instead.
         executor: any :class:`concurrent.futures.Executor` to use instead (not shut down here).
         progress: show a progress bar with rate and ETA on stderr.
         retry_errors: run again the runs whose record has status ``"error"``.
-        run_fn: the picklable function mapping a RunSpec to a RunRecord.
+        run_fn: a picklable function mapping one RunSpec to its RunRecord, flown one run per task
+            instead of the batches (tests, experiments).
+        batch_size: most runs in a batch.
         mp_context: multiprocessing start method of the process pool.
         max_pool_restarts: times a broken process pool (a worker died) is replaced.
         on_record: called in this process with each record once it is stored.
@@ -340,22 +430,26 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
         What was done, with timings.
     Raises:
         StudyError: bad ``workers``, Dask missing or unreachable, ``out_dir`` not a folder we can
-            create, or another sweep running in it.
+            create or write, or another sweep running in it.
     """
+    from quadopt.errors import OutputError
+    from quadopt.outputs import check_output_dir
+
     out = Path(out_dir)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StudyError(f"{out}: cannot create the output folder: {exc.strerror or exc}") from None
+        check_output_dir(out, "study output folder")
+    except OutputError as exc:
+        raise StudyError(str(exc)) from None
     with _exclusive(out):
-        return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, mp_context,
-                           max_pool_restarts, on_record, connect_timeout_s)
+        return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, batch_size,
+                           mp_context, max_pool_restarts, on_record, connect_timeout_s)
 
 
 def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str | None,
                 executor: cf.Executor | None, progress: bool, retry_errors: bool,
-                run_fn: Callable[[RunSpec], RunRecord], mp_context: str, max_pool_restarts: int,
-                on_record: Callable[[RunRecord], None] | None, connect_timeout_s: float) -> SweepSummary:
+                run_fn: Callable[[RunSpec], RunRecord] | None, batch_size: int, mp_context: str,
+                max_pool_restarts: int, on_record: Callable[[RunRecord], None] | None,
+                connect_timeout_s: float) -> SweepSummary:
     from tqdm import tqdm
 
     t_start = time.perf_counter()
@@ -368,7 +462,11 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     if n_skipped:
         logger.info("studies: %s: %d of %d runs already recorded in %s; resuming", spec.name, n_skipped,
                     len(runs), out)
+    unit_fn: Callable[[Sequence[RunSpec]], list[RunRecord]] = run_batch if run_fn is None else partial(run_each,
+                                                                                                      run_fn)
+    one_fn = run_point if run_fn is None else run_fn
     counts: Counter[str] = Counter()
+    errors: Counter[str] = Counter()
     compute = 0.0
     t_first = t_last = None
     n_lost = 0
@@ -379,38 +477,43 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
         bar = tqdm(total=len(runs), initial=n_skipped, desc=spec.name, unit="run", file=sys.stderr,
                    disable=not progress, dynamic_ncols=True, mininterval=0.25, smoothing=0.05)
         restarts = 0
+        store = RecordStore(out)
 
-        def record(rec: RunRecord) -> None:
+        def record(recs: list[RunRecord]) -> None:
             nonlocal t_first, t_last, compute
-            write_record(out, rec)
+            store.put_many(recs)
             now = time.perf_counter()
             t_first = now if t_first is None else t_first
             t_last = now
-            compute += rec.wall_time_s
-            counts[rec.status] += 1
-            if on_record is not None:
-                on_record(rec)
-            bar.update(1)
+            for rec in recs:
+                compute += rec.wall_time_s
+                counts[rec.status] += 1
+                if rec.status == "error":
+                    errors[rec.message] += 1
+                if on_record is not None:
+                    on_record(rec)
+            bar.update(len(recs))
             if any(k != "success" for k in counts):
                 bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in sorted(counts.items())), refresh=False)
 
+        units = batches(pending, batch_size if run_fn is None else 1)
         try:
-            while pending:
+            while units:
                 broken: list[RunSpec] = []
-                for run, fut in _completed(backend.executor, run_fn, pending):
+                for unit, fut in _completed(backend.executor, unit_fn, units):
                     try:
-                        rec = fut.result()
+                        recs = fut.result()
                     except cf.BrokenExecutor as exc:
-                        broken.append(run)
-                        logger.debug("studies: run %s lost with the pool: %s", run.run_id, exc)
+                        broken.extend(unit)
+                        logger.debug("studies: %d runs lost with the pool: %s", len(unit), exc)
                         continue
                     except Exception as exc:  # noqa: BLE001 - a worker died or the cluster lost it
-                        n_lost += 1
-                        logger.warning("studies: run %s was lost by its worker (%s: %s); a re-run will do it",
-                                       run.run_id, type(exc).__name__, exc)
+                        n_lost += len(unit)
+                        logger.warning("studies: %d runs were lost by their worker (%s: %s); a re-run will do them",
+                                       len(unit), type(exc).__name__, exc)
                         continue
-                    record(rec)
-                pending = []
+                    record(recs)
+                units = []
                 if broken:
                     if backend.restartable and restarts < max_pool_restarts:
                         restarts += 1
@@ -418,7 +521,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                                        "%d unfinished runs", restarts, max_pool_restarts, len(broken))
                         backend.close()
                         backend = _process_pool(backend.workers, spec.trajectories, mp_context)
-                        pending = broken
+                        units = [(r,) for r in broken]  # one run per task now: find the one that kills
                     elif backend.restartable:
                         # the pool keeps breaking: fly the rest one at a time, so that a run which kills
                         # its worker is recorded as an error and the runs beside it are not lost
@@ -428,22 +531,23 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         backend = _process_pool(1, spec.trajectories, mp_context)
                         for run in broken:
                             try:
-                                rec = backend.executor.submit(run_fn, run).result()
+                                rec = backend.executor.submit(one_fn, run).result()
                             except cf.BrokenExecutor:
                                 rec = crash_record(run)
                                 backend.close()
                                 backend = _process_pool(1, spec.trajectories, mp_context)
-                            record(rec)
+                            record([rec])
                     else:
                         n_lost += len(broken)
                         logger.warning("studies: %d runs were lost with their workers; a re-run will do them",
                                        len(broken))
         finally:
             bar.close()
+            store.close()
             if backend.owned:
                 backend.close()
     return SweepSummary(study=spec.name, out_dir=str(out), executor=label, workers=max(n_workers, 1),
                         n_runs=len(runs), n_skipped=n_skipped, n_recorded=sum(counts.values()), n_lost=n_lost,
-                        status_counts=dict(counts), wall_time_s=time.perf_counter() - t_start,
+                        status_counts=dict(counts), error_messages=tuple(errors.most_common()), wall_time_s=time.perf_counter() - t_start,
                         steady_time_s=(t_last - t_first) if t_first is not None else 0.0,
                         compute_time_s=compute)

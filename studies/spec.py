@@ -53,7 +53,7 @@ from quadopt.generation import TimeAllocation
 from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
 from quadopt.pruning import PruningMethod
 from quadopt.vehicle import PLANT_KEYS, make_plant
-from quadopt.world import load_world, shipped_worlds
+from quadopt.world import load_world, shipped_worlds, world_digest
 
 __all__ = ["StudySpec", "RunSpec", "load_spec", "spec_from_mapping", "shipped_specs", "config_for",
            "SWEEPABLE"]
@@ -71,6 +71,10 @@ _RESERVED = {"world": "[study] worlds", "planner": "[study] planners", "trajecto
              "trajectory_params": "the [trajectory_params] table or \"trajectory_params.KEY\" sweep keys",
              "controller_params": "the [controller_params] table or \"controller_params.KEY\" sweep keys"}
 _MAX_SEED = 2**31 - 1
+#: Most runs a study may have unless raised (``--max-runs``): about 1 KB of memory each while it runs.
+DEFAULT_MAX_RUNS = 1_000_000
+#: Memory a run takes in the runner (its point, id, seed and record), bytes, for the refusal message.
+BYTES_PER_RUN = 1_000
 
 
 def _number(value: Any, rule: str, ok: Callable[[float], bool]) -> float:
@@ -220,6 +224,7 @@ class StudySpec:
         controller_params: fixed controller parameters, (key, value) pairs.
         sweep: swept keys and their values, in file order.
         raw: the parsed mapping the spec was built from (for the output folder's record).
+        world_digests: (world, :func:`quadopt.world.world_digest` of its content) pairs.
     """
 
     name: str
@@ -238,6 +243,7 @@ class StudySpec:
     controller_params: tuple[tuple[str, Any], ...]
     sweep: tuple[tuple[str, tuple[Any, ...]], ...]
     raw: dict[str, Any]
+    world_digests: tuple[tuple[str, str], ...] = ()
 
     @property
     def n_points(self) -> int:
@@ -279,10 +285,13 @@ class StudySpec:
         return out
 
     def runs(self) -> list[RunSpec]:
-        """Every run: each point ``repeats`` times, with stable ids and derived seeds."""
+        """Every run: each point ``repeats`` times, with stable ids and derived seeds. A run's id
+        covers its point, its repeat index, the study seed and the content of its world, so a
+        world file edited in place gives new runs (not the old records)."""
         out = []
+        digests = dict(self.world_digests)
         for p in self.points():
-            key = _point_key(p)
+            key = f"{_point_key(p)}|world={digests.get(p['world'], '')}"
             for r in range(self.repeats):
                 rid = _run_id(key, r, self.seed)
                 out.append(RunSpec(run_id=rid, study=self.name, repeat=r, seed=_run_seed(rid), params=p))
@@ -327,14 +336,14 @@ def _plugin_check(group: str, name: str, params: dict[str, Any]) -> dict[str, An
     return plugin.load(group, name).spec.check_params(params)
 
 
-def _world_check(source_dir: Path | None) -> Callable[[str], str]:
+def _world_check(source_dir: Path | None, digests: dict[str, str]) -> Callable[[str], str]:
     def check(name: str) -> str:
         if name in shipped_worlds() or Path(name).is_file():
-            load_world(name)
+            digests[name] = world_digest(load_world(name))
             return name
         if source_dir is not None and (source_dir / name).is_file():
             path = str((source_dir / name).resolve())
-            load_world(path)
+            digests[path] = world_digest(load_world(path))
             return path
         load_world(name)  # raises the WorldError listing the shipped worlds
         return name
@@ -342,7 +351,7 @@ def _world_check(source_dir: Path | None) -> Callable[[str], str]:
 
 
 def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir: Path | None = None,
-                      check_problems: bool = True) -> StudySpec:
+                      check_problems: bool = True, max_runs: int | None = None) -> StudySpec:
     """Validate a parsed study mapping (the TOML's tables) and build its :class:`StudySpec`.
 
     Args:
@@ -352,11 +361,14 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         source_dir: folder relative world paths are resolved against (the spec file's).
         check_problems: also pose every point's planning problem (catches a start or goal
             inside an obstacle inflated by a swept margin).
+        max_runs: refuse a study of more runs than this (default :data:`DEFAULT_MAX_RUNS`),
+            counted before any point is built.
     Raises:
         StudyError: anything that would make a run fail to start; the message names
             ``source``, the table and the key.
     """
     c = _Checker(source)
+    max_runs = DEFAULT_MAX_RUNS if max_runs is None else int(max_runs)
     if not isinstance(data, dict):
         raise c.fail("study", None, "a study spec must be a mapping of tables")
     for table in data:
@@ -379,7 +391,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     description = study.get("description", "")
     if not isinstance(description, str):
         raise c.fail("study", "description", f"must be a string, got {description!r}")
-    world_check = _world_check(source_dir)
+    digests: dict[str, str] = {}
+    world_check = _world_check(source_dir, digests)
     worlds = c.names("study", "worlds", study.get("worlds", ["maze1"]), None, "world")
     worlds = tuple(c.value("study", "worlds", w, world_check) for w in worlds)
     planners = c.names("study", "planners", study.get("planners", ["astar"]),
@@ -446,7 +459,13 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     spec = StudySpec(name=name, source=source, description=description, worlds=worlds, planners=planners,
                      trajectories=trajectories, repeats=repeats, seed=seed, fixed=fixed, plant=plant,
                      planner_params=p_params, trajectory_params=t_params, controllers=controllers,
-                     controller_params=c_params, sweep=tuple(sweep), raw=data)
+                     controller_params=c_params, sweep=tuple(sweep), raw=data,
+                     world_digests=tuple(sorted(digests.items())))
+    if spec.n_runs > max_runs:
+        raise c.fail("sweep" if spec.sweep else "study", None,
+                     f"{spec.n_runs:.3g} runs ({spec.n_points:.3g} points x {repeats} repeats) exceed the limit of "
+                     f"{max_runs:,} (about {spec.n_runs * BYTES_PER_RUN / 1e9:.3g} GB to hold them); sweep fewer "
+                     "values, or raise the limit with --max-runs")
     _check_points(spec, c, check_problems)
     return spec
 
@@ -518,16 +537,23 @@ def shipped_specs() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
-def load_spec(name_or_path: str | Path, check_problems: bool = True) -> StudySpec:
+def load_spec(name_or_path: str | Path, check_problems: bool = True, max_runs: int | None = None) -> StudySpec:
     """Load and validate a study spec from a TOML file or a shipped spec's name, ``name_or_path``
-    (``check_problems``: also pose every point's planning problem, as :func:`spec_from_mapping`).
+    (``check_problems`` and ``max_runs`` as :func:`spec_from_mapping`).
 
     Raises:
-        StudyError: no such file or shipped spec, a TOML syntax error, or an invalid spec.
+        StudyError: no such file or shipped spec, a file that is not UTF-8 or cannot be read, a
+            TOML syntax error, nesting too deep to parse, or an invalid spec.
     """
     path = Path(name_or_path)
     if path.is_file():
-        text, source, folder = path.read_text(encoding="utf-8"), str(path), path.resolve().parent
+        source, folder = str(path), path.resolve().parent
+        try:
+            text = path.read_bytes().decode("utf-8")
+        except OSError as exc:
+            raise StudyError(f"{source}: cannot read the study file: {exc.strerror or exc}") from None
+        except UnicodeDecodeError as exc:
+            raise StudyError(f"{source}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
     else:
         name = str(name_or_path)
         stem = name[:-5] if name.endswith(".toml") else name
@@ -540,4 +566,8 @@ def load_spec(name_or_path: str | Path, check_problems: bool = True) -> StudySpe
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise StudyError(f"{source}: not valid TOML: {exc}") from None
-    return spec_from_mapping(data, source=source, source_dir=folder, check_problems=check_problems)
+    except RecursionError:
+        raise StudyError(f"{source}: nested too deeply to parse (thousands of levels); no valid spec nests "
+                         "like that") from None
+    return spec_from_mapping(data, source=source, source_dir=folder, check_problems=check_problems,
+                             max_runs=max_runs)

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from quadopt.studies.records import STUDY_FILE, RunRecord, write_json_atomic, write_record
+from quadopt.outputs import write_json
+from quadopt.studies.records import STUDY_FILE, RecordStore, RunRecord
 from quadopt.studies.report import comparison_sentence, render_summary, write_study_report
 from quadopt.studies.report_figures import category_styles, study_figures
 from quadopt.studies.report_stats import (METRIC_BY_KEY, MIN_PAIRS, Better, Verdict, analyse, compare,
@@ -64,13 +65,13 @@ def synthetic(metric_fn: Callable[..., dict[str, float]], *, key: str = "traject
 
 def write_folder(tmp: Path, recs: list[Rec], name: str = "synthetic") -> Path:
     """A study folder holding ``recs`` as run records, as ``quadopt study run`` writes it."""
-    for r in recs:
-        write_record(tmp, RunRecord(run_id=r.run_id, study=name, repeat=r.repeat, seed=r.repeat, params=r.params,
-                                    config={}, status=r.status, message=r.message or r.status, error=None,
-                                    metrics=r.metrics, wall_time_s=0.01, host="test", pid=1,
-                                    started_at="2026-01-01T00:00:00+00:00", finished_at="2026-01-01T00:00:01+00:00",
-                                    quadopt_version="0.1.0", python_version="3.11"))
-    write_json_atomic(tmp / STUDY_FILE, {"name": name, "description": "synthetic records", "source": "<test>",
+    with RecordStore(tmp) as store:
+        store.put_many([RunRecord(run_id=r.run_id, study=name, repeat=r.repeat, seed=r.repeat, params=r.params,
+                                  config={}, status=r.status, message=r.message or r.status, error=None,
+                                  metrics=r.metrics, wall_time_s=0.01, host="test", pid=1,
+                                  started_at="2026-01-01T00:00:00+00:00", finished_at="2026-01-01T00:00:01+00:00",
+                                  quadopt_version="0.1.0", python_version="3.11") for r in recs])
+    write_json(tmp / STUDY_FILE, {"name": name, "description": "synthetic records", "source": "<test>",
                                          "n_runs": len(recs), "run_ids": [r.run_id for r in recs]})
     return tmp
 

@@ -1,4 +1,5 @@
-"""The sweep runner: complete, atomic records; errors recorded; resume; determinism; SIGKILL mid-sweep."""
+"""The sweep runner: complete records; errors recorded; resume; determinism; batches equal single
+runs; damaged records and study files redone; worlds edited in place re-flown; SIGKILL mid-sweep."""
 
 from __future__ import annotations
 
@@ -14,8 +15,9 @@ import pytest
 
 import quadopt.studies.runner as runner
 from quadopt.pipeline import FlyConfig, fly
-from quadopt.studies.records import RUNS_DIR, TIMING_METRICS, read_records, write_json_atomic
-from quadopt.studies.runner import run_point, run_study
+from quadopt.outputs import write_json
+from quadopt.studies.records import LEGACY_RUNS_DIR, RUNS_DB, STUDY_FILE, TIMING_METRICS, RecordStore, read_records
+from quadopt.studies.runner import batches, run_batch, run_point, run_study
 from quadopt.studies.spec import load_spec, spec_from_mapping
 
 SMALL = {"study": {"name": "small", "worlds": ["maze1"], "planners": ["astar"], "trajectories": ["bangbang"],
@@ -39,11 +41,13 @@ def test_small_study_writes_one_complete_record_per_run(tmp_path: Path) -> None:
     s = run_study(spec, tmp_path, workers=0, progress=False)
     assert (s.n_runs, s.n_recorded, s.n_skipped, s.n_lost) == (4, 4, 0, 0)
     assert s.status_counts == {"success": 4}
-    files = sorted((tmp_path / RUNS_DIR).iterdir())
-    assert [f.stem for f in files] == sorted(r.run_id for r in spec.runs())  # no temp files left
+    recs = read_records(tmp_path)
+    assert sorted(recs) == sorted(r.run_id for r in spec.runs())
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == [
+        RUNS_DB, STUDY_FILE] or set(p.name for p in tmp_path.iterdir()) >= {RUNS_DB, STUDY_FILE}
     summary_keys = set(fly(FlyConfig(world="maze1", trajectory="bangbang")).summary())
-    for f in files:
-        d = json.loads(f.read_text())
+    for rec in recs.values():
+        d = rec.to_dict()
         for k in ("run_id", "study", "repeat", "seed", "params", "config", "status", "message", "error", "metrics",
                   "wall_time_s", "host", "pid", "started_at", "finished_at", "quadopt_version"):
             assert k in d, k
@@ -53,7 +57,24 @@ def test_small_study_writes_one_complete_record_per_run(tmp_path: Path) -> None:
         assert d["metrics"]["max_horizontal_error_m"] > 0 and d["wall_time_s"] > 0
         assert d["quadopt_version"] not in ("", "unknown")
     study = json.loads((tmp_path / "study.json").read_text())
-    assert study["n_runs"] == 4 and sorted(study["run_ids"]) == [f.stem for f in files]
+    assert study["n_runs"] == 4 and sorted(study["run_ids"]) == sorted(recs)
+
+
+def test_a_batch_gives_the_records_of_single_runs(tmp_path: Path) -> None:
+    """Runs flown together (one plan, one trajectory, one batched simulator call) give exactly the
+    metrics of the same runs flown alone; timing fields aside."""
+    data = json.loads(json.dumps(SMALL))
+    data["study"].update(controllers=["se3", "se3-adaptive"], repeats=3)
+    data["sweep"]["plant.mass_scale"] = [1.0, 1.13]
+    spec = spec_from_mapping(data, source="<test>")
+    runs = spec.runs()
+    units = batches(runs)
+    assert len(units) == 2 and sum(len(u) for u in units) == len(runs) == 24  # one per margin
+    together = {r.run_id: r for u in units for r in run_batch(u)}
+    for run in runs[::3]:
+        alone = run_point(run)
+        assert alone.status == together[run.run_id].status == "success"
+        assert metrics_without_timing(alone) == metrics_without_timing(together[run.run_id])
 
 
 def test_same_spec_and_seed_give_the_same_metrics(tmp_path: Path) -> None:
@@ -79,31 +100,129 @@ def test_same_spec_and_seed_give_the_same_metrics(tmp_path: Path) -> None:
 def test_resume_skips_finished_runs(tmp_path: Path) -> None:
     spec = small_spec()
     run_study(spec, tmp_path, workers=0, progress=False)
-    files = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in (tmp_path / RUNS_DIR).iterdir()}
+    before = read_records(tmp_path)
     victim = spec.runs()[2].run_id
-    (tmp_path / RUNS_DIR / f"{victim}.json").unlink()
-    (tmp_path / RUNS_DIR / f".{victim}.json.abc.tmp").write_text('{"half": ')  # a killed writer's leftover
+    with RecordStore(tmp_path) as store:
+        store._db.execute("DELETE FROM runs WHERE run_id = ?", (victim,))
+        store._db.commit()
     seen = []
     s = run_study(spec, tmp_path, workers=0, progress=False, on_record=lambda r: seen.append(r.run_id))
     assert seen == [victim] and s.n_skipped == 3 and s.n_recorded == 1
-    after = {f.name: (f.stat().st_mtime_ns, f.read_bytes()) for f in (tmp_path / RUNS_DIR).iterdir()}
-    assert set(after) == set(files)  # the temp file is cleaned up
-    for name, v in files.items():
-        if not name.startswith(victim):
-            assert after[name] == v  # untouched
+    after = read_records(tmp_path)
+    for rid, rec in before.items():
+        if rid != victim:
+            assert after[rid] == rec  # untouched
     s = run_study(spec, tmp_path, workers=0, progress=False)
     assert s.n_recorded == 0 and s.n_skipped == 4 and s.executor == "none"
 
 
+@pytest.mark.parametrize("damage", ["null", "[]", "7", '{"half": ', '{"run_id": 3}', "\udcff"])
+def test_damaged_records_are_redone_not_fatal(tmp_path: Path, damage: str, caplog) -> None:
+    """A record that is not a record (in the database, or a runs/*.json file of the earlier layout)
+    is skipped with a warning and its run flown again; nothing crashes."""
+    spec = small_spec()
+    run_study(spec, tmp_path, workers=0, progress=False)
+    victim = spec.runs()[1].run_id
+    with RecordStore(tmp_path) as store:
+        store._db.execute("UPDATE runs SET record = ? WHERE run_id = ?", (damage.encode("utf-8", "surrogateescape")
+                                                                          if damage == "\udcff" else damage, victim))
+        store._db.commit()
+    legacy = tmp_path / LEGACY_RUNS_DIR
+    legacy.mkdir()
+    (legacy / "0123456789abcdef.json").write_bytes(b"\xff\xfe not utf-8")
+    (legacy / "fedcba9876543210.json").write_text("[]")
+    s = run_study(spec, tmp_path, workers=0, progress=False)
+    assert s.n_recorded == 1 and s.n_skipped == 3
+    assert "unreadable" in caplog.text
+    from quadopt.studies.report import write_study_report
+
+    assert any(p.name == "summary.md" for p in write_study_report(tmp_path))
+
+
+@pytest.mark.parametrize("content", [b"{not json", b"[1, 2]", b"\xff\xfe\x00", b"null"])
+def test_a_damaged_study_file_is_rewritten_and_reported_without(tmp_path: Path, content: bytes, caplog) -> None:
+    spec = small_spec()
+    run_study(spec, tmp_path, workers=0, progress=False)
+    (tmp_path / STUDY_FILE).write_bytes(content)
+    from quadopt.studies.report import write_study_report
+
+    assert any(p.name == "summary.md" for p in write_study_report(tmp_path))  # reported from the records
+    assert "ignoring it" in caplog.text
+    s = run_study(spec, tmp_path, workers=0, progress=False)
+    assert s.n_skipped == 4 and json.loads((tmp_path / STUDY_FILE).read_text())["n_runs"] == 4
+
+
+def test_a_world_edited_in_place_is_flown_again(tmp_path: Path) -> None:
+    from quadopt.world import load_world
+
+    world = tmp_path / "w.json"
+    load_world("maze1").save(world)
+    data = json.loads(json.dumps(SMALL))
+    data["study"].update(worlds=[str(world)], repeats=1)
+    first = run_study(spec_from_mapping(data, source="<test>"), tmp_path / "out", workers=0, progress=False)
+    assert first.n_recorded == 2
+    same = run_study(spec_from_mapping(data, source="<test>"), tmp_path / "out", workers=0, progress=False)
+    assert same.n_skipped == 2 and same.n_recorded == 0
+    d = json.loads(world.read_text())
+    d["blocks"][0]["extents"][1] += 0.05  # one wall 5 cm thicker
+    world.write_text(json.dumps(d))
+    edited = run_study(spec_from_mapping(data, source="<test>"), tmp_path / "out", workers=0, progress=False)
+    assert edited.n_skipped == 0 and edited.n_recorded == 2
+
+
+def test_another_spec_in_the_same_folder_warns_and_is_left_out_of_the_report(tmp_path: Path, caplog) -> None:
+    run_study(small_spec(), tmp_path, workers=0, progress=False)
+    other = small_spec(seed=99)
+    run_study(other, tmp_path, workers=0, progress=False)
+    assert "held the runs of another spec" in caplog.text
+    from quadopt.studies.report import write_study_report
+
+    caplog.clear()
+    write_study_report(tmp_path)
+    assert "leaving out 4 records" in caplog.text
+    assert "left out: 4 records" in (tmp_path / "summary.md").read_text()
+
+
+def test_a_study_whose_every_run_errors_exits_non_zero(tmp_path: Path) -> None:
+    from quadopt.world import load_world
+
+    world = tmp_path / "gone.json"
+    load_world("maze1").save(world)
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(f'[study]\nname = "doomed"\nworlds = ["{world}"]\ntrajectories = ["bangbang"]\n')
+    spec = load_spec(spec_file)
+    world.unlink()  # validated, then gone: every run raises WorldError
+    s = run_study(spec, tmp_path / "out", workers=0, progress=False)
+    assert s.status_counts == {"error": 1} and "WorldError" in s.error_messages[0][0]
+
+
+def test_a_sweep_too_large_is_refused_at_once(tmp_path: Path) -> None:
+    from quadopt.errors import StudyError
+
+    big = tmp_path / "big.toml"
+    sweep = "\n".join(f'"trajectory_params.max_speed{i}" = [{", ".join(str(j + 1) for j in range(10))}]' for i in range(1))
+    del sweep
+    values = ", ".join(str(0.1 + 0.001 * j) for j in range(1000))
+    big.write_text(f'[study]\nname = "big"\n[sweep]\nmargin = [{values}]\naccel = [{values}]\n'
+                   f'settle_time_s = [{values}]\ngoal_tolerance_m = [{values}]\n')
+    t0 = time.perf_counter()
+    with pytest.raises(StudyError, match="1e\\+12 runs .* exceed the limit of 1,000,000"):
+        load_spec(big)
+    assert time.perf_counter() - t0 < 5.0  # counted, not built
+    cp = subprocess.run([sys.executable, "-m", "quadopt", "study", "run", str(big), "--dry-run"],
+                        capture_output=True, text=True, timeout=60)
+    assert cp.returncode == 2 and "exceed the limit" in cp.stderr and "Traceback" not in cp.stderr
+
+
 def test_a_raising_run_becomes_an_error_record(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    real = runner.fly
+    real = runner.fly_batch
 
-    def flaky(config):
-        if config.margin == 0.2:
+    def flaky(configs, **kw):  # a bug in the pipeline for some runs of a batch
+        if any(c.margin == 0.2 for c in configs):
             raise RuntimeError("simulated failure inside fly")
-        return real(config)
+        return real(configs, **kw)
 
-    monkeypatch.setattr(runner, "fly", flaky)
+    monkeypatch.setattr(runner, "fly_batch", flaky)
     spec = small_spec()
     s = run_study(spec, tmp_path, workers=0, progress=False)
     assert s.status_counts == {"error": 2, "success": 2}
@@ -113,7 +232,7 @@ def test_a_raising_run_becomes_an_error_record(tmp_path: Path, monkeypatch: pyte
         assert r.message == "RuntimeError: simulated failure inside fly"
         assert "Traceback" in r.error and r.params["margin"] == 0.2 and r.metrics == {}
     # error records count as done, unless asked to retry them
-    monkeypatch.setattr(runner, "fly", real)
+    monkeypatch.setattr(runner, "fly_batch", real)
     assert run_study(spec, tmp_path, workers=0, progress=False).n_recorded == 0
     s = run_study(spec, tmp_path, workers=0, progress=False, retry_errors=True)
     assert s.n_recorded == 2 and s.status_counts == {"success": 2}
@@ -137,14 +256,14 @@ def test_error_in_a_pool_worker_is_recorded(tmp_path: Path) -> None:
 
 def test_atomic_write_keeps_the_old_file_on_failure(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "r.json"
-    write_json_atomic(path, {"a": 1})
+    write_json(path, {"a": 1})
 
     def boom(*a, **k):
-        raise OSError("disk full")
+        raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(json, "dump", boom)
-    with pytest.raises(OSError):
-        write_json_atomic(path, {"a": 2})
+    with pytest.raises(OSError, match="No space left"):
+        write_json(path, {"a": 2})
     assert json.loads(path.read_text()) == {"a": 1}
     assert [p.name for p in tmp_path.iterdir()] == ["r.json"]
 
@@ -205,21 +324,21 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_one_record_per_run(tmp_path
     spec = load_spec("margin_vs_accel")
     n = spec.n_runs
     out = tmp_path / "mva"
-    runs_dir = out / RUNS_DIR
     cmd = [sys.executable, "-m", "quadopt", "study", "run", "margin_vs_accel", "--out", str(out), "--workers", "2"]
+    out.mkdir()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
         count = 0
         while time.monotonic() < deadline and proc.poll() is None:
-            count = len([p for p in runs_dir.glob("*.json")]) if runs_dir.is_dir() else 0
+            count = len(read_records(out)) if (out / RUNS_DB).is_file() else 0
             if count >= n // 3:
                 break
-            time.sleep(0.005)
+            time.sleep(0.01)
         assert proc.poll() is None, f"the sweep ended before it could be killed ({count} records)"
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
-        before = {p.name: p.read_bytes() for p in runs_dir.glob("*.json")}
+        before = read_records(out)
         assert 0 < len(before) < n, len(before)
         # the orphaned pool workers notice and exit
         t = time.monotonic()
@@ -233,15 +352,14 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_one_record_per_run(tmp_path
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
     assert summary["n_skipped"] >= len(before) and summary["n_skipped"] + summary["n_recorded"] == n
-    files = sorted(runs_dir.iterdir())
-    assert [f.stem for f in files] == sorted(x.run_id for x in spec.runs())  # one each, no temp files
+    after = read_records(out)
+    assert sorted(after) == sorted(x.run_id for x in spec.runs())  # one each
     points = set()
-    for f in files:
-        d = json.loads(f.read_text())  # none corrupt
-        assert d["run_id"] == f.stem and d["status"] == "success"
-        points.add((json.dumps(d["params"], sort_keys=True), d["repeat"]))
-        if f.name in before:
-            assert f.read_bytes() == before[f.name]  # finished runs were not run again
+    for rid, rec in after.items():
+        assert rec.status == "success"
+        points.add((json.dumps(rec.params, sort_keys=True), rec.repeat))
+        if rid in before:
+            assert rec == before[rid]  # finished runs were not run again
     assert len(points) == n
 
 
@@ -251,6 +369,13 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
 
     r = cli("study", "report", str(tmp_path))
     assert r.returncode == 2 and "no run records" in r.stderr
+    r = cli("study", "report", str(tmp_path / "missing"))
+    assert r.returncode == 2 and "not a study folder" in r.stderr
+    r = cli("study", "run", "margin_vs_accel", "--out", str(tmp_path / "no" / "such" / "dir"))
+    assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+    (tmp_path / "afile").write_text("x")
+    r = cli("study", "run", "margin_vs_accel", "--out", str(tmp_path / "afile"))
+    assert r.returncode == 2 and "is a file, not a folder" in r.stderr
     r = cli("study", "run", "margin_vs_accel", "--dry-run")
     assert r.returncode == 0 and "144 runs" in r.stdout
     bad = tmp_path / "bad.toml"
@@ -277,5 +402,5 @@ def test_an_output_path_that_is_a_file_is_a_clear_error(tmp_path: Path) -> None:
     from quadopt.errors import StudyError
 
     (tmp_path / "taken").write_text("not a folder")
-    with pytest.raises(StudyError, match="taken: cannot create the output folder"):
+    with pytest.raises(StudyError, match="taken: is a file, not a folder"):
         run_study(small_spec(), tmp_path / "taken", workers=0, progress=False)
