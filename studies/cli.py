@@ -50,15 +50,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     lab = sub.add_parser("report", help="reproduce the lab report from simulation (figures, Table 1, margins)",
                          description="Reproduce the lab report from scratch: the step response of Figure 1, "
                                      "the maze figures 2-10, Table 1 (hardware-like plant against the nominal "
-                                     "simulation) and the margin claim of the discussion, into DIR/report.md.")
+                                     "simulation) and the margin claim of the discussion, revisited with a "
+                                     "controller that removes the altitude offset, into DIR/report.md.")
     lab.add_argument("--out", metavar="DIR", default="report", help="output folder (default: ./report)")
     lab.add_argument("--mazes", nargs="+", metavar="WORLD", help="mazes to fly (default: maze1 maze2 maze3)")
     lab.add_argument("--margins", nargs="+", type=float, metavar="M",
                      help="margins of the margin study, m (default: 0.3 0.2 0.15)")
     lab.add_argument("--repeats", type=int, default=3, metavar="N",
                      help="noise seeds per margin-study point (default 3)")
-    lab.add_argument("--workers", type=int, metavar="N", help="process-pool size of the margin study "
-                     "(default: every core; 0: in this process)")
+    lab.add_argument("--workers", type=int, metavar="N", help="process-pool size of the margin and latency "
+                     "studies (default: every core; 0: in this process)")
+    lab.add_argument("--controllers", nargs="+", metavar="NAME",
+                     help="controllers of the margin and latency studies; the first is the report's and flies "
+                          "the mazes (default: se3 se3-adaptive)")
+    lab.add_argument("--no-progress", action="store_true", help="no progress bars")
     lab.set_defaults(func=_lab_report)
 
 
@@ -116,8 +121,12 @@ def _lab_report(args: argparse.Namespace) -> int:
     from quadopt.studies.lab_report import LabReportOptions, write_lab_report
 
     opts = LabReportOptions.from_args(mazes=args.mazes, margins=args.margins, repeats=args.repeats,
-                                      workers=args.workers)
+                                      workers=args.workers, progress=not args.no_progress,
+                                      controllers=args.controllers)
     report = write_lab_report(Path(args.out), opts)
     sys.stdout.write(report.table1_text + "\n")
+    for answer in report.conclusions.adaptive:
+        sys.stdout.write(f"{answer.adapted}: margin claim {answer.claim_adapted.verdict.value}, altitude offset "
+                         f"removed: {answer.offset_removed.value}, x/y limit: {answer.limit_adapted.xy_limit.value}\n")
     sys.stdout.write(f"wrote {report.markdown_path} ({len(report.figures)} figures) in {report.wall_time_s:.1f} s\n")
     return EXIT_OK

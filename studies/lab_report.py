@@ -1,19 +1,26 @@
 """``quadopt report``: the lab report reproduced from simulation, from scratch, into one report.md.
 
-(a) Figure 1: the 1 m step in y (simulated, hardware-like plant, ideal critically damped
-second-order response), with its metrics beside the report's.
-(b) Figures 2-10: for maze paths 1-3 (A*, 0.125 m grid, 0.3 m margin, pruning, bang-bang at
-1.5 m/s^2, the report's pipeline) the 3D view with the dense (red) and pruned (purple) paths and
-the flown paths (hardware-like black, simulation green), XYZ position, velocity, orientation and
-angular velocity.
-(c) Table 1: per-axis mean absolute position and velocity errors of the hardware-like flight
-against the nominal simulation, in % of the mean absolute simulated value on that axis,
-averaged over the mazes, beside the report's numbers.
-(d) The discussion's claim: x/y tracking under 0.10 m lets the margin drop from 0.3 m to
-0.15-0.2 m; each maze flown (by the study runner, on its process pool) at each margin.
-(e) report.md linking every figure and holding every table.
+Computing and rendering are apart. This module flies and measures, and returns numbers
+(:class:`~quadopt.studies.lab_report_findings.LabReportFindings`);
+:func:`~quadopt.studies.lab_report_findings.conclude` turns them into conclusions with verdicts;
+:func:`~quadopt.studies.lab_report_render.render_markdown` formats both. What is flown:
 
-The "hardware" is :data:`quadopt.studies.hardware.HARDWARE_PLANT`.
+(a) Figure 1: the 1 m step in y (simulated, hardware-like plant, ideal critically damped
+second-order response, linearised loop), and a step in z per controller (the altitude offset).
+(b) Figures 2-10: for maze paths 1-3 (A*, the report's grid, margin, pruning and bang-bang
+acceleration) the 3D view with the dense (red) and pruned (purple) paths and the flown paths
+(hardware-like black, simulation green), XYZ position, velocity, orientation and angular velocity.
+(c) Table 1: per-axis mean absolute position and velocity errors of the hardware-like flight
+against the nominal simulation, in % of the mean absolute simulated value on that axis, averaged
+over the mazes, with the velocity error also from what a motion-capture log holds; and, to say
+why x/y differ from the lab's, the same errors for each hardware-like factor alone and the log
+misalignment that would reproduce the lab's.
+(d) The discussion's claim: x/y tracking under 0.10 m lets the margin drop from 0.3 m to
+0.15-0.2 m: each maze flown (by the study runner) at each margin with each controller (the
+report's ``se3``, and ``se3-adaptive``, which removes the mass-error altitude offset), and the
+largest x/y error against motion-capture latency.
+
+The "hardware" is :data:`quadopt.studies.hardware.HARDWARE_PLANT` (the single home of its mass error).
 """
 
 from __future__ import annotations
@@ -21,40 +28,42 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from quadopt.controllers.se3 import SE3
-from quadopt.errors import StudyError
+from quadopt import plugin
+from quadopt.control import attitude_loop
+from quadopt.controllers.se3 import se3_gains
+from quadopt.errors import PluginError, StudyError
 from quadopt.generation import REPORT_ACCEL_M_S2
-from quadopt.metrics import StepInfo, TrackingErrors, tracking_errors
-from quadopt.pipeline import FlyConfig, FlyResult, fly
+from quadopt.metrics import tracking_errors
+from quadopt.outputs import atomic_write, save_figure
+from quadopt.pipeline import FlyConfig, FlyResult, fly, make_controller
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 from quadopt.vehicle import crazyflie2, make_plant
-from quadopt.studies.hardware import HARDWARE_PLANT, REPORT_KP_Z, HardwarePlant
+from quadopt.studies.hardware import HARDWARE_PLANT, HardwarePlant
+from quadopt.studies.lab_report_findings import (
+    REPORT, AxisErrors, Conclusions, ControllerGains, ControllerStep, FigureRef, LabReportFindings,
+    LatencyFindings, MarginFindings, MarginRow, MazeFindings, PlantVariantErrors, StepFindings, StudySummaryRef,
+    Table1, Table1Row, XYExplanation, conclude, crossing)
+from quadopt.studies.lab_report_render import render_markdown, render_table1
 from quadopt.studies.records import RunRecord, read_records
 from quadopt.studies.runner import run_study
 from quadopt.studies.spec import StudySpec, spec_from_mapping
 
-__all__ = ["LabReportOptions", "LabReport", "MazeComparison", "MarginRow", "REPORT_TABLE1", "REPORT_STEP",
-           "write_lab_report", "compare_maze", "table1"]
+__all__ = ["LabReportOptions", "LabReport", "MazeFlights", "write_lab_report", "compute_lab_report",
+           "fly_maze", "maze_findings", "table1", "PROPELLER_RADIUS_M", "REPORT_FIGURES"]
 
 logger = logging.getLogger(__name__)
 
-#: The report's Table 1: axis -> (position error %, velocity error %).
-REPORT_TABLE1 = {"x": (7.99, 47.75), "y": (3.56, 51.40), "z": (18.84, 248.63)}
-#: The report's Figure 1 reading (section 2.1): settling ~2.5 s, steady-state error < 1.5 %,
-#: rise ~1.6 s, overshoot ~1 %.
-REPORT_STEP = {"rise_time_s": "≈ 1.6", "settling_time_s": "≈ 2.5", "overshoot_pct": "≈ 1",
-               "steady_state_error_pct": "< 1.5"}
-#: The report's figure numbers per maze: (3D view, XYZ position, velocity, orientation, angular velocity).
-_REPORT_FIGURES = {"maze1": (2, 3, None, None, None), "maze2": (4, 5, None, None, None),
-                   "maze3": (6, 7, 8, 9, 10)}
-#: Crazyflie 2.0 half-span to the propeller tips: 0.046 m arm + 0.023 m propeller radius (45 mm props).
-BODY_RADIUS_M = 0.069
+#: The report's figure numbers per maze, in :data:`~quadopt.studies.lab_report_figures.MAZE_FIGURE_KINDS`
+#: order (3D view, XYZ position, velocity, orientation, angular velocity); None: not in the report.
+REPORT_FIGURES = {"maze1": (2, 3, None, None, None), "maze2": (4, 5, None, None, None), "maze3": (6, 7, 8, 9, 10)}
+#: Crazyflie 2.0 propeller radius (45 mm propellers), m; the body's half-span is the arm plus this.
+PROPELLER_RADIUS_M = 0.023
 
 
 @dataclass(frozen=True)
@@ -65,27 +74,36 @@ class LabReportOptions:
         mazes: worlds of the maze paths (report: maze1, maze2, maze3).
         margins: margins of the margin study, m; the first is the baseline savings refer to.
         repeats: noise seeds per margin-study point.
-        workers: process-pool size of the margin study (None: every core; 0: in this process).
+        workers: process-pool size of the studies (None: every core; 0: in this process).
+        controllers: controllers of the margin and latency studies and of the z step; the first
+            is the report's (it flies the mazes, Figure 1 and Table 1) and must have se3's gains
+            (``kp_xy``, ``kp_z``, ``damping``); the others revisit the report's conclusion.
+        latencies: motion-capture latencies of the latency study, s (0 and the plant's are added).
         accel: bang-bang nominal acceleration, m/s^2 (report: 1.5).
         margin: the maze flights' margin, m (report: 0.3).
         resolution: grid resolution, m (report: 0.125).
         hardware: the hardware-like plant.
         hardware_seed: seed of the hardware flights' motion-capture noise.
-        preroll_s: hover time before each maze flight, s: the vehicle takes off and settles first,
-            as in the lab, so the hardware-like vehicle starts at its steady altitude offset.
-        progress: show the margin study's progress bar.
+        preroll_s: hover time before each flight, s (mazes and studies): the vehicle takes off
+            and settles first, as in the lab, so the hardware-like vehicle starts at its steady
+            altitude offset and an adaptive controller has converged.
+        max_shift_s: the largest log misalignment scanned for Table 1's x/y errors, s.
+        progress: show the studies' progress bars.
     """
 
     mazes: tuple[str, ...] = ("maze1", "maze2", "maze3")
     margins: tuple[float, ...] = (0.3, 0.2, 0.15)
     repeats: int = 3
     workers: int | None = None
+    controllers: tuple[str, ...] = ("se3", "se3-adaptive")
+    latencies: tuple[float, ...] = (0.0, 0.01, 0.02, 0.03)
     accel: float = REPORT_ACCEL_M_S2
     margin: float = REPORT_MARGIN_M
     resolution: float = REPORT_RESOLUTION_M
     hardware: HardwarePlant = HARDWARE_PLANT
     hardware_seed: int = 1
     preroll_s: float = 3.0
+    max_shift_s: float = 1.0
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -99,68 +117,41 @@ class LabReportOptions:
             raise StudyError(f"report: repeats must be an integer >= 1, got {self.repeats!r}")
         if self.workers is not None and self.workers < 0:
             raise StudyError(f"report: workers must be >= 0 (0: in this process), got {self.workers}")
+        if not self.controllers or len(set(self.controllers)) != len(self.controllers):
+            raise StudyError(f"report: controllers must be distinct names, at least one, got {list(self.controllers)}")
+        for name in self.controllers:
+            try:
+                plugin.load(plugin.CONTROLLERS, name)
+            except PluginError as exc:
+                raise StudyError(f"report: controllers: {exc}") from None
+        spec = plugin.load(plugin.CONTROLLERS, self.controllers[0]).spec
+        if not all(spec.has_param(k) for k in ("kp_xy", "kp_z", "damping")):
+            raise StudyError(f"report: controllers: the first, {self.controllers[0]!r}, is the report's and must "
+                             "declare se3's gains kp_xy, kp_z and damping")
+        if not self.latencies or not all(math.isfinite(x) and x >= 0 for x in self.latencies):
+            raise StudyError(f"report: latencies must be numbers >= 0 (s), got {list(self.latencies)}")
+        if not (math.isfinite(self.max_shift_s) and self.max_shift_s > 0):
+            raise StudyError(f"report: max_shift_s must be a number of seconds > 0, got {self.max_shift_s!r}")
 
     @classmethod
     def from_args(cls, mazes: list[str] | None = None, margins: list[float] | None = None, repeats: int = 3,
-                  workers: int | None = None, progress: bool = True) -> LabReportOptions:
-        """Options from CLI values (None: the default)."""
+                  workers: int | None = None, progress: bool = True,
+                  controllers: list[str] | None = None) -> LabReportOptions:
+        """Options from CLI values (None: the default): ``mazes``, ``margins`` (m), ``repeats``,
+        ``workers``, ``progress`` and ``controllers``."""
         kw: dict[str, Any] = {"repeats": repeats, "workers": workers, "progress": progress}
         if mazes:
             kw["mazes"] = tuple(mazes)
         if margins:
             kw["margins"] = tuple(float(m) for m in margins)
+        if controllers:
+            kw["controllers"] = tuple(controllers)
         return cls(**kw)
 
-
-@dataclass(frozen=True, eq=False)
-class MazeComparison:
-    """One maze flown by the nominal simulation and by the hardware-like plant (same plan and trajectory).
-
-    Attributes:
-        world: maze name.
-        sim: the nominal flight.
-        hardware: the hardware-like flight.
-        errors: tracking errors of the hardware flight against the simulated one.
-        logged_errors: the same from what a motion-capture log holds (noisy, delayed position;
-            velocity by finite differences of it).
-        z_offset_m: median altitude difference, simulation minus hardware, m.
-        n_samples: samples compared.
-    """
-
-    world: str
-    sim: FlyResult
-    hardware: FlyResult
-    errors: TrackingErrors
-    logged_errors: TrackingErrors
-    z_offset_m: float
-    n_samples: int
-
-
-@dataclass(frozen=True)
-class MarginRow:
-    """One maze at one margin in the margin study (over the repeats).
-
-    Attributes:
-        world: maze name.
-        margin_m: safety margin, m.
-        n: runs; n_success: successful runs.
-        flight_time_s: trajectory duration, s.
-        path_length_m: A* path length, m; pruned_length_m: flown waypoint polyline length, m.
-        max_xy_error_m: largest x-y tracking error over the runs, m.
-        min_clearance_m: smallest distance from the vehicle centre to an obstacle or bound, m.
-        statuses: statuses seen.
-    """
-
-    world: str
-    margin_m: float
-    n: int
-    n_success: int
-    flight_time_s: float
-    path_length_m: float
-    pruned_length_m: float
-    max_xy_error_m: float
-    min_clearance_m: float
-    statuses: str
+    @property
+    def all_latencies(self) -> tuple[float, ...]:
+        """The latency study's latencies: :attr:`latencies` with 0 and the plant's, ascending."""
+        return tuple(sorted({0.0, float(self.hardware.mocap_latency_s), *map(float, self.latencies)}))
 
 
 @dataclass(frozen=True)
@@ -171,140 +162,204 @@ class LabReport:
         out_dir: output folder.
         markdown_path: report.md.
         figures: every figure written.
-        table1: axis -> (position %, velocity %), averaged over the mazes.
-        table1_text: Table 1 beside the report's, as printed.
-        step: the step-response metrics, by column.
-        margins: the margin study's rows.
+        findings: the numbers computed.
+        conclusions: what they say against the lab report.
         wall_time_s: time taken, s.
-        extra: further results (the logged Table 1, the margin-study folder).
     """
 
     out_dir: Path
     markdown_path: Path
     figures: tuple[Path, ...]
-    table1: dict[str, tuple[float, float]]
-    table1_text: str
-    step: dict[str, StepInfo]
-    margins: tuple[MarginRow, ...]
+    findings: LabReportFindings
+    conclusions: Conclusions
     wall_time_s: float
-    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def table1_text(self) -> str:
+        """Table 1 beside the report's, as report.md prints it."""
+        return render_table1(self.findings.table1)
+
+
+@dataclass(frozen=True, eq=False)
+class MazeFlights:
+    """One maze flown by the nominal simulation and by the hardware-like plant (same plan and trajectory).
+
+    Attributes:
+        world: maze name.
+        sim: the nominal flight.
+        hardware: the hardware-like flight.
+    """
+
+    world: str
+    sim: FlyResult
+    hardware: FlyResult
+
+
+# ---------------------------------------------------------------- mazes and Table 1
 
 
 def _maze_config(world: str, opts: LabReportOptions, plant: dict[str, float], seed: int) -> FlyConfig:
-    return FlyConfig(world=world, planner="astar", trajectory="bangbang", accel=opts.accel, margin=opts.margin,
-                     resolution=opts.resolution, plant=plant, seed=seed, preroll_s=opts.preroll_s)
+    return FlyConfig(world=world, planner="astar", trajectory="bangbang", controller=opts.controllers[0],
+                     accel=opts.accel, margin=opts.margin, resolution=opts.resolution, plant=plant, seed=seed,
+                     preroll_s=opts.preroll_s)
 
 
-def compare_maze(world: str, opts: LabReportOptions = LabReportOptions()) -> MazeComparison:
-    """Fly ``world`` nominally and with the hardware-like plant (both as ``opts`` says); the errors
-    between the two flights.
+def _flown(r: FlyResult, world: str, what: str) -> FlyResult:
+    if r.flight is None:
+        raise StudyError(f"report: the {what} flight of {world} did not fly: {r.status.value}: {r.message}")
+    return r
+
+
+def fly_maze(world: str, opts: LabReportOptions = LabReportOptions(),
+             plant: HardwarePlant | None = None) -> MazeFlights:
+    """Fly ``world`` nominally and with the hardware-like ``plant`` (default ``opts.hardware``), as ``opts`` says.
 
     Raises:
         StudyError: a flight failed to start (no plan or no trajectory).
     """
-    sim = fly(_maze_config(world, opts, {}, 0))
-    hw = fly(_maze_config(world, opts, opts.hardware.as_plant(), opts.hardware_seed))
-    for name, r in (("simulation", sim), ("hardware-like", hw)):
-        if r.flight is None:
-            raise StudyError(f"report: the {name} flight of {world} did not fly: {r.status.value}: {r.message}")
+    plant = opts.hardware if plant is None else plant
+    sim = _flown(fly(_maze_config(world, opts, {}, 0)), world, "simulation")
+    hw = _flown(fly(_maze_config(world, opts, plant.as_plant(), opts.hardware_seed)), world, "hardware-like")
+    return MazeFlights(world=world, sim=sim, hardware=hw)
+
+
+def _paired(sim: FlyResult, hw: FlyResult, world: str) -> int:
     s, h = sim.flight, hw.flight
     n = min(s.t.size, h.t.size)
     if s.t.size != h.t.size:
         logger.warning("report: %s: the flights have %d and %d samples (%s / %s); comparing the first %d",
                        world, s.t.size, h.t.size, sim.status.value, hw.status.value, n)
-    errors = tracking_errors(h.position[:n], s.position[:n], h.velocity[:n], s.velocity[:n])
+    return n
+
+
+def _axis_errors(sim: FlyResult, hw: FlyResult, world: str) -> AxisErrors:
+    """Table 1's statistic of ``hw`` against ``sim``, from the true state and from the mocap log."""
+    s, h = sim.flight, hw.flight
+    n = _paired(sim, hw, world)
+    e = tracking_errors(h.position[:n], s.position[:n], h.velocity[:n], s.velocity[:n])
     logged_v = np.gradient(h.measured_position, h.t, axis=0)
-    logged = tracking_errors(h.measured_position[:n], s.position[:n], logged_v[:n], s.velocity[:n])
-    z_off = float(np.median(s.position[:n, 2] - h.position[:n, 2]))
-    return MazeComparison(world=world, sim=sim, hardware=hw, errors=errors, logged_errors=logged,
-                          z_offset_m=z_off, n_samples=n)
+    lg = tracking_errors(h.measured_position[:n], s.position[:n], logged_v[:n], s.velocity[:n])
+
+    def t3(a: np.ndarray) -> tuple[float, float, float]:
+        return (float(a[0]), float(a[1]), float(a[2]))
+
+    return AxisErrors(position_pct=t3(e.mae_pct), velocity_pct=t3(e.velocity_mae_pct),
+                      logged_velocity_pct=t3(lg.velocity_mae_pct), position_mae_m=t3(e.mae_m))
 
 
-def table1(comparisons: list[MazeComparison], logged: bool = False) -> dict[str, tuple[float, float]]:
-    """Table 1: axis -> (mean absolute position error %, velocity error %), averaged over the mazes'
-    ``comparisons`` (``logged``: from what a motion-capture log holds)."""
-    errs = [c.logged_errors if logged else c.errors for c in comparisons]
-    pos = np.mean([e.mae_pct for e in errs], axis=0)
-    vel = np.mean([e.velocity_mae_pct for e in errs], axis=0)
-    return {a: (float(pos[k]), float(vel[k])) for k, a in enumerate("xyz")}
+def maze_findings(flights: MazeFlights, figures: tuple[FigureRef, ...] = ()) -> MazeFindings:
+    """The numbers of one maze's ``flights`` (with its ``figures``)."""
+    sim, hw = flights.sim, flights.hardware
+    s, h = sim.flight, hw.flight
+    n = _paired(sim, hw, flights.world)
+    return MazeFindings(
+        world=flights.world, n_waypoints=int(sim.plan.waypoints.shape[0]), path_length_m=sim.plan.path_length_m,
+        pruned_length_m=sim.plan.pruned_length_m, flight_time_s=float(sim.trajectory.duration),
+        sim_status=sim.status.value, hardware_status=hw.status.value,
+        sim_rmse_m=sim.metrics.position_rmse_m, hardware_rmse_m=hw.metrics.position_rmse_m,
+        sim_max_xy_error_m=sim.metrics.max_horizontal_error_m, hardware_max_xy_error_m=hw.metrics.max_horizontal_error_m,
+        z_offset_m=float(np.median(s.position[:n, 2] - h.position[:n, 2])),
+        mean_abs_position_m=tuple(float(v) for v in np.abs(s.position[:n]).mean(axis=0)),
+        mean_abs_velocity_m_s=tuple(float(v) for v in np.abs(s.velocity[:n]).mean(axis=0)),
+        errors=_axis_errors(sim, hw, flights.world), n_samples=n, figures=figures)
 
 
-def _table1_text(ours: dict[str, tuple[float, float]], logged: dict[str, tuple[float, float]]) -> str:
-    lines = ["| Axis | Position errors (report) | Position errors (simulated) | Velocity errors (report) | "
-             "Velocity errors (simulated) | Velocity errors (simulated, from the mocap log) |",
-             "|---|---|---|---|---|---|"]
-    for a in "xyz":
-        rp, rv = REPORT_TABLE1[a]
-        lines.append(f"| {a.upper()} | {rp:.2f} % | {ours[a][0]:.2f} % | {rv:.2f} % | {ours[a][1]:.2f} % | "
-                     f"{logged[a][1]:.2f} % |")
-    return "\n".join(lines)
+def _mean3(rows: list[tuple[float, float, float]]) -> tuple[float, float, float]:
+    m = np.mean(np.asarray(rows, dtype=float), axis=0)
+    return (float(m[0]), float(m[1]), float(m[2]))
 
 
-# ---------------------------------------------------------------- figures
+def table1(mazes: tuple[MazeFindings, ...] | list[MazeFindings]) -> Table1:
+    """Table 1 from the ``mazes``' findings: each statistic averaged over them."""
+    pos = _mean3([m.errors.position_pct for m in mazes])
+    vel = _mean3([m.errors.velocity_pct for m in mazes])
+    logv = _mean3([m.errors.logged_velocity_pct for m in mazes])
+    mae = _mean3([m.errors.position_mae_m for m in mazes])
+    den = _mean3([m.mean_abs_position_m for m in mazes])
+    vden = _mean3([m.mean_abs_velocity_m_s for m in mazes])
+    rows = tuple(Table1Row(axis=a, report=REPORT.table1_row(a), position_pct=pos[k], velocity_pct=vel[k],
+                           logged_velocity_pct=logv[k], position_mae_m=mae[k], mean_abs_position_m=den[k],
+                           mean_abs_velocity_m_s=vden[k]) for k, a in enumerate("xyz"))
+    return Table1(mazes=tuple(m.world for m in mazes), rows=rows)
 
 
-def _save(fig: Any, path: Path) -> Path:
-    fig.savefig(path, dpi=110)
-    return path
+def _misalignment(flights: list[MazeFlights], max_shift_s: float) -> tuple[float, float]:
+    """Per x, y: the shift of the hardware-like log behind the simulation at which Table 1's
+    position error (averaged over the mazes) reaches the report's, s (NaN: not up to ``max_shift_s``)."""
+    curves, dt = [], None
+    for fl in flights:
+        s, h = fl.sim.flight, fl.hardware.flight
+        n = min(s.t.size, h.t.size)
+        dt = float(np.median(np.diff(s.t)))
+        den = np.abs(s.position[:n, :2]).mean(axis=0)
+        k_max = min(int(round(max_shift_s / dt)), n - 2)
+        curves.append([100.0 * np.abs(h.position[k:n, :2] - s.position[:n - k, :2]).mean(axis=0) / den
+                       for k in range(k_max + 1)])
+    if not curves or dt is None:
+        return (math.nan, math.nan)
+    k_common = min(len(c) for c in curves)
+    mean = np.mean([np.asarray(c[:k_common]) for c in curves], axis=0)  # (k, 2)
+    shifts = [k * dt for k in range(k_common)]
+    return tuple(crossing(shifts, list(mean[:, j]), REPORT.table1_row(a).position_pct)  # type: ignore[return-value]
+                 for j, a in enumerate("xy"))
 
 
-def _restyle_hw_vs_sim(fig: Any) -> Any:
-    """Report colours on a flight_plots figure of (hardware, other=simulation): hardware black, simulation green."""
-    for ax in fig.axes:
-        lines = ax.get_lines()
-        if len(lines) >= 3:
-            lines[1].set_label("hardware-like")
-            lines[2].set_color("green")
-            lines[2].set_label("simulation")
-    fig.axes[0].legend(loc="best", fontsize=8)
-    return fig
+def _xy_explanation(opts: LabReportOptions, flights: list[MazeFlights], mazes: tuple[MazeFindings, ...]
+                    ) -> XYExplanation:
+    """Table 1's errors for each hardware-like factor alone (flown), the full plant, and the log misalignment."""
+    full = tuple(opts.hardware.as_plant())
+    variants = []
+    for key in full:
+        plant = opts.hardware.only(key)
+        errs = []
+        for fl in flights:
+            hw = _flown(fly(_maze_config(fl.world, opts, plant.as_plant(), opts.hardware_seed)), fl.world, key)
+            errs.append(_axis_errors(fl.sim, hw, fl.world))
+        variants.append(PlantVariantErrors(factors=(key,), errors=_mean_errors(errs)))
+    variants.append(PlantVariantErrors(factors=full, errors=_mean_errors([m.errors for m in mazes])))
+    return XYExplanation(variants=tuple(variants), full_factors=full,
+                         misalignment_s=_misalignment(flights, opts.max_shift_s), max_shift_s=opts.max_shift_s)
 
 
-def _figure_3d(c: MazeComparison, title: str) -> Any:
-    from quadopt.flight_plots import plot_mission
-
-    fig = plot_mission(c.hardware, other=c.sim.flight, flown_label="hardware-like flight",
-                       other_label="simulated flight")
-    fig.axes[0].set_title(title, fontsize=10)
-    return fig
+def _mean_errors(errs: list[AxisErrors]) -> AxisErrors:
+    return AxisErrors(position_pct=_mean3([e.position_pct for e in errs]),
+                      velocity_pct=_mean3([e.velocity_pct for e in errs]),
+                      logged_velocity_pct=_mean3([e.logged_velocity_pct for e in errs]),
+                      position_mae_m=_mean3([e.position_mae_m for e in errs]))
 
 
-def _maze_figures(c: MazeComparison, fig_dir: Path) -> list[tuple[str, Path]]:
-    from quadopt.flight_plots import plot_attitude, plot_body_rates, plot_positions, plot_velocities
-
-    nums = _REPORT_FIGURES.get(c.world, (None,) * 5)
-    h, s = c.hardware.flight, c.sim.flight
-
-    def cap(k: int, what: str) -> str:
-        return (f"Figure {nums[k]}: " if nums[k] else "") + f"{what}, {c.world}"
-
-    out = []
-    specs = [
-        (0, "Crazyflie (hardware-like) vs. simulation", "3d", lambda t: _figure_3d(c, t)),
-        (1, "XYZ position", "position", lambda t: _restyle_hw_vs_sim(plot_positions(h, title=t, other=s))),
-        (2, "Linear velocity", "velocity", lambda t: _restyle_hw_vs_sim(plot_velocities(h, title=t, other=s))),
-        (3, "Orientation (hardware-like)", "orientation", lambda t: plot_attitude(h, title=t)),
-        (4, "Angular velocity (hardware-like)", "angular_velocity", lambda t: plot_body_rates(h, title=t)),
-    ]
-    for k, what, stem, make in specs:
-        caption = cap(k, what)
-        fig = make(caption)
-        name = (f"fig{nums[k]:02d}_" if nums[k] else "") + f"{c.world}_{stem}.png"
-        out.append((caption, _save(fig, fig_dir / name)))
-    return out
+# ---------------------------------------------------------------- step response and gains
 
 
-def _step_figure(nominal: Any, hardware: Any, path: Path) -> Path:
-    from quadopt.flight_plots import plot_step_response
-
-    fig = plot_step_response(nominal)
-    ax = fig.axes[0]
-    ax.plot(hardware.flight.t, hardware.flight.position[:, 1], color="black", lw=1.2, label="hardware-like plant")
-    ax.legend(loc="lower right", fontsize=8)
-    return _save(fig, path)
+def _gains(controller: str) -> ControllerGains:
+    c = make_controller(controller)
+    kp, kd = se3_gains(c.params)
+    loop = attitude_loop()
+    return ControllerGains(controller=controller, kp=tuple(float(v) for v in kp), kd=tuple(float(v) for v in kd),
+                           damping=float(c.params.damping), k_r=tuple(loop.k_r), k_w=tuple(loop.k_w))
 
 
-# ---------------------------------------------------------------- margin study
+def _steps(opts: LabReportOptions) -> tuple[StepFindings, Any, Any]:
+    """Figure 1's findings and the nominal and hardware-like y steps (for the figure)."""
+    from quadopt.step import step_response
+
+    plant = make_plant(**opts.hardware.as_plant())
+    base = make_controller(opts.controllers[0])
+    nominal = step_response("y", 1.0, duration=8.0, controller=base)
+    hardware = step_response("y", 1.0, duration=8.0, plant=plant, seed=opts.hardware_seed,
+                             controller=make_controller(opts.controllers[0]))
+    z_size = 0.5
+    z_steps = []
+    for name in opts.controllers:
+        r = step_response("z", z_size, duration=10.0, plant=plant, seed=opts.hardware_seed,
+                          controller=make_controller(name))
+        z_steps.append(ControllerStep(controller=name, info=r.info, status=r.status.value))
+    found = StepFindings(axis="y", size_m=1.0, simulated=nominal.info, hardware=hardware.info, ideal=nominal.ideal,
+                         linearised=nominal.linear, z_size_m=z_size, z_steps=tuple(z_steps))
+    return found, nominal, hardware
+
+
+# ---------------------------------------------------------------- studies
 
 
 def _spec_records(spec: StudySpec, study_dir: Path) -> dict[str, RunRecord]:
@@ -314,305 +369,162 @@ def _spec_records(spec: StudySpec, study_dir: Path) -> dict[str, RunRecord]:
     return {rid: rec for rid, rec in read_records(study_dir).items() if rid in ids}
 
 
-def _margin_study(opts: LabReportOptions, out_dir: Path) -> tuple[list[MarginRow], Path]:
-    data = {"study": {"name": "lab_margins", "description": "The discussion's claim: the mazes at smaller "
-                      "margins (A*, bang-bang at the report's acceleration, hardware-like plant).",
-                      "worlds": list(opts.mazes), "planners": ["astar"], "trajectories": ["bangbang"],
-                      "repeats": opts.repeats, "seed": 0, "accel": opts.accel, "resolution": opts.resolution},
+def _study_base(opts: LabReportOptions, name: str, description: str) -> dict[str, Any]:
+    return {"name": name, "description": description, "worlds": list(opts.mazes), "planners": ["astar"],
+            "trajectories": ["bangbang"], "controllers": list(opts.controllers), "seed": 0, "accel": opts.accel,
+            "resolution": opts.resolution, "preroll_s": opts.preroll_s}
+
+
+def _metric(rec: RunRecord, key: str) -> float:
+    v = rec.metrics.get(key)
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        return math.nan
+    return x if math.isfinite(x) else math.nan
+
+
+def _agg(recs: list[RunRecord], key: str, fn: Any) -> float:
+    v = [x for x in (_metric(r, key) for r in recs) if math.isfinite(x)]
+    return float(fn(v)) if v else math.nan
+
+
+def _margin_study(opts: LabReportOptions, out_dir: Path) -> tuple[tuple[MarginFindings, ...], Path]:
+    """Every maze at every margin with every controller on the hardware-like plant, through the study runner."""
+    data = {"study": {**_study_base(opts, "lab_margins", "The discussion's claim: the mazes at smaller margins "
+                                    "(A*, bang-bang at the report's acceleration, hardware-like plant), per controller."),
+                      "repeats": opts.repeats},
             "sweep": {"margin": list(opts.margins)},
             "plant": opts.hardware.as_plant()}
     spec = spec_from_mapping(data, source="quadopt report (margin study)")
     study_dir = out_dir / "margin_study"
     run_study(spec, study_dir, workers=opts.workers, progress=opts.progress)
     records = _spec_records(spec, study_dir)
-    rows = []
-    for world in opts.mazes:
-        for m in opts.margins:
-            recs = [r for r in records.values() if r.params["world"] == world and r.params["margin"] == m]
-            ok = [r for r in recs if r.status == "success"]
-            use = ok or recs
+    out = []
+    for ctrl in opts.controllers:
+        rows = []
+        for world in opts.mazes:
+            for m in opts.margins:
+                recs = [r for r in records.values() if r.params["world"] == world and r.params["margin"] == m
+                        and r.params["controller"] == ctrl]
+                ok = [r for r in recs if r.status == "success"]
+                planned = ok or recs
+                rows.append(MarginRow(
+                    controller=ctrl, world=world, margin_m=m, n=len(recs), n_success=len(ok),
+                    n_collisions=sum(r.status == "collision" for r in recs),
+                    flight_time_s=_agg(planned, "flight_time_s", np.mean),
+                    path_length_m=_agg(planned, "path_length_m", np.mean),
+                    pruned_length_m=_agg(planned, "pruned_length_m", np.mean),
+                    max_xy_error_m=_agg(recs, "max_horizontal_error_m", np.max),
+                    max_z_error_m=_agg(recs, "max_vertical_error_m", np.max),
+                    mean_z_error_m=_agg(recs, "mean_z_error_m", np.mean),
+                    min_clearance_m=_agg(recs, "min_clearance_m", np.min),
+                    statuses=tuple(sorted({r.status for r in recs}))))
+        out.append(MarginFindings(controller=ctrl, baseline_margin_m=opts.margins[0], rows=tuple(rows)))
+    return tuple(out), study_dir
 
-            def agg(key: str, fn: Any) -> float:
-                v = [r.metrics.get(key) for r in use]
-                v = [float(x) for x in v if x is not None and math.isfinite(float(x))]
-                return float(fn(v)) if v else float("nan")
 
-            rows.append(MarginRow(world=world, margin_m=m, n=len(recs), n_success=len(ok),
-                                  flight_time_s=agg("flight_time_s", np.mean), path_length_m=agg("path_length_m", np.mean),
-                                  pruned_length_m=agg("pruned_length_m", np.mean),
-                                  max_xy_error_m=agg("max_horizontal_error_m", np.max),
-                                  min_clearance_m=agg("min_clearance_m", np.min),
-                                  statuses=", ".join(sorted({r.status for r in recs}))))
-    return rows, study_dir
-
-
-def _latency_study(opts: LabReportOptions, out_dir: Path, latencies: tuple[float, ...]) -> tuple[dict, Path]:
-    """Max x/y tracking error against motion-capture latency (the rest of the hardware-like plant fixed)."""
+def _latency_study(opts: LabReportOptions, out_dir: Path) -> tuple[tuple[LatencyFindings, ...], Path]:
+    """The largest x/y error against motion-capture latency, per controller (the rest of the plant fixed)."""
     plant = {k: v for k, v in opts.hardware.as_plant().items() if k != "mocap_latency_s"}
-    data = {"study": {"name": "lab_latency", "description": "Largest x/y tracking error against motion-capture "
-                      "latency (A*, bang-bang at the report's acceleration and margin, hardware-like plant).",
-                      "worlds": list(opts.mazes), "planners": ["astar"], "trajectories": ["bangbang"],
-                      "repeats": 1, "seed": 0, "accel": opts.accel, "margin": opts.margin,
-                      "resolution": opts.resolution},
-            "sweep": {"plant.mocap_latency_s": list(latencies)},
+    lats = opts.all_latencies
+    data = {"study": {**_study_base(opts, "lab_latency", "Largest x/y tracking error against motion-capture "
+                                    "latency (A*, bang-bang at the report's acceleration and margin, hardware-like "
+                                    "plant), per controller."), "repeats": 1, "margin": opts.margin},
+            "sweep": {"plant.mocap_latency_s": list(lats)},
             "plant": plant}
     spec = spec_from_mapping(data, source="quadopt report (latency study)")
     study_dir = out_dir / "latency_study"
     run_study(spec, study_dir, workers=opts.workers, progress=opts.progress)
-    out: dict[float, list[float]] = {lat: [] for lat in latencies}
-    for r in _spec_records(spec, study_dir).values():
-        v = r.metrics.get("max_horizontal_error_m")
-        if v is not None:
-            out[r.params["plant.mocap_latency_s"]].append(float(v))
-    return {lat: (max(v) if v else float("nan")) for lat, v in out.items()}, study_dir
+    records = list(_spec_records(spec, study_dir).values())
+    out = []
+    for ctrl in opts.controllers:
+        errs = tuple(_agg([r for r in records if r.params["controller"] == ctrl
+                           and r.params["plant.mocap_latency_s"] == lat], "max_horizontal_error_m", np.max)
+                     for lat in lats)
+        out.append(LatencyFindings(controller=ctrl, margin_m=opts.margin, latencies_s=lats, max_xy_error_m=errs))
+    return tuple(out), study_dir
 
 
-def _crossing(xs: list[float], ys: list[float], level: float) -> float:
-    """First x where the piecewise-linear y(x) reaches ``level`` (NaN if it never does)."""
-    for (x0, y0), (x1, y1) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
-        if y0 < level <= y1:
-            return x0 + (level - y0) * (x1 - x0) / (y1 - y0)
-    return float("nan") if not ys or ys[0] < level else xs[0]
+def _summarise(study_dir: Path, out_dir: Path) -> StudySummaryRef:
+    """Write the study report of ``study_dir``; a failure is recorded in the result, not fatal."""
+    from quadopt.studies.report import write_study_report
 
-
-def _margin_table(rows: list[MarginRow], base_margin: float) -> str:
-    lines = ["| maze | margin [m] | success | flight time [s] | saved [s] | A* path [m] | pruned path [m] | "
-             "saved [m] | max x/y error [m] | min clearance [m] |", "|" + "---|" * 10]
-    base = {r.world: r for r in rows if r.margin_m == base_margin}
-    for r in rows:
-        b = base.get(r.world)
-        if b is not None and r.margin_m != base_margin:
-            dt = b.flight_time_s - r.flight_time_s
-            dl = b.pruned_length_m - r.pruned_length_m
-            saved_t = f"{dt:.2f} ({100 * dt / b.flight_time_s:.1f} %)"
-            saved_l = f"{dl:.2f} ({100 * dl / b.pruned_length_m:.1f} %)"
-        else:
-            saved_t = saved_l = "baseline" if r.margin_m == base_margin else "-"
-        lines.append(f"| {r.world} | {r.margin_m:g} | {r.n_success}/{r.n} | {r.flight_time_s:.2f} | {saved_t} | "
-                     f"{r.path_length_m:.2f} | {r.pruned_length_m:.2f} | {saved_l} | {r.max_xy_error_m:.3f} | "
-                     f"{r.min_clearance_m:.3f} |")
-    return "\n".join(lines)
+    rel = study_dir.relative_to(out_dir)
+    try:
+        files = write_study_report(study_dir)
+    except Exception as exc:  # the summary is an extra: the report records why it is missing
+        logger.warning("report: the summary of %s could not be written: %s: %s", study_dir, type(exc).__name__, exc)
+        return StudySummaryRef(name=study_dir.name, folder=rel, error=f"{type(exc).__name__}: {exc}")
+    return StudySummaryRef(name=study_dir.name, folder=rel,
+                           files=tuple(Path(p).relative_to(out_dir) for p in files))
 
 
 # ---------------------------------------------------------------- the report
 
 
-def _info_row(label: str, i: StepInfo) -> list[str]:
-    return [label, f"{i.rise_time_s:.2f}", f"{i.settling_time_s:.2f}", f"{i.overshoot_pct:.2f}",
-            f"{abs(i.steady_state_error_pct):.3f}"]
+def _maze_figure_refs(flights: MazeFlights, fig_dir: Path, out_dir: Path) -> tuple[FigureRef, ...]:
+    from quadopt.studies.lab_report_figures import MAZE_FIGURE_KINDS, maze_figures
+
+    nums = REPORT_FIGURES.get(flights.world, (None,) * len(MAZE_FIGURE_KINDS))
+    captions = tuple((f"Figure {n}: " if n else "") + f"{what}, {flights.world}"
+                     for n, (_, what) in zip(nums, MAZE_FIGURE_KINDS))
+    refs = []
+    for fig, n, (stem, _), caption in zip(maze_figures(flights.sim, flights.hardware, captions), nums,
+                                          MAZE_FIGURE_KINDS, captions):
+        path = save_figure(fig, fig_dir / ((f"fig{n:02d}_" if n else "") + f"{flights.world}_{stem}.png"))
+        refs.append(FigureRef(caption=caption, path=path.relative_to(out_dir), report_number=n))
+    return tuple(refs)
 
 
-def _discussion_t1(ours: dict[str, tuple[float, float]], logged: dict[str, tuple[float, float]],
-                   comps: list[MazeComparison], hw: HardwarePlant, preroll_s: float) -> str:
-    z_off = float(np.mean([c.z_offset_m for c in comps]))
-    mean_z = float(np.mean([np.abs(c.sim.flight.position[:, 2]).mean() for c in comps]))
-    mean_vz = float(np.mean([np.abs(c.sim.flight.velocity[:, 2]).mean() for c in comps]))
-    return (
-        f"**Why they agree or differ.** The altitude error agrees in kind: the plant is {100 * (hw.mass_scale - 1):.0f} % "
-        f"heavier than the controller believes, so the PD law (no integrator) hovers "
-        f"g (m_p/m_m - 1)/K_p,z = {hw.altitude_offset_m():.3f} m low; the flights sit a median {z_off:.3f} m below the "
-        f"simulation, inside the report's 0.10-0.15 m, and against a mean altitude of {mean_z:.2f} m that is "
-        f"{ours['z'][0]:.1f} % (report {REPORT_TABLE1['z'][0]:.2f} %, which an offset at the top of its range over a lower "
-        f"mean altitude would give: 0.15 m / 0.8 m = 19 %). The x/y position errors are an order of magnitude below the report's "
-        f"({ours['x'][0]:.2f} / {ours['y'][0]:.2f} % against {REPORT_TABLE1['x'][0]:.2f} / {REPORT_TABLE1['y'][0]:.2f} %): "
-        f"a simulated plant differs from the model only by what we put in (mass, {1000 * hw.mocap_latency_s:.0f} ms latency, "
-        f"{1000 * hw.motor_time_constant:.0f} ms motor lag, {1000 * hw.mocap_noise_m:.0f} mm noise), while the lab's flights also "
-        f"carried unmodelled aerodynamics (ground effect, blade flapping, drag), a thrust map that differs from the "
-        f"commanded one, and whatever time misalignment there was between the lab log and the simulated run. Velocity errors are large "
-        f"in % because the denominators are small, above all in z, where the mean simulated |v_z| is "
-        f"{mean_vz:.3f} m/s: a few cm/s of error is then "
-        f"{ours['z'][1]:.0f} % here and {REPORT_TABLE1['z'][1]:.0f} % in the report. Our x/y velocity errors "
-        f"({ours['x'][1]:.1f} / {ours['y'][1]:.1f} %) come from latency and motor lag alone; computed from what a Vicon log "
-        f"holds (the noisy position, velocity by finite differences) they rise to {logged['x'][1]:.1f} / "
-        f"{logged['y'][1]:.1f} % (z {logged['z'][1]:.0f} %), towards the report's ~50 %, which suggests its velocity "
-        f"errors were dominated by differentiated measurement noise and time misalignment rather than by tracking. "
-        f"Both vehicles hover {preroll_s:g} s at the start before the trajectory begins, as in the lab, so "
-        f"the hardware-like one starts at its steady altitude offset.")
-
-
-def _discussion_margins(rows: list[MarginRow], base: float, nominal_xy: float, latency: dict[float, float],
-                        hw: HardwarePlant) -> str:
-    smaller = [r for r in rows if r.margin_m < base]
-    if not smaller:
-        return "Only the baseline margin was flown."
-    worst_xy = max(r.max_xy_error_m for r in rows)
-    ok = all(r.n_success == r.n for r in rows)
-    tight = min(rows, key=lambda r: r.min_clearance_m)
-    by = {(r.world, r.margin_m): r for r in rows}
-    saved = []
-    for r in smaller:
-        b = by.get((r.world, base))
-        if b is not None:
-            saved.append((r.margin_m, b.flight_time_s - r.flight_time_s, b.pruned_length_m - r.pruned_length_m,
-                          b.flight_time_s, b.pruned_length_m))
-    parts = []
-    for m in sorted({s[0] for s in saved}, reverse=True):
-        ss = [s for s in saved if s[0] == m]
-        dt = sum(s[1] for s in ss) / len(ss)
-        dl = sum(s[2] for s in ss) / len(ss)
-        pt = 100 * sum(s[1] / s[3] for s in ss) / len(ss)
-        pl = 100 * sum(s[2] / s[4] for s in ss) / len(ss)
-        parts.append(f"at {m:g} m the mazes fly on average {dt:.2f} s ({pt:.1f} %) faster over {dl:.2f} m "
-                     f"({pl:.1f} %) less distance")
-    lats = sorted(latency)
-    cross = _crossing(lats, [latency[x] for x in lats], 0.10)
-    cross_txt = (f"crosses 0.10 m at about {1000 * cross:.0f} ms of latency" if math.isfinite(cross)
-                 else "stays under 0.10 m over the latencies tried" if all(latency[x] < 0.10 for x in lats)
-                 else "is above 0.10 m at every latency tried")
-    lat_txt = ", ".join(f"{latency[x]:.3f} m at {1000 * x:.0f} ms" for x in lats)
-    premise = ("holds" if nominal_xy < 0.10 else "does not hold")
-    small = min(r.margin_m for r in rows)
-    worst_room = small - worst_xy
-    smaller_m = sorted({r.margin_m for r in smaller}, reverse=True)
-    req_hw, req_nom = worst_xy + BODY_RADIUS_M, nominal_xy + BODY_RADIUS_M
-    return (
-        f"**The claim tested.** {'; '.join(parts).capitalize()}. "
-        + ("Every run succeeded (no collision); " if ok else "Not every run succeeded (see the table); ")
-        + f"the smallest clearance of the vehicle's centre was {tight.min_clearance_m:.3f} m ({tight.world}, "
-        f"{tight.margin_m:g} m margin), against a body half-span of about {BODY_RADIUS_M:.3f} m to the propeller tips. "
-        f"The premise, x/y tracking under 0.10 m at this speed, {premise} in the nominal simulation (largest x/y error "
-        f"{nominal_xy:.3f} m at the {base:g} m margin), but not with the hardware-like plant ({worst_xy:.3f} m): the "
-        f"motion-capture latency drives it ({lat_txt}; it {cross_txt}); with no latency the rest of the hardware-like "
-        f"plant (mass, motor lag, noise) gives {latency[lats[0]]:.3f} m against the nominal {nominal_xy:.3f} m. "
-        f"So the margin can drop to {small:g} m without the vehicle's centre touching an obstacle, with the savings "
-        f"above. A worst-case rule, margin >= largest x/y error + half-span (an error that large pointing at the "
-        f"nearest obstacle), asks for {req_hw:.2f} m with the hardware-like plant and {req_nom:.2f} m in the nominal "
-        f"simulation: {_which(smaller_m, req_hw, 'the hardware-like plant')}; {_which(smaller_m, req_nom, 'the nominal simulation')}. "
-        f"At {small:g} m and {1000 * hw.mocap_latency_s:.0f} ms latency the worst case would leave the centre "
-        f"{worst_room:.2f} m from an obstacle (the flights here kept at least {tight.min_clearance_m:.3f} m).")
-
-
-def _which(margins: list[float], required: float, who: str) -> str:
-    ok = [m for m in margins if m >= required - 1e-9]
-    if not ok:
-        return f"none of {', '.join(f'{m:g}' for m in margins)} m meets it for {who}"
-    return f"{', '.join(f'{m:g}' for m in ok)} m meet{'s' if len(ok) == 1 else ''} it for {who}"
-
-
-def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions()) -> LabReport:
-    """Reproduce the lab report into ``out_dir`` (report.md, figures/, margin_study/) with the options
-    ``opts``; returns what was written."""
-    from quadopt.step import step_response
+def compute_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions()) -> LabReportFindings:
+    """Fly and measure everything ``quadopt report`` states, writing the figures and the studies'
+    records into ``out_dir`` (figures/, margin_study/, latency_study/) with the options ``opts``."""
+    from quadopt.studies.lab_report_figures import margin_figure, step_figure
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
     fig_dir = out_dir / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
-    hw_plant = make_plant(**opts.hardware.as_plant())
-    figures: list[Path] = []
-    md: list[str] = []
 
-    # (a) step response
-    nominal = step_response("y", 1.0, duration=8.0)
-    hardware = step_response("y", 1.0, duration=8.0, plant=hw_plant, seed=opts.hardware_seed)
-    hardware_z = step_response("z", 0.5, duration=10.0, plant=hw_plant, seed=opts.hardware_seed)
-    figures.append(_step_figure(nominal, hardware, fig_dir / "fig01_step_response_y.png"))
-    step = {"simulated": nominal.info, "hardware-like": hardware.info, "ideal": nominal.ideal,
-            "linearised": nominal.linear, "hardware-like z": hardware_z.info}
+    step, nominal, hardware = _steps(opts)
+    step_path = save_figure(step_figure(nominal, hardware), fig_dir / "fig01_step_response_y.png")
+    figures = [FigureRef("Figure 1: step response in y (simulated, hardware-like plant, ideal, linearised)",
+                         step_path.relative_to(out_dir), 1)]
 
-    # (b, c) mazes
-    comps = [compare_maze(w, opts) for w in opts.mazes]
-    maze_figs = {c.world: _maze_figures(c, fig_dir) for c in comps}
-    for v in maze_figs.values():
-        figures.extend(p for _, p in v)
-    ours, logged = table1(comps), table1(comps, logged=True)
-    t1 = _table1_text(ours, logged)
+    flights = [fly_maze(w, opts) for w in opts.mazes]
+    mazes = tuple(maze_findings(fl, _maze_figure_refs(fl, fig_dir, out_dir)) for fl in flights)
+    t1 = table1(mazes)
+    xy = _xy_explanation(opts, flights, mazes)
 
-    # (d) margins
-    rows, study_dir = _margin_study(opts, out_dir)
-    latency, latency_dir = _latency_study(opts, out_dir, (0.0, 0.01, 0.02, 0.03))
-    from quadopt.studies.report import write_study_report
-
-    study_files = write_study_report(study_dir)
-    write_study_report(latency_dir)
-    base = opts.margins[0]
-    nominal_xy = max(c.sim.metrics.max_horizontal_error_m for c in comps)
-
-    # (e) report.md
+    margin_studies, margin_dir = _margin_study(opts, out_dir)
+    latency_studies, latency_dir = _latency_study(opts, out_dir)
+    studies = (_summarise(margin_dir, out_dir), _summarise(latency_dir, out_dir))
     v = crazyflie2()
-    md += ["# Quadrotor planning and control: the lab report reproduced in simulation", "",
-           f"Generated by `quadopt report` in {{wall}} s. Pipeline as in the report: A* on a {opts.resolution:g} m grid "
-           f"with a {opts.margin:g} m margin, waypoint pruning, bang-bang at {opts.accel:g} m/s², the geometric "
-           f"controller with K_p = diag(5, 5, {REPORT_KP_Z:g}), K_d = 2√K_p, K_R = 500, K_ω = 70, on a simulated "
-           f"Crazyflie 2.0 ({1000 * v.mass:.0f} g).", "",
-           "The **hardware-like plant** stands in for the lab's Crazyflie (`studies/hardware.py`): "
-           + ", ".join(f"`{k} = {val:g}`" for k, val in opts.hardware.as_plant().items())
-           + f". The mass error alone gives a hover offset of g(m_p/m_m − 1)/K_p,z = "
-             f"{opts.hardware.altitude_offset_m():.3f} m, inside the report's 0.10-0.15 m. "
-             "The **simulation** is the nominal plant with perfect motion capture.", ""]
-    md += ["## 1. Step response (Figure 1)", "", f"![Figure 1](figures/{figures[0].name})", "",
-           "1 m step in y from hover. Rise 10-90 %, settling into ±2 % of the step, overshoot and steady-state "
-           "error in % of the step.", "",
-           "| | rise time [s] | settling time [s] | overshoot [%] | steady-state error [%] |", "|---|---|---|---|---|",
-           "| report (Figure 1, hardware) | " + " | ".join(REPORT_STEP[k] for k in
-                                                           ("rise_time_s", "settling_time_s", "overshoot_pct",
-                                                            "steady_state_error_pct")) + " |"]
-    for label, key in (("simulated, nominal plant", "simulated"), ("simulated, hardware-like plant", "hardware-like"),
-                       ("ideal critically damped s² + K_d s + K_p", "ideal"),
-                       ("linearised with the attitude loop", "linearised")):
-        md.append("| " + " | ".join(_info_row(label, step[key])) + " |")
-    hz = step["hardware-like z"]
-    g = SE3().params
-    wn = math.sqrt(float(g.kp_xy))
-    sim_i, hw_i, id_i = step["simulated"], step["hardware-like"], step["ideal"]
-    md += ["", f"The y loop is the critically damped second-order system s² + K_d s + K_p (ω_n = √{float(g.kp_xy):g} = "
-               f"{wn:.2f} rad/s): rise {id_i.rise_time_s:.2f} s, settling {id_i.settling_time_s:.2f} s, no overshoot, "
-               f"matching the report's settling time (≈ 2.5 s) and steady-state error (< 1.5 %). The simulated vehicle "
-               f"rises slightly faster ({sim_i.rise_time_s:.2f} s; {hw_i.rise_time_s:.2f} s with the hardware-like "
-               f"plant, whose latency adds phase lag) because the attitude loop's transient shapes the start; the "
-               f"report's 1.6 s rise and ≈ 1 % overshoot are not reproduced: with the report's gains neither plant "
-               f"overshoots by more than {max(sim_i.overshoot_pct, hw_i.overshoot_pct):.2f} %. The report read its "
-               f"values off a step inside a cube trajectory flown on hardware, where effects not simulated here "
-               f"(drag, battery sag, a reference step that was not ideal) may add to them. In z the hardware-like plant settles {hz.steady_state_error_m:.3f} m short of a "
-               f"0.5 m step ({abs(hz.steady_state_error_pct):.1f} % of it): the much larger steady-state error the "
-               "report sees in z.", ""]
-    md += ["## 2. Maze paths 1-3 (Figures 2-10)", "",
-           "Dense A* path red, pruned waypoints purple, hardware-like flight black, simulated flight green. "
-           "The figures the report shows for maze path 3 only (velocity, orientation, angular velocity) are given "
-           "for every maze.", ""]
-    for c in comps:
-        md += [f"### {c.world}", "",
-               f"{c.sim.plan.waypoints.shape[0]} waypoints, A* path {c.sim.plan.path_length_m:.2f} m, pruned "
-               f"{c.sim.plan.pruned_length_m:.2f} m, flight time {c.sim.trajectory.duration:.2f} s. Simulation: "
-               f"{c.sim.status.value}, RMSE {c.sim.metrics.position_rmse_m:.3f} m. Hardware-like: "
-               f"{c.hardware.status.value}, RMSE {c.hardware.metrics.position_rmse_m:.3f} m, altitude "
-               f"{c.z_offset_m:.3f} m below the simulation (median).", ""]
-        for caption, p in maze_figs[c.world]:
-            md += [f"![{caption}](figures/{p.name})", "", f"*{caption}*", ""]
-    md += ["## 3. Table 1: hardware-like flight against the simulation", "",
-           "Mean absolute error per axis of the hardware-like flight against the simulated flight, in % of the mean "
-           "absolute simulated value on that axis (`quadopt.metrics.tracking_errors(hardware, simulation)`), averaged "
-           f"over {', '.join(opts.mazes)}. The last column computes the velocity error from what a motion-capture "
-           "log holds instead of the true state: the noisy, delayed position, differentiated.", "", t1, "",
-           "Per maze:", "", "| maze | pos x | pos y | pos z | vel x | vel y | vel z | z offset [m] |",
-           "|---|---|---|---|---|---|---|---|"]
-    for c in comps:
-        e = c.errors
-        md.append(f"| {c.world} | " + " | ".join(f"{x:.2f} %" for x in (*e.mae_pct, *e.velocity_mae_pct))
-                  + f" | {c.z_offset_m:.3f} |")
-    md += ["", _discussion_t1(ours, logged, comps, opts.hardware, opts.preroll_s), ""]
-    md += ["## 4. The discussion's claim: a smaller margin", "",
-           "> At the speed used for the experiment the tracking in the x/y-directions was never greater than 0.10 m. "
-           "As such, the margin used for path planning could have been decreased from 0.3 m to 0.15-0.2 m.", "",
-           f"Each maze flown with the hardware-like plant at margins {', '.join(f'{m:g}' for m in opts.margins)} m "
-           f"({opts.repeats} noise seeds each, by the study runner; records and their summary in "
-           f"[margin_study/summary.md](margin_study/summary.md)). Flight time is the trajectory's duration; distance "
-           f"the pruned waypoint path bang-bang flies; max x/y error the largest horizontal distance from the "
-           f"reference over the runs; clearance from the vehicle's centre to the un-inflated obstacles.", "",
-           _margin_table(rows, base), "",
-           f"Largest x/y tracking error at the {opts.margin:g} m margin against motion-capture latency (the rest of the "
-           "hardware-like plant fixed; [latency_study/summary.md](latency_study/summary.md)); the nominal simulation "
-           f"(no latency, no lag, exact mass): {nominal_xy:.3f} m.", "",
-           "| latency [ms] | " + " | ".join(f"{1000 * x:.0f}" for x in sorted(latency)) + " |",
-           "|---|" + "---|" * len(latency),
-           "| max x/y error [m] | " + " | ".join(f"{latency[x]:.3f}" for x in sorted(latency)) + " |", "",
-           _discussion_margins(rows, base, nominal_xy, latency, opts.hardware), ""]
-    md += ["## Files", "", "- figures: " + ", ".join(f"[{p.name}](figures/{p.name})" for p in figures),
-           "- margin study: " + ", ".join(f"[{p.name}](margin_study/{p.name})" for p in study_files), ""]
-    wall = time.perf_counter() - t0
-    text = "\n".join(md).replace("{wall}", f"{wall:.0f}")
+    body_radius = v.arm_length + PROPELLER_RADIUS_M
+    mpath = save_figure(margin_figure(margin_studies, REPORT.xy_tracking_m.value, body_radius),
+                        fig_dir / "margin_study_errors.png")
+    figures.append(FigureRef("Largest tracking errors and smallest clearance against the margin, per controller",
+                             mpath.relative_to(out_dir)))
+    return LabReportFindings(
+        mazes=tuple(opts.mazes), accel_m_s2=opts.accel, margin_m=opts.margin, resolution_m=opts.resolution,
+        preroll_s=opts.preroll_s, repeats=opts.repeats, controllers=tuple(opts.controllers),
+        vehicle_mass_kg=v.mass, body_radius_m=body_radius, hardware=opts.hardware,
+        gains=_gains(opts.controllers[0]), step=step, maze_results=mazes, table1=t1, xy_explanation=xy,
+        margin_studies=margin_studies, latency_studies=latency_studies, studies=studies, figures=tuple(figures),
+        wall_time_s=time.perf_counter() - t0)
+
+
+def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions()) -> LabReport:
+    """Reproduce the lab report into ``out_dir`` (report.md, figures/, margin_study/, latency_study/)
+    with the options ``opts``: compute the findings, conclude, render; returns what was written."""
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    findings = compute_lab_report(out_dir, opts)
+    conclusions = conclude(findings)
     path = out_dir / "report.md"
-    path.write_text(text, encoding="utf-8")
-    return LabReport(out_dir=out_dir, markdown_path=path, figures=tuple(figures), table1=ours, table1_text=t1,
-                     step=step, margins=tuple(rows), wall_time_s=time.perf_counter() - t0,
-                     extra={"table1_logged": logged, "study_dir": study_dir})
+    with atomic_write(path, "w") as f:
+        f.write(render_markdown(findings, conclusions))
+    return LabReport(out_dir=out_dir, markdown_path=path,
+                     figures=tuple(out_dir / r.path for r in findings.all_figures()), findings=findings,
+                     conclusions=conclusions, wall_time_s=time.perf_counter() - t0)
