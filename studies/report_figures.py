@@ -111,7 +111,7 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
                 mean = np.array([m.shown(x.mean) for x in s.stats])
                 lo = np.array([m.shown(x.min) for x in s.stats])
                 hi = np.array([m.shown(x.max) for x in s.stats])
-                ax.errorbar(np.asarray(s.x) + dodge[s.category], mean, yerr=[mean - lo, hi - mean], color=st.colour,
+                ax.errorbar(np.asarray(s.x) + dodge[s.category], mean, yerr=[np.maximum(mean - lo, 0.0), np.maximum(hi - mean, 0.0)], color=st.colour,
                             marker=st.marker, linestyle=ls_of[s.held], markersize=5, capsize=3, linewidth=1.3)
                 drawn.extend(lo)
                 drawn.extend(hi)

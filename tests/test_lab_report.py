@@ -435,7 +435,7 @@ def test_the_adaptive_controller_flies_the_same_margin_study(report) -> None:
     assert [(r.world, r.margin_m, r.n) for r in base.rows] == [(r.world, r.margin_m, r.n) for r in adapted.rows]
     assert abs(adapted.mean_z_error_m()) < abs(base.mean_z_error_m())
     assert all(r.n_success == r.n == 1 for r in base.rows + adapted.rows)
-    assert (report.out_dir / "margin_study" / "runs").is_dir()
+    assert (report.out_dir / "margin_study" / "runs.sqlite").is_file()
 
 
 def test_cli_report_command(tmp_path: Path) -> None:
