@@ -676,6 +676,6 @@ def render_markdown(f: LabReportFindings, c: Conclusions) -> str:
         if s.files:
             md.append(f"- {s.name}: " + ", ".join(f"[{p.name}]({p.as_posix()})" for p in s.files))
         else:
-            md.append(f"- {s.name}: records in `{s.folder.as_posix()}/runs/` (summary not written: {s.error})")
+            md.append(f"- {s.name}: records in `{s.folder.as_posix()}/runs.sqlite` (summary not written: {s.error})")
     md.append("")
     return "\n".join(md)
