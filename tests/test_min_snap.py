@@ -17,7 +17,8 @@ from quadopt.generation import GenerationStatus
 from quadopt.planning import PlanningProblem
 from quadopt.trajectory import Trajectory
 from quadopt.world import load_world
-from quadopt.trajectories import _corridor_qp
+from quadopt.trajectories import _corridor_qp, min_snap_qp
+from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories._common import with_yaw
 from quadopt.trajectories.collision import chords_in_collision, default_step, sample_path
 from quadopt.trajectories.min_snap_qp import MinimumJerk, MinimumSnap, fixed_time_coefficients
@@ -315,17 +316,146 @@ def test_budget_exhaustion_is_a_status_not_a_hang():
 
 
 def test_qp_failure_is_infeasible_or_falls_back(monkeypatch):
+    """An answer the verification cannot certify is a status: INFEASIBLE without a grid, the
+    fallback to repair with corridors (no verification rounds: every answer is rejected)."""
     monkeypatch.setitem(_corridor_qp.OSQP_SETTINGS, "max_iter", 1)
     monkeypatch.setitem(_corridor_qp.OSQP_SETTINGS_EQUALITY, "max_iter", 1)
-    monkeypatch.setitem(_corridor_qp.OSQP_SETTINGS, "polish", False)
+    monkeypatch.setattr(_corridor_qp, "REFINE_MAX_ROUNDS", 0)
     w = random_walk(6, seed=0)
     res = MinimumSnap(fast_path=False).generate(w)
-    assert res.status is GenerationStatus.INFEASIBLE and "osqp" in res.message
+    assert res.status is GenerationStatus.INFEASIBLE and "osqp" in res.message and "rejected" in res.message
     w2, grid = corner_world(10, seed=4)
     assert MinimumSnap(collision="none").generate(w2, grid=grid).status is GenerationStatus.COLLISION
     res = MinimumSnap(collision="corridor").generate(w2, grid=grid)  # the corridor QP fails: repair
     assert res.success and "repaired by midpoints" in res.message and res.n_repairs > 0
     assert exact_check(res.trajectory, grid, dt=2e-3)
+
+
+# ---------------------------------------------------------------------------- QP verification (issue 8)
+def shrunk_walk(seed: int, short_m: float) -> np.ndarray:
+    """Issue 8's cases: a random walk of 10-50 segments with three segments shrunk to ``short_m``."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 51))
+    w = random_walk(n, 1.0, seed=seed)
+    for i in rng.choice(n, 3, replace=False):
+        d = w[i + 1] - w[i]
+        w[i + 1:] += w[i] + short_m * d / np.linalg.norm(d) - w[i + 1]
+    return w
+
+
+def dense_deviation(a: Trajectory, b: Trajectory, per_piece: int = 64) -> float:
+    """Largest position distance between two trajectories with the same breaks, m."""
+    s = np.linspace(0.0, 1.0, per_piece + 1)
+    t = (a.breaks[:-1, None] + np.diff(a.breaks)[:, None] * s[None, :]).ravel()
+    return float(np.max(np.linalg.norm(a(t)[:, :3] - b(t)[:, :3], axis=1)))
+
+
+def free_traj(system, free: np.ndarray) -> Trajectory:
+    c = coefficients(system, knot_values(system, free))
+    return Trajectory.from_local_coefficients(system.durations, with_yaw(c, 0.0))
+
+
+NO_ROWS = (np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0))
+
+
+# seeds 0, 7, 14: OSQP 1.1.3 certified "dual infeasible" with the settings before issue 8;
+# seed 187: the worst unverified answer (7 micrometres off); the 1 mm case runs OSQP out of iterations
+@pytest.mark.parametrize("seed, short_m", [(0, 0.01), (7, 0.01), (14, 0.01), (187, 0.01), (27, 0.001)])
+def test_equality_qp_is_the_exact_optimum_on_centimetre_segments(seed, short_m):
+    w = shrunk_walk(seed, short_m)
+    t = heuristic_durations(w, 1.5, 10.0)
+    system = build_system(w, t, 4)
+    exact = free_traj(system, solve_exact(system))
+    qp = _corridor_qp.solve_qp(system, *NO_ROWS, "osqp")
+    assert qp.found, qp.status
+    assert dense_deviation(free_traj(system, qp.free_values), exact) < 1e-8
+    assert qp.max_violation_m == 0.0
+    res = MinimumSnap(fast_path=False, check_feasibility=False).generate(w)
+    assert res.success, res.message
+    ref = MinimumSnap(fast_path=True, check_feasibility=False).generate(w).trajectory
+    assert dense_deviation(res.trajectory, ref) < 1e-7
+    assert waypoint_error(res.trajectory, w) < 1e-9
+
+
+def test_inaccurate_solved_answer_is_refined_and_its_deviation_bounded():
+    """A loose OSQP ("solved" at 1e-3) is centimetres off; the verification measures it with a
+    bound that holds (convex hull of the control points) and returns the optimum."""
+    w = shrunk_walk(3, 0.01)
+    t = heuristic_durations(w, 1.5, 10.0)
+    system = build_system(w, t, 4)
+    exact = free_traj(system, solve_exact(system))
+    loose = {"eps_abs": 1e-3, "eps_rel": 1e-3}
+    raw = _corridor_qp.solve_qp(system, *NO_ROWS, "osqp", settings=loose, verify=False)
+    assert raw.found and raw.status == "solved"
+    off = dense_deviation(free_traj(system, raw.free_values), exact)
+    assert off > 1e-4
+    qp = _corridor_qp.solve_qp(system, *NO_ROWS, "osqp", settings=loose)
+    assert qp.found and qp.refined and "refined" in qp.status
+    assert off <= qp.deviation_m < 20 * off  # a bound, and not a loose one
+    assert dense_deviation(free_traj(system, qp.free_values), exact) < 1e-9
+
+
+def test_infeasible_corridor_is_rejected_not_solved():
+    """Rest at the start pins the first three control points of piece 0 to the start, so
+    x <= -1 on them is infeasible: no answer may come back found."""
+    w = np.array([[0.0, 0, 1], [1.0, 0, 1], [2.0, 1, 1]])
+    system = build_system(w, np.array([1.0, 1.0]), 4)
+    qp = _corridor_qp.solve_qp(system, np.array([0]), np.array([[1.0, 0, 0]]), np.array([-1.0]), "osqp")
+    assert not qp.found and qp.free_values is None
+
+
+def test_corridor_qp_matches_an_active_set_solver(monkeypatch):
+    """Independent truth for corridor QPs: qpOASES (an active-set method, through CasADi) on the
+    very problem handed to OSQP. The verified answer is its optimum to 1e-7 m; OSQP alone (1e-4
+    tolerances) is millimetres off."""
+    import casadi as ca
+
+    if not ca.has_conic("qpoases"):
+        pytest.skip("CasADi without qpOASES")
+    problems, outcomes = [], []
+    real_solve = _corridor_qp.qpsolvers.solve_problem
+    real_qp = min_snap_qp.solve_qp
+
+    def record_problem(problem, **kwargs):
+        problems.append(problem)
+        return real_solve(problem, **kwargs)
+
+    def record_outcome(system, pieces, *args, **kwargs):
+        out = real_qp(system, pieces, *args, **kwargs)
+        outcomes.append((system, out))
+        return out
+
+    monkeypatch.setattr(_corridor_qp.qpsolvers, "solve_problem", record_problem)
+    monkeypatch.setattr(min_snap_qp, "solve_qp", record_outcome)
+    w, grid = corner_world(25, seed=0)
+    assert MinimumSnap(collision="corridor").generate(w, grid=grid).success
+    assert len(problems) == len(outcomes) >= 2
+    worst_raw = 0.0
+    for problem, (system, out) in zip(problems, outcomes):
+        assert out.found and problem.G is not None
+        h_ = ca.DM(problem.P)
+        a_ = ca.DM(problem.G)
+        solver = ca.conic("qp", "qpoases", {"h": h_.sparsity(), "a": a_.sparsity()},
+                          {"printLevel": "none", "error_on_fail": True})
+        x = np.array(solver(h=h_, g=problem.q, a=a_, lba=-np.inf, uba=problem.h)["x"]).ravel()
+        length = float(np.median(np.linalg.norm(np.diff(system.waypoints, axis=0), axis=1)))
+        s1 = system.block_preconditioner()
+        truth = free_traj(system, length * (s1 @ x.reshape(3, -1).T))
+        assert dense_deviation(free_traj(system, out.free_values), truth) < 1e-7
+        assert out.max_violation_m <= _corridor_qp.FEASIBILITY_TOL_M
+        worst_raw = max(worst_raw, out.deviation_m)
+    assert worst_raw > 1e-4  # the unpolished ADMM answer would have been used as is
+
+
+def test_backend_stdout_goes_to_the_log(capfd, caplog):
+    """OSQP 1.1.3 prints "Polishing not needed" on stdout whatever its verbosity (polishing with
+    no active row): solve_qp keeps it off stdout and logs it."""
+    system = build_system(random_walk(5, seed=1), np.ones(5), 4)
+    with caplog.at_level("DEBUG", logger="quadopt.trajectories._corridor_qp"):
+        qp = _corridor_qp.solve_qp(system, *NO_ROWS, "osqp", settings={"polish": True})
+    assert qp.found
+    assert capfd.readouterr().out == ""
+    assert "Polishing not needed" in caplog.text
 
 
 # ---------------------------------------------------------------------------- robustness

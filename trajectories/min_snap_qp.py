@@ -12,7 +12,12 @@ Pipeline of :meth:`MinimumSnap.generate`:
    ends are at rest (zero derivatives 1..r-1). With no inequality constraint this is the
    natural spline, continuous up to derivative ``2r - 2`` (6 for snap, 4 for jerk), found by
    an exact banded Cholesky solve (the fast path). Inequality constraints (corridors) go to a
-   sparse QP through qpsolvers (OSQP by default, any installed backend by name).
+   sparse QP through qpsolvers (OSQP by default, any installed backend by name). Every QP
+   answer is verified (:mod:`quadopt.trajectories._corridor_qp`): the exact KKT solution of its
+   active set replaces it (within 1 micrometre of the optimum anywhere on the trajectory,
+   corridor rows held within 1 micrometre), and the pieces must meet the waypoints within
+   1 micrometre; an answer that cannot be certified is status INFEASIBLE (or, for a
+   corridor QP, the fallback to repair), never a silently wrong trajectory.
 3. Collision safety, with a grid: the pieces are verified with the exact occupancy test at
    fine arc-length sampling (:mod:`quadopt.trajectories.collision`). ``collision="repair"`` inserts
    the midpoint of each colliding piece's straight segment as a waypoint and re-solves
@@ -52,13 +57,14 @@ from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams
 from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, with_yaw
-from quadopt.trajectories._corridor_qp import solve_qp
+from quadopt.trajectories._corridor_qp import POSITION_TOL_M, solve_qp
 from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories.collision import colliding_pieces, default_step, polyline_collisions, warm_up
 from quadopt.trajectories.corridor import safe_corridors
 from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, trapezoid_time
 
-__all__ = ["MinimumSnap", "MinimumJerk", "MinimumDerivative", "fixed_time_coefficients", "CollisionHandling"]
+__all__ = ["MinimumSnap", "MinimumJerk", "MinimumDerivative", "fixed_time_coefficients", "waypoint_miss",
+           "CollisionHandling"]
 
 logger = logging.getLogger(__name__)
 
@@ -211,7 +217,12 @@ class MinimumDerivative:
                       time_limit=max(deadline - time.perf_counter(), 1e-3), warm_start=warm)
         if not qp.found:
             return None, None, qp.iterations, qp.status
-        return coefficients(system, knot_values(system, qp.free_values)), qp.free_values, qp.iterations, qp.status
+        coeffs = coefficients(system, knot_values(system, qp.free_values))
+        miss, at = waypoint_miss(coeffs, durations, w)
+        if not miss <= POSITION_TOL_M:
+            return None, None, qp.iterations, (f"{qp.status}; rejected: the pieces miss waypoint {at} by {miss:.3g} m "
+                                               f"(tolerance {POSITION_TOL_M:g} m)")
+        return coeffs, qp.free_values, qp.iterations, qp.status
 
     def _solve_safe(self, w: np.ndarray, durations: np.ndarray, grid: OccupancyGrid | None,
                     t_start: float) -> _Outcome:
@@ -233,7 +244,7 @@ class MinimumDerivative:
             if coeffs is None:
                 if grid is None or mode is not CollisionHandling.CORRIDOR:
                     return failed(GenerationStatus.INFEASIBLE,
-                                  f"QP solver {self.params.solver} found no solution ({status})")
+                                  f"QP solver {self.params.solver} found no verified solution ({status})")
                 # the corridor QP is always feasible (rest at the waypoints), so this is the
                 # solver giving up: fall back to repair by midpoints with the exact solve
                 logger.warning("%s: corridor QP (%s) failed (%s); falling back to repair",
@@ -311,7 +322,33 @@ def fixed_time_coefficients(waypoints: np.ndarray, durations: np.ndarray, order:
     qp = solve_qp(system, np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros(0), solver)
     if not qp.found:
         raise TrajectoryError(f"fixed_time_coefficients: QP solver {solver} failed ({qp.status})")
-    return coefficients(system, knot_values(system, qp.free_values))
+    coeffs = coefficients(system, knot_values(system, qp.free_values))
+    miss, at = waypoint_miss(coeffs, durations, waypoints)
+    if not miss <= POSITION_TOL_M:
+        raise TrajectoryError(f"fixed_time_coefficients: the QP solution misses waypoint {at} by {miss:.3g} m "
+                              f"(tolerance {POSITION_TOL_M:g} m)")
+    return coeffs
+
+
+def waypoint_miss(coeffs: np.ndarray, durations: np.ndarray, waypoints: np.ndarray) -> tuple[float, int]:
+    """Largest distance, m, between a waypoint and the piece ends meeting there, and its index.
+
+    Args:
+        coeffs: local-time coefficients, ascending powers, shape (n, k+1, 3).
+        durations: piece durations, s, shape (n,).
+        waypoints: m, shape (n+1, 3).
+    Returns:
+        (distance, waypoint index); NaN distance when a coefficient is not finite.
+    """
+    c = np.asarray(coeffs, dtype=float)
+    t = np.asarray(durations, dtype=float)
+    ends = np.einsum("npa,np->na", c, t[:, None] ** np.arange(c.shape[1])[None, :])
+    err = np.concatenate([np.linalg.norm(c[:, 0] - waypoints[:-1], axis=1), [0.0]])
+    err[1:] = np.maximum(err[1:], np.linalg.norm(ends - waypoints[1:], axis=1))
+    if not np.all(np.isfinite(err)):
+        return float("nan"), int(np.argmax(~np.isfinite(err)))
+    i = int(np.argmax(err))
+    return float(err[i]), i
 
 
 def _split(w: np.ndarray, durations: np.ndarray, constrained: np.ndarray, pieces: np.ndarray,
