@@ -18,6 +18,7 @@ import sys
 from importlib.metadata import entry_points
 
 from quadopt.errors import QuadoptError
+from quadopt.native_output import reserved_stdout
 
 __all__ = ["main"]
 
@@ -60,7 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     # library messages are led by their component's name, so the format adds only the level
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     try:
-        return int(args.func(args) or 0)
+        # under --json, stdout holds the one JSON object: native libraries' output goes to stderr
+        with reserved_stdout(bool(getattr(args, "json", False))):
+            return int(args.func(args) or 0)
     except QuadoptError as exc:
         sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
         return EXIT_BAD_INPUT

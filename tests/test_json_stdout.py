@@ -1,0 +1,121 @@
+"""``--json``: stdout holds the JSON object and nothing else, whatever native libraries print.
+
+The real CLI runs as a subprocess with a ``sitecustomize`` that makes the QP backend noisy
+the ways native code is: OSQP with polishing forced on (OSQP 1.1.3 then prints "Polishing
+not needed" through ``sys.stdout`` whatever its verbosity), a C ``printf`` left in the C
+library's buffer, a raw ``write(1, ...)``, and qpOASES (through CasADi), which prints its
+banner from C++. The same noise without ``--json`` reaches stdout, so the tests would see a
+missing guard.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from quadopt.native_output import reserved_stdout
+
+NOISE = r'''
+import ctypes, os
+import qpsolvers
+
+_real = qpsolvers.solve_problem
+_libc = ctypes.CDLL(None)
+
+
+def _noisy(problem, **kwargs):
+    _libc.printf(b"NATIVE-PRINTF-NOISE ")  # no newline: stays in the C buffer until a flush
+    os.write(1, b"NATIVE-WRITE-NOISE\n")
+    try:
+        import casadi as ca
+        if ca.has_conic("qpoases"):
+            h = ca.DM.eye(1)
+            ca.conic("s", "qpoases", {"h": h.sparsity()}, {"printLevel": "none"})(h=h, g=ca.DM(1.0))
+    except Exception:
+        pass
+    if kwargs.get("solver") == "osqp":
+        kwargs["polish"] = True  # what the settings before issue 8 did: OSQP prints on stdout
+    return _real(problem, **kwargs)
+
+
+qpsolvers.solve_problem = _noisy
+'''
+
+
+def _cli() -> list[str]:
+    script = Path(sys.executable).with_name("quadopt")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "quadopt"]
+
+
+@pytest.fixture
+def noisy_env(tmp_path):
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(NOISE)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(site)] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    return env
+
+
+def _run(args: list[str], env: dict, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(_cli() + args, env=env, cwd=cwd, capture_output=True, text=True, timeout=240)
+
+
+def _only_json(stdout: str) -> dict:
+    """The parsed object, after checking stdout is exactly one JSON line."""
+    obj = json.loads(stdout)
+    assert stdout.endswith("\n") and stdout.count("\n") == 1, stdout[:300]
+    return obj
+
+
+@pytest.fixture
+def walk_file(tmp_path):
+    p = tmp_path / "w.json"
+    p.write_text(json.dumps([[0, 0, 1], [1, 0, 1], [1.01, 0, 1], [1.5, 1, 1.5], [2.5, 1, 1], [2.5, 2, 1]]))
+    return p
+
+
+def test_trajectory_json_stdout_is_only_the_object(noisy_env, walk_file, tmp_path):
+    args = ["trajectory", "--waypoints", str(walk_file), "--generator", "minsnap", "--param", "fast_path=false"]
+    text = _run(args, noisy_env, tmp_path)
+    assert text.returncode == 0, text.stderr
+    assert "NATIVE-WRITE-NOISE" in text.stdout  # the noise is real and, unguarded, lands on stdout
+    res = _run(["-vv"] + args + ["--json"], noisy_env, tmp_path)
+    assert res.returncode == 0, res.stderr
+    out = _only_json(res.stdout)
+    assert out["status"] == "success" and out["n_segments"] == 5
+    assert "NATIVE-WRITE-NOISE" in res.stderr and "NATIVE-PRINTF-NOISE" in res.stderr
+    assert "Polishing not needed" in res.stderr  # OSQP's own line, through the log
+
+
+def test_fly_json_stdout_is_only_the_object(noisy_env, tmp_path):
+    res = _run(["fly", "--world", "maze3", "--json"], noisy_env, tmp_path)  # maze3: corridor QPs
+    assert res.returncode == 0, res.stderr
+    out = _only_json(res.stdout)
+    assert out["status"] == "success" and out["reached_goal"] is True
+    assert "NATIVE-WRITE-NOISE" in res.stderr and "NATIVE-PRINTF-NOISE" in res.stderr
+
+
+def test_fly_json_without_noise(tmp_path):
+    res = _run(["fly", "--json"], dict(os.environ), tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert _only_json(res.stdout)["status"] == "success"
+
+
+def test_reserved_stdout_routes_descriptor_1_to_stderr(capfd):
+    """In-process: Python's stdout still reaches stdout, descriptor-1 writes reach stderr."""
+    with reserved_stdout():
+        os.write(1, b"native\n")
+        sys.stdout.write("result\n")
+    os.write(1, b"after\n")  # descriptor 1 is restored
+    cap = capfd.readouterr()
+    assert cap.out == "result\nafter\n"
+    assert cap.err == "native\n"
+    with reserved_stdout(enabled=False):
+        os.write(1, b"plain\n")
+    assert capfd.readouterr().out == "plain\n"
