@@ -1,14 +1,23 @@
-"""Crazyflie (Crazyswarm / uav_trajectories) CSV export: header, round trip, memory warning."""
+"""Crazyflie (Crazyswarm / uav_trajectories) CSV export: header, round trip, the firmware's 31-piece limit
+(refusal, refit verified on the CSV read back), atomic writes, output checks before the work."""
 
 from __future__ import annotations
 
+import errno
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
 import warnings
 
 import numpy as np
 import pytest
 
 from quadopt import plugin
-from quadopt.crazyflie import read_crazyflie_csv, write_crazyflie_csv
+from quadopt.crazyflie import (ExportError, check_export_path, export_crazyflie, read_crazyflie_csv, refit_pieces,
+                               write_crazyflie_csv)
 from quadopt.errors import TrajectoryError
 from quadopt.trajectory import Trajectory
 from quadopt.crazyflie import HEADER, MAX_PIECES
@@ -16,6 +25,8 @@ from quadopt.crazyflie import crazyflie_rows as to_rows
 from quadopt.crazyflie import read_crazyflie_csv as read_csv
 from quadopt.crazyflie import write_crazyflie_csv as write_csv
 from quadopt.trajectories.synthetic import random_walk
+
+from _trajectory_checks import end_derivative, jumps, start_derivative
 
 EXPECTED_HEADER = ("Duration,x^0,x^1,x^2,x^3,x^4,x^5,x^6,x^7,y^0,y^1,y^2,y^3,y^4,y^5,y^6,y^7,"
                    "z^0,z^1,z^2,z^3,z^4,z^5,z^6,z^7,yaw^0,yaw^1,yaw^2,yaw^3,yaw^4,yaw^5,yaw^6,yaw^7")
@@ -51,14 +62,20 @@ def test_rows_are_zero_padded_ascending_powers():
     np.testing.assert_allclose(rows[0, 17:25], [1, 0, 0, 0, 0, 0, 0, 0])
 
 
-def test_warns_beyond_firmware_memory(tmp_path):
+def test_refuses_beyond_firmware_memory(tmp_path):
     small = plugin.create(plugin.TRAJECTORIES, "minsnap").generate(random_walk(MAX_PIECES, seed=1)).trajectory
+    assert small.n_segments == MAX_PIECES
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         write_crazyflie_csv(small, tmp_path / "ok.csv")
+    assert read_csv(tmp_path / "ok.csv").n_segments == MAX_PIECES
     big = plugin.create(plugin.TRAJECTORIES, "minsnap").generate(random_walk(MAX_PIECES + 1, seed=1)).trajectory
-    with pytest.warns(UserWarning, match="4096-byte"):
-        write_crazyflie_csv(big, tmp_path / "big.csv")
+    for write in (write_crazyflie_csv, export_crazyflie):
+        with pytest.raises(TrajectoryError, match=r"32 pieces .* 31 .*fewer waypoints.*refit"):
+            write(big, tmp_path / "big.csv")
+        assert not (tmp_path / "big.csv").exists()
+    assert read_csv(write_crazyflie_csv(big, tmp_path / "any.csv", max_pieces=None)).n_segments == 32
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["any.csv", "ok.csv"]  # no temporary files left
 
 
 def test_degree_above_seven_is_refused(tmp_path):
@@ -84,3 +101,166 @@ def test_reader_accepts_uav_trajectories_style_and_rejects_garbage(tmp_path):
         read_crazyflie_csv(bad)
     with pytest.raises(TrajectoryError, match="cannot read"):
         read_crazyflie_csv(tmp_path / "missing.csv")
+
+
+# ---------------------------------------------------------------------------- refit
+def dense_deviation(a: Trajectory, b: Trajectory) -> float:
+    """Independent of the library's sampling: 20001 uniform times and every breakpoint of both, m."""
+    t = np.unique(np.concatenate([np.linspace(a.t_start, a.t_end, 20001), a.breaks, b.breaks]))
+    return float(np.max(np.linalg.norm(a.position(t) - b.position(t), axis=1)))
+
+
+@pytest.mark.parametrize("name, n, tol", [("minsnap", 45, 0.03), ("bangbang", 32, 0.05)])
+def test_refit_fits_the_memory_within_tolerance_checked_on_the_csv(tmp_path, name, n, tol):
+    traj = plugin.create(plugin.TRAJECTORIES, name).generate(random_walk(n, seed=1)).trajectory
+    assert traj.n_segments > MAX_PIECES
+    res = export_crazyflie(traj, tmp_path / "cf.csv", refit_tolerance_m=tol)
+    back = read_csv(tmp_path / "cf.csv")
+    assert res.refit and back.n_segments == res.n_pieces <= MAX_PIECES and back.degree == 7
+    assert back.duration == pytest.approx(traj.duration, rel=1e-12)
+    dev = dense_deviation(back, traj)
+    assert dev <= tol
+    assert res.max_deviation_m == pytest.approx(dev, rel=0.05)  # the library measured what the file holds
+    assert res.float32_deviation_m <= tol + 1e-4
+    scale = np.abs(back.local_coefficients()).max()
+    for nu in range(4):  # continuous up to jerk, read off the coefficients
+        assert jumps(back, nu)[:, :3].max() < 1e-9 * max(1.0, scale), nu
+    for nu in (1, 2, 3):  # at rest at both ends
+        assert np.abs(start_derivative(back, nu)[:3]).max() < 1e-9
+        assert np.abs(end_derivative(back, nu)[:3]).max() < 1e-9
+    np.testing.assert_allclose(back.position(np.array([0.0, back.duration])), traj.position(traj.breaks[[0, -1]]),
+                               atol=1e-9)
+
+
+def test_refit_that_cannot_meet_the_tolerance_is_refused(tmp_path):
+    traj = plugin.create(plugin.TRAJECTORIES, "minsnap").generate(random_walk(45, seed=1)).trajectory
+    fit = refit_pieces(traj, MAX_PIECES, 1e-4)
+    assert not fit.success and fit.trajectory is None and fit.max_deviation_m > 1e-4 and fit.n_pieces == MAX_PIECES
+    with pytest.raises(TrajectoryError, match="tolerance"):
+        export_crazyflie(traj, tmp_path / "cf.csv", refit_tolerance_m=1e-4)
+    assert list(tmp_path.iterdir()) == []
+    assert refit_pieces(traj, 60, 1e-4).trajectory is traj  # few enough pieces: unchanged
+    with pytest.raises(TrajectoryError, match="tolerance_m"):
+        refit_pieces(traj, 31, 0.0)
+
+
+# ---------------------------------------------------------------------------- atomic writes
+@pytest.fixture
+def walk_traj():
+    return plugin.create(plugin.TRAJECTORIES, "minsnap").generate(random_walk(5, seed=2)).trajectory
+
+
+def test_full_disk_leaves_the_old_file_and_no_partial_one(tmp_path, walk_traj, monkeypatch):
+    target = tmp_path / "cf.csv"
+    target.write_text("previous flight\n")
+
+    def full(fd):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(os, "fsync", full)
+    with pytest.raises(ExportError, match="No space left"):
+        export_crazyflie(walk_traj, target)
+    assert target.read_text() == "previous flight\n"
+    assert [p.name for p in tmp_path.iterdir()] == ["cf.csv"]
+    monkeypatch.undo()
+    export_crazyflie(walk_traj, target)
+    assert read_csv(target).n_segments == walk_traj.n_segments
+
+
+def test_file_size_limit_in_the_real_cli_writes_nothing(tmp_path):
+    """A write that fails half-way (RLIMIT_FSIZE: EFBIG after 2000 bytes, as a full disk would):
+    exit 2, one line, no file, no temporary file."""
+    w = tmp_path / "w.json"
+    w.write_text(json.dumps(random_walk(8, seed=3).tolist()))
+    out = tmp_path / "out" / "cf.csv"
+    out.parent.mkdir()
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
+
+    res = subprocess.run([sys.executable, "-m", "quadopt", "trajectory", "--waypoints", str(w),
+                          "--export-crazyflie", str(out)], capture_output=True, text=True, preexec_fn=limit, timeout=120)
+    assert res.returncode == 2, res.stderr
+    assert res.stderr.count("\n") == 1 and str(out) in res.stderr and "File too large" in res.stderr
+    assert list(out.parent.iterdir()) == []
+
+
+# ---------------------------------------------------------------------------- output checks before the work
+@pytest.fixture
+def read_only_dir(tmp_path):
+    """A folder nobody may create files in: mode 0555, and immutable when running as root
+    (root ignores the mode); skipped when neither holds."""
+    d = tmp_path / "ro"
+    d.mkdir()
+    d.chmod(0o555)
+    immutable = False
+    if os.geteuid() == 0:
+        immutable = subprocess.run(["chattr", "+i", str(d)], capture_output=True).returncode == 0
+    try:
+        try:
+            (d / "probe").write_text("x")
+        except OSError:
+            pass
+        else:
+            pytest.skip("cannot make a read-only folder here")
+        yield d
+    finally:
+        if immutable:
+            subprocess.run(["chattr", "-i", str(d)], capture_output=True)
+        d.chmod(0o755)
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if planning, flying or generation starts."""
+    import quadopt.pipeline
+
+    def forbidden(*args, **kwargs):
+        raise AssertionError("the work started before the output path was checked")
+
+    monkeypatch.setattr(quadopt.pipeline, "fly", forbidden)
+    monkeypatch.setattr(plugin, "create", forbidden)
+
+
+@pytest.mark.parametrize("command", ["fly", "trajectory"])
+@pytest.mark.parametrize("case", ["missing folder", "a folder", "read-only folder"])
+def test_unwritable_export_path_exits_2_before_the_work(tmp_path, capsys, no_work, request, command, case):
+    from quadopt.cli import main
+
+    target = {"missing folder": lambda: tmp_path / "nowhere" / "cf.csv",
+              "a folder": lambda: tmp_path,
+              "read-only folder": lambda: request.getfixturevalue("read_only_dir") / "cf.csv"}[case]()
+    problem = {"missing folder": "does not exist", "a folder": "is a folder", "read-only folder": "not writable"}[case]
+    w = tmp_path / "w.json"
+    w.write_text(json.dumps([[0, 0, 1], [1, 0, 1]]))
+    args = ["fly"] if command == "fly" else ["trajectory", "--waypoints", str(w)]
+    assert main(args + ["--export-crazyflie", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"--export-crazyflie {target}" in err and problem in err, err
+
+
+def test_check_export_path_accepts_a_new_or_existing_file(tmp_path):
+    assert check_export_path(tmp_path / "new.csv") == tmp_path / "new.csv"
+    (tmp_path / "old.csv").write_text("x")
+    assert check_export_path(tmp_path / "old.csv") == tmp_path / "old.csv"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]  # the probe is gone
+
+
+def test_cli_refuses_then_refits(tmp_path, capsys):
+    from quadopt.cli import main
+
+    w = tmp_path / "w.json"
+    w.write_text(json.dumps(random_walk(45, seed=1).tolist()))
+    csv = tmp_path / "cf.csv"
+    args = ["trajectory", "--waypoints", str(w), "--export-crazyflie", str(csv)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "45 pieces" in err and "--export-crazyflie-refit" in err
+    assert not csv.exists()
+    assert main(args + ["--export-crazyflie-refit", "0.03", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["export_crazyflie_refit"] is True and out["export_crazyflie_pieces"] <= MAX_PIECES
+    assert math.isfinite(out["export_crazyflie_max_deviation_m"]) and out["export_crazyflie_max_deviation_m"] <= 0.03
+    assert read_csv(csv).n_segments == out["export_crazyflie_pieces"]
+    assert main(["trajectory", "--waypoints", str(w), "--export-crazyflie-refit", "0.03"]) == 2
+    assert "needs --export-crazyflie" in capsys.readouterr().err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -58,6 +59,62 @@ def check_output_file(path: str | None, option: str = "--plot") -> None:
     formats = FigureCanvasBase.get_supported_filetypes()
     if fmt and fmt not in formats:
         raise ParameterError(f"{option} {path}: unknown figure format {fmt!r}; use one of {', '.join(sorted(formats))}")
+
+
+def add_export_refit_option(p: argparse.ArgumentParser) -> None:
+    """Add ``--export-crazyflie-refit TOL`` to ``p`` (beside its ``--export-crazyflie FILE``)."""
+    p.add_argument("--export-crazyflie-refit", type=float, metavar="TOL",
+                   help="a trajectory of more than 31 pieces (the Crazyflie's memory) is refit into at most 31 "
+                        "degree-7 pieces within TOL m of its positions, checked on the written CSV; without it, "
+                        "such a trajectory is refused (exit 2). Keep TOL well inside the safety margin")
+
+
+def check_export_options(args: argparse.Namespace) -> None:
+    """Refuse, before any work, an ``--export-crazyflie`` file that cannot be written (missing
+    folder, a folder, a read-only folder) and a bad ``--export-crazyflie-refit``.
+
+    Raises:
+        ParameterError: one line naming the option, the path and the problem.
+    """
+    from quadopt.crazyflie import ExportError, check_export_path
+
+    path = getattr(args, "export_crazyflie", None)
+    tol = getattr(args, "export_crazyflie_refit", None)
+    if tol is not None:
+        if path is None:
+            raise ParameterError("--export-crazyflie-refit needs --export-crazyflie FILE")
+        if not (math.isfinite(tol) and tol > 0):
+            raise ParameterError(f"--export-crazyflie-refit must be a positive number of metres, got {tol!r}")
+    if path is not None:
+        try:
+            check_export_path(path)
+        except ExportError as exc:
+            raise ParameterError(f"--export-crazyflie {exc}") from None
+
+
+def write_export(traj: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """Write ``traj`` to ``--export-crazyflie`` (refit under ``--export-crazyflie-refit``); the
+    fields it adds to the command's JSON.
+
+    Raises:
+        TrajectoryError: too many pieces for the firmware without (or beyond) the refit.
+        ExportError: the file could not be written (nothing was).
+    """
+    from quadopt.crazyflie import ExportError, export_crazyflie
+
+    try:
+        res = export_crazyflie(traj, args.export_crazyflie, refit_tolerance_m=getattr(args, "export_crazyflie_refit", None))
+    except ExportError as exc:
+        raise ExportError(f"--export-crazyflie {exc}") from None
+    return {"export_crazyflie": str(res.path), "export_crazyflie_pieces": res.n_pieces,
+            "export_crazyflie_refit": res.refit, "export_crazyflie_max_deviation_m": res.max_deviation_m}
+
+
+def export_line(fields: dict[str, Any]) -> str:
+    """One line of text on what :func:`write_export` wrote."""
+    return (f"exported {fields['export_crazyflie_pieces']} pieces to {fields['export_crazyflie']}"
+            + (f" (refit, largest position deviation {fields['export_crazyflie_max_deviation_m']:.4f} m)"
+               if fields["export_crazyflie_refit"] else "") + "\n")
 
 
 def add_plant_option(p: argparse.ArgumentParser) -> None:

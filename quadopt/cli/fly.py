@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from quadopt.cli import EXIT_FAILED, EXIT_NO_PATH
-from quadopt.cli._common import add_plant_option, add_world_options, parse_params, print_json, resolution_arg
+from quadopt.cli._common import (add_export_refit_option, add_plant_option, add_world_options, check_export_options,
+                                 export_line, parse_params, print_json, resolution_arg, write_export)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -38,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="DIR", help="write the report's figures for this flight into DIR")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
+    add_export_refit_option(p)
     p.set_defaults(func=run)
 
 
@@ -45,6 +47,7 @@ def run(args: argparse.Namespace) -> int:
     """Fly the mission and print its summary."""
     from quadopt.pipeline import FlyConfig, FlyStatus, fly
 
+    check_export_options(args)  # before planning and flying
     res = resolution_arg(args.resolution)
     config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, accel=args.accel,
                        margin=args.margin, resolution=tuple(res) if isinstance(res, list) else res,
@@ -56,11 +59,8 @@ def run(args: argparse.Namespace) -> int:
                        trajectory_params=parse_params(args.trajectory_param, "--trajectory-param"))
     result = fly(config)
     summary = result.summary()
-    if args.export_crazyflie and result.trajectory is not None:
-        from quadopt.crazyflie import write_crazyflie_csv
-
-        write_crazyflie_csv(result.trajectory, args.export_crazyflie)
-        summary["export_crazyflie"] = args.export_crazyflie
+    if args.export_crazyflie is not None and result.trajectory is not None:
+        summary.update(write_export(result.trajectory, args))
     if args.plot:
         from quadopt.flight_plots import write_flight_figures
 
@@ -76,6 +76,8 @@ def run(args: argparse.Namespace) -> int:
             f"peak acceleration {s['peak_acceleration_m_s2']:.2f} m/s^2\n"
             f"tracking: RMSE {s['position_rmse_m']:.3f} m, max {s['max_position_error_m']:.3f} m, "
             f"min clearance {s['min_clearance_m']:.3f} m, reached goal: {s['reached_goal']}\n")
+        if "export_crazyflie" in s:
+            sys.stdout.write(export_line(s))
     if result.status is FlyStatus.NO_PATH:
         sys.stderr.write(f"quadopt fly: no path: {result.message}\n")
         return EXIT_NO_PATH

@@ -9,7 +9,8 @@ from pathlib import Path
 from typing import Any
 
 from quadopt.cli import EXIT_FAILED
-from quadopt.cli._common import parse_params, print_json, resolution_arg
+from quadopt.cli._common import (add_export_refit_option, check_export_options, export_line, parse_params,
+                                 print_json, resolution_arg, write_export)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,6 +37,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", type=float, help="safety margin with --world, m (default: world file, else 0.3)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
+    add_export_refit_option(p)
     p.set_defaults(func=_trajectory)
 
 
@@ -79,6 +81,7 @@ def _trajectory(args: argparse.Namespace) -> int:
     from quadopt import plugin
     from quadopt.flatness import check_feasibility
 
+    check_export_options(args)  # before generation
     waypoints = load_waypoints(args.waypoints)
     params = parse_params(args.param)
     params.update({k: v for k, v in (("accel", args.accel), ("times", args.times)) if v is not None})
@@ -114,11 +117,8 @@ def _trajectory(args: argparse.Namespace) -> int:
                    peak_speed_m_s=traj.peak_norm(1), peak_acceleration_m_s2=traj.peak_norm(2),
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
-        if args.export_crazyflie:
-            from quadopt.crazyflie import write_crazyflie_csv
-
-            write_crazyflie_csv(traj, args.export_crazyflie)
-            out["export_crazyflie"] = args.export_crazyflie
+        if args.export_crazyflie is not None:
+            out.update(write_export(traj, args))
     if args.json:
         print_json(out)
     elif traj is not None:
@@ -127,6 +127,8 @@ def _trajectory(args: argparse.Namespace) -> int:
               f"({out['n_pieces']} pieces of degree {out['degree']}), peak speed {out['peak_speed_m_s']:.3f} m/s, "
               f"peak acceleration {out['peak_acceleration_m_s2']:.3f} m/s^2")
         print(f"  {result.message}")
+        if "export_crazyflie" in out:
+            sys.stdout.write("  " + export_line(out))
     if not result.success:
         sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
