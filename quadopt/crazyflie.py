@@ -85,7 +85,7 @@ def _too_many(n: int, max_pieces: int) -> str:
 
 
 def check_export_path(path: str | Path) -> Path:
-    """Refuse, before any work, an export target that cannot be written; returns it as a Path.
+    """Refuse, before any work, an export target ``path`` that cannot be written; returns it as a Path.
 
     Probes the folder by creating (and removing) a temporary file in it, so permissions,
     read-only file systems and missing folders all show.
@@ -237,7 +237,8 @@ def write_crazyflie_csv(traj: Trajectory, path: str | Path, max_pieces: int | No
 
 
 def read_crazyflie_csv(path: str | Path, t_start: float = 0.0) -> Trajectory:
-    """Read a Crazyswarm / uav_trajectories CSV back into a :class:`Trajectory` of degree 7.
+    """Read the Crazyswarm / uav_trajectories CSV ``path`` back into a :class:`Trajectory` of
+    degree 7 whose first piece starts at ``t_start`` (s).
 
     Accepts the header with or without a leading ``#`` and in either case, and a trailing comma.
 

@@ -111,7 +111,7 @@ def write_export(traj: Any, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def export_line(fields: dict[str, Any]) -> str:
-    """One line of text on what :func:`write_export` wrote."""
+    """One line of text on what :func:`write_export` wrote, from its ``fields``."""
     return (f"exported {fields['export_crazyflie_pieces']} pieces to {fields['export_crazyflie']}"
             + (f" (refit, largest position deviation {fields['export_crazyflie_max_deviation_m']:.4f} m)"
                if fields["export_crazyflie_refit"] else "") + "\n")
