@@ -19,6 +19,8 @@ system (:func:`quadopt.trajectories._spline_kernel.solve_exact`), the independen
   ``fast_path=true`` (time scaling included), the measure of the issue's script.
 
 ``failed`` counts answers without a solution ("dual infeasible", maximum iterations);
+``refined`` those the verification corrected (the backend's answer was more than 1 um from
+the optimum, or not "solved"); ``>1um`` the answers more than 1 um from the exact solve;
 ``deviation`` is the largest distance between the QP trajectory and the exact one, m, on 64
 samples a piece: the waypoints are fixed values in this formulation, so an inaccurate
 "solved" answer shows there, not at the waypoints.
@@ -92,7 +94,7 @@ def run_case(seed: int, short_m: float, qp_gen, exact_gen) -> list[dict]:
     dev = float("nan")
     if r.success:
         dev = max_deviation(r.trajectory, exact_gen.generate(w).trajectory)
-    out.append(dict(base, mode="generator", found=r.success, status=r.status.value, refined=False,
+    out.append(dict(base, mode="generator", found=r.success, status=r.status.value, refined=None,
                     iterations=r.iterations, deviation_m=dev, wall_s=wall))
     return out
 
@@ -110,7 +112,8 @@ def summarise(records: list[dict]) -> list[dict]:
                     statuses[r["status"]] = statuses.get(r["status"], 0) + 1
             worst = max((r for r in rs if r["found"]), key=lambda r: r["deviation_m"], default=None)
             rows.append(dict(short_m=short, mode=mode, cases=len(rs), failed=sum(not r["found"] for r in rs),
-                             refined=sum(bool(r["refined"]) for r in rs), failures=statuses,
+                             refined=None if mode == "generator" else sum(bool(r["refined"]) for r in rs),
+                             failures=statuses,
                              worst_deviation_m=float(dev.max()) if dev.size else float("nan"),
                              median_deviation_m=float(np.median(dev)) if dev.size else float("nan"),
                              over_1um=int(np.sum(dev > 1e-6)),
@@ -148,7 +151,8 @@ def main() -> None:
               f"{'worst dev m':>12s} {'median dev m':>12s} {'worst seed':>10s} {'ratio':>6s} {'wall s':>7s}  failures")
         for r in res["rows"]:
             ratio = "" if r["worst_duration_ratio"] is None else f"{r['worst_duration_ratio']:.0f}"
-            print(f"{r['short_m']:8.4f} {r['mode']:10s} {r['cases']:5d} {r['failed']:6d} {r['refined']:7d} "
+            refined = "-" if r["refined"] is None else str(r["refined"])
+            print(f"{r['short_m']:8.4f} {r['mode']:10s} {r['cases']:5d} {r['failed']:6d} {refined:>7s} "
                   f"{r['over_1um']:5d} {r['worst_deviation_m']:12.3e} {r['median_deviation_m']:12.3e} "
                   f"{'' if r['worst_seed'] is None else r['worst_seed']:>10} {ratio:>6s} {r['wall_s']:7.2f}  "
                   + ", ".join(f"{k}: {v}" for k, v in r["failures"].items()))

@@ -180,10 +180,16 @@ def _dense_times(a: Trajectory, b: Trajectory, samples_per_piece: int = 64) -> n
 
 
 def max_position_deviation(a: Trajectory, b: Trajectory, samples_per_piece: int = 64) -> float:
-    """Largest distance between the positions of ``a`` and ``b``, m, on ``samples_per_piece``
-    uniform samples of every piece of either (and at every breakpoint of both)."""
+    """Largest distance between the positions of ``a`` and ``b``, m: ``samples_per_piece``
+    uniform samples of every piece of either and every breakpoint of both, then 64 finer
+    samples around each of the 16 largest (so a peak between samples is not missed)."""
     t = _dense_times(a, b, samples_per_piece)
-    return float(np.max(np.linalg.norm(a.position(t) - b.position(t), axis=1)))
+    err = np.linalg.norm(a.position(t) - b.position(t), axis=1)
+    top = np.argsort(err)[-16:]
+    lo, hi = t[np.maximum(top - 1, 0)], t[np.minimum(top + 1, t.size - 1)]
+    fine = (lo[:, None] + (hi - lo)[:, None] * np.linspace(0.0, 1.0, 65)[None, :]).ravel()
+    err_fine = np.linalg.norm(a.position(fine) - b.position(fine), axis=1)
+    return float(max(err.max(), err_fine.max()))
 
 
 def _float32_deviation(traj: Trajectory, rows: np.ndarray, samples_per_piece: int = 64) -> float:
@@ -296,8 +302,8 @@ class RefitResult:
         trajectory: the refit (degree 7, C3, at rest at both ends), the input itself when it
             already had few enough pieces, None when the tolerance was not met.
         n_pieces: pieces of the best fit found.
-        max_deviation_m: largest position distance of the best fit from the input, m, on a
-            dense sample (64 a piece of either, and every breakpoint).
+        max_deviation_m: largest position distance of the best fit from the input, m
+            (:func:`max_position_deviation`).
         tolerance_m: the tolerance asked for, m.
     """
 
@@ -399,8 +405,9 @@ def refit_pieces(traj: Trajectory, max_pieces: int = MAX_PIECES, tolerance_m: fl
     rests there (velocity, acceleration and jerk zero). Pieces are added one at a time by
     splitting the piece that deviates most (at the input breakpoint nearest its middle, or
     at its middle), each time refitting all pieces in least squares, until the deviation is
-    within ``tolerance_m`` or ``max_pieces`` is reached. The deviation is measured on 64
-    samples a piece of either trajectory and at every breakpoint. A trajectory that already
+    within ``tolerance_m`` or ``max_pieces`` is reached. The deviation is measured by
+    :func:`max_position_deviation` (64 samples a piece of either trajectory, every
+    breakpoint, and finer samples around the largest). A trajectory that already
     has at most ``max_pieces`` pieces is returned as is.
 
     Args:
@@ -426,7 +433,7 @@ def refit_pieces(traj: Trajectory, max_pieces: int = MAX_PIECES, tolerance_m: fl
     while True:
         fit = _fit(traj, knots)
         err = _piece_errors(fit, traj)
-        dev = float(err.max())
+        dev = max(float(err.max()), max_position_deviation(fit, traj)) if err.max() <= tol else float(err.max())
         if best is None or dev < best[0]:
             best = (dev, fit)
         if dev <= tol or knots.size - 1 >= max_pieces:

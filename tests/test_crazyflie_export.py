@@ -105,8 +105,8 @@ def test_reader_accepts_uav_trajectories_style_and_rejects_garbage(tmp_path):
 
 # ---------------------------------------------------------------------------- refit
 def dense_deviation(a: Trajectory, b: Trajectory) -> float:
-    """Independent of the library's sampling: 20001 uniform times and every breakpoint of both, m."""
-    t = np.unique(np.concatenate([np.linspace(a.t_start, a.t_end, 20001), a.breaks, b.breaks]))
+    """Independent of the library's sampling: 200001 uniform times and every breakpoint of both, m."""
+    t = np.unique(np.concatenate([np.linspace(a.t_start, a.t_end, 200001), a.breaks, b.breaks]))
     return float(np.max(np.linalg.norm(a.position(t) - b.position(t), axis=1)))
 
 
@@ -120,7 +120,7 @@ def test_refit_fits_the_memory_within_tolerance_checked_on_the_csv(tmp_path, nam
     assert back.duration == pytest.approx(traj.duration, rel=1e-12)
     dev = dense_deviation(back, traj)
     assert dev <= tol
-    assert res.max_deviation_m == pytest.approx(dev, rel=0.05)  # the library measured what the file holds
+    assert res.max_deviation_m == pytest.approx(dev, rel=1e-3)  # the library measured what the file holds
     assert res.float32_deviation_m <= tol + 1e-4
     scale = np.abs(back.local_coefficients()).max()
     for nu in range(4):  # continuous up to jerk, read off the coefficients

@@ -198,7 +198,9 @@ def _verify(kkt: _KKT, x0: np.ndarray, y0: np.ndarray | None, tol_feasible: floa
     multiplier), then drops rows with negative multipliers and adds violated ones, for at
     most :data:`REFINE_MAX_ROUNDS` rounds. ``tol_feasible`` is the accepted row violation
     in the QP's units; multipliers may be negative by 1e-9 of the gradient's scale; the
-    linear solve must converge to 1e-3 of :data:`POSITION_TOL_M` (``step_bound``, m).
+    linear solve must converge: its last refinement step moves the trajectory by at most a
+    tenth of :data:`POSITION_TOL_M` (``step_bound``, m; rounding alone leaves steps of a few
+    1e-8 m with duration ratios near 190, a few 1e-9 m near 20).
     """
     m = kkt.h.size
     y = np.zeros(m) if y0 is None or np.shape(y0) != (m,) or not np.all(np.isfinite(y0)) else np.maximum(y0, 0.0)
@@ -207,11 +209,11 @@ def _verify(kkt: _KKT, x0: np.ndarray, y0: np.ndarray | None, tol_feasible: floa
     why = "no rounds"
     for _ in range(REFINE_MAX_ROUNDS):
         try:
-            x, lam, converged = kkt.solve(active, step_bound, 1e-3 * POSITION_TOL_M)
+            x, lam, converged = kkt.solve(active, step_bound, 0.1 * POSITION_TOL_M)
         except RuntimeError as exc:  # singular KKT matrix
             return None, f"KKT system singular ({exc})"
         if not converged or not np.all(np.isfinite(x)) or not np.all(np.isfinite(lam)):
-            return None, "the KKT solve did not converge to 1e-3 of the position tolerance"
+            return None, "the KKT solve did not converge to a tenth of the position tolerance"
         viol = kkt.violation(x)
         negative = lam < -tol_mult
         violated = np.flatnonzero(viol > tol_feasible)
