@@ -15,7 +15,7 @@ import contextlib
 import json
 import os
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -29,12 +29,21 @@ FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg", "tif", "tiff"
 
 
 def _writable_dir(folder: Path, what: str) -> None:
+    """Refuse a missing folder, a file in its place, or a folder in which no file can be created.
+
+    The test creates (and removes) a temporary file, so permissions, a read-only file system and
+    immutable folders all show, also for a user (root) whom ``os.access`` would let through.
+    """
     if not folder.exists():
         raise OutputError(f"{what}: folder {folder} does not exist")
     if not folder.is_dir():
         raise OutputError(f"{what}: {folder} is a file, not a folder")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise OutputError(f"{what}: folder {folder} is not writable")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".quadopt-", suffix=".probe")
+    except OSError as exc:
+        raise OutputError(f"{what}: folder {folder} is not writable ({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
 
 
 def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] | None = None) -> Path:
@@ -47,15 +56,16 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] |
     Returns:
         ``path`` as a Path.
     Raises:
-        OutputError: ``path`` is a folder, its folder is missing or not writable, the file
-            exists and is not writable, or its suffix is not admissible (a name without a
+        OutputError: ``path`` is empty or a folder, its folder is missing or not writable, the
+            file exists and is read-only, or its suffix is not admissible (a name without a
             suffix would otherwise be written as ``NAME.png`` without a word).
     """
     p = Path(path)
     what = f"{option} {path}"
+    if str(path) == "" or p.name in ("", ".", ".."):
+        raise OutputError(f"{option} {str(path)!r}: not a file name")
     if p.is_dir():
-        raise OutputError(f"{what}: is a folder; give a file name" +
-                          (f" ending in .{suffixes[0]}" if suffixes else ""))
+        raise OutputError(f"{what}: is a folder; name a file in it, e.g. {p / ('output.' + (suffixes or ('csv',))[0])}")
     if suffixes is not None:
         suffix = p.suffix[1:].lower()
         if suffix not in suffixes:
@@ -63,7 +73,7 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] |
                               + f"; use one of {', '.join('.' + s for s in suffixes)}")
     _writable_dir(p.resolve().parent, what)
     if p.exists() and not os.access(p, os.W_OK):
-        raise OutputError(f"{what}: the file exists and is not writable")
+        raise OutputError(f"{what}: the file exists and is read-only")
     return p
 
 
@@ -90,13 +100,25 @@ def check_output_dir(path: str | Path, option: str, create: bool = True) -> Path
     return p
 
 
+def _file_mode(path: Path) -> int:
+    """Mode for a new file at ``path``: the existing file's, else 0o666 less the umask."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 @contextlib.contextmanager
-def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+def atomic_write(path: str | Path, mode: str = "w", check: Callable[[Path], None] | None = None) -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path`` for writing; on success it replaces ``path`` atomically.
 
     Args:
-        path: the final file.
-        mode: ``"w"`` (text, UTF-8) or ``"wb"``.
+        path: the final file (an existing one keeps its permissions).
+        mode: ``"w"`` (text, UTF-8, newlines as written) or ``"wb"``.
+        check: called with the temporary file's path once it is written and flushed; raising
+            abandons it (``path`` is left as it was).
     Raises:
         OutputError: the write, the flush or the rename failed (full disk, permissions); the
             temporary file is removed and ``path`` is left as it was.
@@ -105,19 +127,31 @@ def atomic_write(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     except OSError as exc:
-        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None
+        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}; nothing was written") from None
     try:
-        with os.fdopen(fd, mode, **({"encoding": "utf-8"} if "b" not in mode else {})) as f:
+        os.fchmod(fd, _file_mode(p))
+        with os.fdopen(fd, mode, **({"encoding": "utf-8", "newline": ""} if "b" not in mode else {})) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
+        if check is not None:
+            check(Path(tmp))
         os.replace(tmp, p)
     except OSError as exc:
         _unlink(tmp)
-        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None
+        if isinstance(exc, OutputError):
+            raise
+        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}; nothing was written and an existing file "
+                          "is unchanged") from None
     except BaseException:
         _unlink(tmp)
         raise
+    with contextlib.suppress(OSError):  # make the rename durable (not every file system opens folders)
+        dfd = os.open(p.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
 
 
 def _unlink(path: str) -> None:

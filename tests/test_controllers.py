@@ -39,23 +39,31 @@ def test_registered_and_listed():
         make_controller("se3-adaptive", initial_mass_ratio=3.0)
 
 
-CASES = {
-    "maze1_minsnap_nominal": FlyConfig(world="maze1", trajectory="minsnap"),
-    "maze3_minsnap_feedforward": FlyConfig(world="maze3", trajectory="minsnap", accel=4.0,
-                                           controller_params={"feedforward": True}),
-}
-
-
-@pytest.mark.parametrize("case", sorted(CASES))
-def test_se3_flies_as_before_the_plugin_redesign(case):
+def test_se3_flies_as_before_the_plugin_redesign():
     """The simulator built from the se3 component gives the flights of the kernel that called the
     controller directly (tests/data, recorded before the redesign), to 1e-9 m."""
-    ref = REFERENCE["cases"][case]
-    f = fly(CASES[case]).flight
+    ref = REFERENCE["cases"]["maze1_minsnap_nominal"]
+    f = fly(FlyConfig(world="maze1", trajectory="minsnap")).flight
     assert f.t.size == ref["n_ticks"]
     idx = np.array(ref["index"])
     np.testing.assert_allclose(f.position[idx], ref["position"], atol=1e-9, rtol=0)
     np.testing.assert_allclose(f.thrust_cmd[idx], ref["thrust_cmd"], atol=1e-9, rtol=0)
+
+
+def test_se3_with_feedforward_flies_as_the_flag_did():
+    """feedforward=true of se3 flies today's --feedforward: the recorded trajectory flown again
+    gives the recorded flight to 1e-9 m."""
+    from quadopt.trajectory import Trajectory
+    from quadopt.world import load_world
+
+    ref = REFERENCE["cases"]["maze1_minsnap_feedforward"]
+    tr = ref["trajectory"]
+    traj = Trajectory.from_local_coefficients(tr["durations"], tr["coefficients"])
+    f = simulate(traj, controller=SE3(feedforward=True), config=SimConfig(settle_time_s=2.0),
+                 world=load_world("maze1"), seed=0)
+    assert f.t.size == ref["n_ticks"]
+    np.testing.assert_allclose(f.position[ref["index"]], ref["position"], atol=1e-9, rtol=0)
+    np.testing.assert_allclose(f.thrust_cmd[ref["index"]], ref["thrust_cmd"], atol=1e-9, rtol=0)
 
 
 def test_se3_on_a_noisy_delayed_plant_flies_as_before():

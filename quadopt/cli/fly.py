@@ -6,8 +6,9 @@ import argparse
 import sys
 
 from quadopt.cli import EXIT_FAILED, EXIT_NO_PATH, EXIT_OK
-from quadopt.cli._common import (add_controller_options, add_plant_option, add_world_options, parse_params,
-                                 print_json, resolution_arg)
+from quadopt.cli._common import (add_controller_options, add_export_refit_option, add_plant_option, add_world_options,
+                                 check_export_options, export_line, parse_params, print_json, resolution_arg,
+                                 write_export)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,19 +48,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="DIR", help="write the report's figures for this flight into the folder DIR "
                    "(created if its parent exists)")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
+    add_export_refit_option(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Fly the mission and print its summary."""
-    from quadopt.outputs import check_output_dir, check_output_file
+    from quadopt.outputs import check_output_dir
     from quadopt.pipeline import FlyConfig, FlyStatus, fly
 
     # every output is checked before the work starts
     if args.plot:
         check_output_dir(args.plot, "--plot", create=False)
-    if args.export_crazyflie:
-        check_output_file(args.export_crazyflie, "--export-crazyflie")
+    check_export_options(args)
     config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, controller=args.controller,
                        accel=args.accel, margin=args.margin, resolution=resolution_arg(args.resolution),
                        times=args.times, pruning=args.pruning, plant=parse_params(args.plant, "--plant"),
@@ -72,11 +73,8 @@ def run(args: argparse.Namespace) -> int:
     result = fly(config)
     summary = result.summary()
     written = []
-    if args.export_crazyflie and result.trajectory is not None:
-        from quadopt.crazyflie import write_crazyflie_csv
-
-        written.append(write_crazyflie_csv(result.trajectory, args.export_crazyflie))
-        summary["export_crazyflie"] = args.export_crazyflie
+    if args.export_crazyflie is not None and result.trajectory is not None:
+        summary.update(write_export(result.trajectory, args))
     if args.plot:
         from quadopt.flight_plots import write_flight_figures
 
@@ -98,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
             f"min clearance {s['min_clearance_m']:.3f} m, reached goal: {s['reached_goal']}\n")
         for w in warnings:
             sys.stdout.write(f"warning: {w}\n")
+        if "export_crazyflie" in s:
+            sys.stdout.write(export_line(s))
         for path in written:
             sys.stdout.write(f"wrote {path}\n")
     if result.status is FlyStatus.NO_PATH:

@@ -8,7 +8,8 @@ import sys
 from typing import Any
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
-from quadopt.cli._common import add_world_options, parse_params, print_json, resolution_arg
+from quadopt.cli._common import (add_export_refit_option, add_world_options, check_export_options, export_line,
+                                 parse_params, print_json, resolution_arg, write_export)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_world_options(p, default_world=None, query=False)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
+    add_export_refit_option(p)
     p.set_defaults(func=_trajectory)
 
 
@@ -79,7 +81,6 @@ def load_waypoints(path: str) -> Any:
 def _trajectory(args: argparse.Namespace) -> int:
     from quadopt.errors import ParameterError
     from quadopt.flatness import check_feasibility
-    from quadopt.outputs import check_output_file
     from quadopt.pipeline import make_generator
 
     if args.world is None:
@@ -87,8 +88,7 @@ def _trajectory(args: argparse.Namespace) -> int:
         if unused:
             raise ParameterError(f"{' and '.join(unused)} {'has' if len(unused) == 1 else 'have'} no effect without "
                                  "--world; give --world to check the trajectory against its obstacles")
-    if args.export_crazyflie:
-        check_output_file(args.export_crazyflie, "--export-crazyflie")
+    check_export_options(args)  # before generation
     waypoints = load_waypoints(args.waypoints)
     params = parse_params(args.param)
     twice = sorted({"accel", "times"} & set(params))
@@ -126,11 +126,8 @@ def _trajectory(args: argparse.Namespace) -> int:
                    peak_speed_m_s=traj.peak_norm(1), peak_acceleration_m_s2=traj.peak_norm(2),
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
-        if args.export_crazyflie:
-            from quadopt.crazyflie import write_crazyflie_csv
-
-            write_crazyflie_csv(traj, args.export_crazyflie)
-            out["export_crazyflie"] = args.export_crazyflie
+        if args.export_crazyflie is not None:
+            out.update(write_export(traj, args))
     if args.json:
         print_json(out)
     elif traj is not None:
@@ -141,8 +138,8 @@ def _trajectory(args: argparse.Namespace) -> int:
             f"peak acceleration {out['peak_acceleration_m_s2']:.3f} m/s^2\n  {result.message}\n")
         for v in result.feasibility_violations:
             sys.stdout.write(f"warning: feasibility: {v}\n")
-        if args.export_crazyflie:
-            sys.stdout.write(f"wrote {args.export_crazyflie}\n")
+        if "export_crazyflie" in out:
+            sys.stdout.write("  " + export_line(out))
     if not result.success:
         sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
