@@ -207,7 +207,7 @@ def astar_search(mask, strides, offsets, dirs, step_cost, need,
     return code
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def trace_back(parent, offsets, node, out):  # pragma: no cover - compiled
     """Write the nodes from the start connection to ``node`` into ``out``; returns their count."""
     n = 0

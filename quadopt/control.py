@@ -243,7 +243,7 @@ def reference_row(position: np.ndarray, velocity: np.ndarray | None = None, acce
     return np.concatenate(parts + [np.array([yaw, yaw_rate], dtype=float)])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def attitude_from_force(fx, fy, fz, yaw, out):  # pragma: no cover - compiled
     """Eqs. 4-5: the attitude whose body z is along the force (N) and whose heading is ``yaw`` (rad).
 
@@ -284,7 +284,7 @@ def attitude_from_force(fx, fy, fz, yaw, out):  # pragma: no cover - compiled
     return nf
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _matrix_to_quat(r00, r01, r02, r10, r11, r12, r20, r21, r22, out):  # pragma: no cover - compiled
     """Quaternion (x, y, z, w), w >= 0, of a rotation matrix, into ``out[0:4]``."""
     tr = r00 + r11 + r22
@@ -320,7 +320,7 @@ def _matrix_to_quat(r00, r01, r02, r10, r11, r12, r20, r21, r22, out):  # pragma
     out[3] = ow
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _command_matrix(cmd, rdes):  # pragma: no cover - compiled
     """Rotation matrix (row-major, into ``rdes`` (9,)) of the command's quaternion, normalised."""
     qx, qy, qz, qw = cmd[1], cmd[2], cmd[3], cmd[4]
@@ -339,7 +339,7 @@ def _command_matrix(cmd, rdes):  # pragma: no cover - compiled
     rdes[8] = 1.0 - 2.0 * (qx * qx + qy * qy)
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _attitude_control(q, w, cmd, rdes, model, onboard, ncmd):  # pragma: no cover - compiled
     """Onboard loop: moments from the attitude error (none in rates mode), then the mixer;
     writes rotor speeds ``ncmd`` (4,). ``rdes`` is the command's rotation matrix (row-major)."""

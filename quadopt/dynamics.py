@@ -96,7 +96,7 @@ def hover_state(position: np.ndarray, vehicle: VehicleParams, yaw: float = 0.0) 
     return x
 
 
-@numba.njit(cache=True, fastmath=False, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _derivative(x, ncmd, prm, dx):  # pragma: no cover - compiled
     """dx = f(x, ncmd) for the packed plant ``prm``; writes into ``dx`` (17,)."""
     m = prm[P_MASS]
@@ -138,7 +138,7 @@ def _derivative(x, ncmd, prm, dx):  # pragma: no cover - compiled
         dx[13 + i] = (ncmd[i] - x[13 + i]) / tau
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _rk4(x, ncmd, prm, dt, work):  # pragma: no cover - compiled
     """Advance ``x`` (17,) in place by ``dt`` with RK4; ``work`` is scratch of shape (5, 17)."""
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]

@@ -223,7 +223,7 @@ class OccupancyGrid:
         return np.unique(buf[:n], axis=0)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi, k):  # pragma: no cover - compiled
     """Slab test: True if the segment a -> b touches the closed box ``[lo[k], hi[k]]``."""
     a = (ax, ay, az)
@@ -324,7 +324,7 @@ def _fill_index(i0, i1, ids, dims):  # pragma: no cover - compiled
     return count, out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def segment_hits_indexed(ax, ay, az, bx, by, bz, lo, hi, cells, geom):  # pragma: no cover - compiled
     """Compiled kernel: :func:`segment_hits_boxes` through the index of :func:`box_index`
     (``cells``, ``geom``): the same answer, testing only the boxes near the segment."""

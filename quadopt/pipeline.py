@@ -362,8 +362,9 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
     Missions with the same planning input (world content, planner and its parameters, seed where
     the planner takes one, resolution, margin, start, goal, time limit, pruning) are planned
     once; those that also share the generator and its parameters are generated once; those
-    that then also share the controller, its parameters, the pre-roll and the settle time fly
-    in one call of the batched simulator (their plants and noise seeds may differ).
+    that share the world, the controller and its parameters, the pre-roll and the settle time
+    fly in one call of the batched simulator (their trajectories, plants and noise seeds may
+    differ: the flights are independent, so each is the flight :func:`fly` would give).
 
     Args:
         configs: the missions.
@@ -423,23 +424,24 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
     for i, m in missions.items():
         if m.generation is not None and m.generation.success and m.generation.trajectory is not None:
             c = m.config
-            k = _key(m.generation_key, c.controller, dict(m.controller.params), c.preroll_s, c.settle_time_s)
+            k = _key(world_digest(m.world), c.controller, dict(m.controller.params), c.preroll_s, c.settle_time_s)
             batches.setdefault(k, []).append(i)
     flights: dict[int, Flight] = {}
-    for members in batches.values():  # fly, one batched call per shared reference and controller
+    for members in batches.values():  # fly: one batched call per world, controller, pre-roll and settle time
         first = missions[members[0]]
         c = first.config
-        traj = first.generation.trajectory
-        reference = _with_preroll(traj, c.preroll_s) if c.preroll_s > 0 else traj
+        refs = []
+        for i in members:
+            traj = missions[i].generation.trajectory
+            refs.append(_with_preroll(traj, c.preroll_s) if c.preroll_s > 0 else traj)
         t0 = time.perf_counter()
         logger.info("pipeline: flying %d mission(s) with %s", len(members), c.controller)
-        done = simulate_batch([reference] * len(members), plants=[missions[i].plant for i in members],
-                              controller=first.controller, config=SimConfig(settle_time_s=c.settle_time_s),
-                              world=first.world, seeds=[missions[i].config.seed for i in members], parallel=parallel)
-        logger.info("pipeline: flew %d x %.2f s of trajectory in %.4f s wall time", len(members), traj.duration,
-                    time.perf_counter() - t0)
+        done = simulate_batch(refs, plants=[missions[i].plant for i in members], controller=first.controller,
+                              config=SimConfig(settle_time_s=c.settle_time_s), world=first.world,
+                              seeds=[missions[i].config.seed for i in members], parallel=parallel)
+        logger.info("pipeline: flew %d missions in %.4f s wall time", len(members), time.perf_counter() - t0)
         for i, f in zip(members, done):
-            flights[i] = f.since(traj.t_start) if c.preroll_s > 0 else f
+            flights[i] = f.since(missions[i].generation.trajectory.t_start) if c.preroll_s > 0 else f
     for i, m in missions.items():
         out[i] = _result(m, flights.get(i))
     return out

@@ -198,7 +198,7 @@ class Flight:
 
 # ---------------------------------------------------------------- compiled pieces
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _in_collision(px, py, pz, p, blo, bhi, bcells, bgeom, wlo, whi):  # pragma: no cover - compiled
     """The step from (px, py, pz) to ``p``: outside the bounds, or touching a closed block (however
     thin); the blocks near the step come from the index ``bcells``, ``bgeom``."""
@@ -210,7 +210,7 @@ def _in_collision(px, py, pz, p, blo, bhi, bcells, bgeom, wlo, whi):  # pragma: 
     return _OK
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _measure(hist, head, latency_steps, noise, meas):  # pragma: no cover - compiled
     """Motion capture: the ring-buffer state ``latency_steps`` physics steps ago, plus ``noise``
     (6,) on position and velocity, into ``meas`` (13,)."""
@@ -222,7 +222,7 @@ def _measure(hist, head, latency_steps, noise, meas):  # pragma: no cover - comp
         meas[a] = hist[tail, a]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work, ncmd, rdes,
              blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, counters):  # pragma: no cover - compiled
     """One offboard period under ``cmd``: ``n_att`` onboard ticks of ``n_phys`` RK4 steps each.
@@ -258,7 +258,7 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
     return _OK, head
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _command_ok(cmd):  # pragma: no cover - compiled
     for i in range(CMD_SIZE):
         if not (cmd[i] == cmd[i]) or abs(cmd[i]) > 1e12:
@@ -266,7 +266,7 @@ def _command_ok(cmd):  # pragma: no cover - compiled
     return True
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
               dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
               log_c):  # pragma: no cover - compiled
@@ -323,7 +323,7 @@ _RESULT = types.Tuple((types.int64, types.int64, types.int64, types.float64))
 
 @numba.njit(_RESULT(_STEP, _F2, _F1, _F1, _F1, _F1, _F1, _F1, _F2, types.int64, types.int64, types.int64,
                     types.float64, types.float64, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean,
-                    types.float64, types.float64, _F2, _F2, _F2, _F2), cache=True, nogil=True)
+                    types.float64, types.float64, _F2, _F2, _F2, _F2), cache=True, nogil=True, error_model="numpy")
 def _fly_one(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
              dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
              log_c):  # pragma: no cover - compiled
@@ -334,7 +334,7 @@ def _fly_one(step, ref, x0, plant, model, onboard, cparams, cstate, noise, laten
 
 @numba.njit(types.void(_STEP, _F3, _I1, _F2, _F2, _F1, _F1, _F1, _F1, _F3, _I1, types.int64, types.int64,
                        types.float64, _F1, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean, types.float64,
-                       types.float64, _F3, _F3, _F3, _F3, _F2), cache=True, parallel=True)
+                       types.float64, _F3, _F3, _F3, _F3, _F2), cache=True, parallel=True, error_model="numpy")
 def _fly_batch(step, refs, n_ticks, x0s, plants, model, onboard, cparams, cstate, noises, latencies, n_att, n_phys,
                dt, t0s, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c,
                out):  # pragma: no cover - compiled

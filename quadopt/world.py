@@ -37,6 +37,7 @@ _WORLD_PACKAGE = "quadopt.worlds"
 # World.clearance: points per chunk, near blocks measured first, blocks per exact batch
 # (a batch is chunk x boxes x 3 floats: 256 x 2048 x 3 x 8 B = 12.6 MB).
 _CLEARANCE_CHUNK = 256
+_CLEARANCE_DIRECT = 1 << 19  # point-block pairs measured in one pass (12.6 MB of floats)
 _CLEARANCE_NEAR = 16
 _CLEARANCE_BOXES = 2048
 
@@ -222,6 +223,9 @@ class World:
         if self.n_blocks == 0 or q.shape[0] == 0:
             return out.reshape(p.shape[:-1])
         lo, hi = self.blocks_lower, self.blocks_upper
+        if q.shape[0] * self.n_blocks <= _CLEARANCE_DIRECT:  # few enough pairs: all at once
+            d = _box_signed_distance(q[:, None, :], lo, hi).min(axis=1)
+            return np.minimum(out, d).reshape(p.shape[:-1])
         for start in range(0, q.shape[0], _CLEARANCE_CHUNK):
             c = q[start:start + _CLEARANCE_CHUNK]
             # lower bound of every block's distance to any point of the chunk

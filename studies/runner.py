@@ -342,17 +342,23 @@ def _completed(executor: cf.Executor, unit_fn: Callable[[Sequence[RunSpec]], lis
         yield futures.pop(fut), fut
 
 
+#: Parameters that do not change a run's plan: runs that differ only in these share it.
+_NOT_PLANNING = ("trajectory", "accel", "times", "controller", "settle_time_s", "preroll_s", "goal_tolerance_m")
+_NOT_PLANNING_GROUPS = ("plant.", "trajectory_params.", "controller_params.")
+
+
 def _sharing_key(run: RunSpec) -> str:
-    """Runs with the same key share their plan and trajectory (they differ in plant, controller,
-    repeat): the batches are built from them."""
+    """Runs with the same key share their plan (they differ in generator, plant, controller,
+    repeat...): the batches are built from them."""
     keep = {k: v for k, v in run.params.items()
-            if not (k.startswith("plant.") or k == "controller" or k.startswith("controller_params."))}
+            if k not in _NOT_PLANNING and not k.startswith(_NOT_PLANNING_GROUPS)}
     return json.dumps(keep, sort_keys=True, default=repr)
 
 
 def batches(runs: Sequence[RunSpec], size: int = BATCH_RUNS) -> list[tuple[RunSpec, ...]]:
-    """The runs in batches of at most ``size``, each of runs that share their plan and trajectory
-    (the same point but for plant, controller and repeat), in the runs' order of first appearance."""
+    """The runs in batches of at most ``size``, each of runs that share their plan (the same
+    world, planner, margin, resolution, query and pruning), in the runs' order of first
+    appearance; :func:`run_batch` then also shares trajectories and simulator calls within a batch."""
     groups: dict[str, list[RunSpec]] = {}
     for r in runs:
         groups.setdefault(_sharing_key(r), []).append(r)

@@ -43,7 +43,7 @@ _A = SE3_PARAMS_SIZE
 P_K, P_LAMBDA, P_MMIN, P_MMAX, P_DT, P_TMAX = _A, _A + 1, _A + 2, _A + 3, _A + 4, _A + 5
 
 
-@numba.njit(CONTROLLER_SIGNATURE, cache=True, nogil=True)
+@numba.njit(CONTROLLER_SIGNATURE, cache=True, nogil=True, error_model="numpy")
 def adaptive_step(t, meas, ref, model, params, state, out):  # pragma: no cover - compiled
     """The compiled path of ``se3-adaptive``; ``state[0]`` is the mass estimate, kg."""
     m_hat = state[0]

@@ -56,7 +56,7 @@ def pack_se3(params: Any) -> np.ndarray:
     return np.concatenate([kp, kd, [1.0 if params.feedforward else 0.0]])
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def geometric_command(meas, ref, model, params, mass, out):  # pragma: no cover - compiled
     """Eqs. 1-5 (+ optional jerk feed-forward) with the mass ``mass`` (kg); writes the command
     ``out`` (:data:`~quadopt.control.CMD_SIZE`). The building block of ``se3`` and ``se3-adaptive``."""
@@ -92,7 +92,7 @@ def geometric_command(meas, ref, model, params, mass, out):  # pragma: no cover 
     out[8] = 0.0  # CommandMode.ATTITUDE
 
 
-@numba.njit(CONTROLLER_SIGNATURE, cache=True, nogil=True)
+@numba.njit(CONTROLLER_SIGNATURE, cache=True, nogil=True, error_model="numpy")
 def se3_step(t, meas, ref, model, params, state, out):  # pragma: no cover - compiled
     """The compiled path of ``se3`` (:data:`~quadopt.control.CONTROLLER_SIGNATURE`)."""
     geometric_command(meas, ref, model, params, model[M_MASS], out)
