@@ -42,6 +42,7 @@ from typing import Any  # noqa: E402
 import numpy as np  # noqa: E402
 
 from quadopt import plugin  # noqa: E402
+from quadopt.jsonable import to_jsonable  # noqa: E402
 from quadopt.pipeline import FlyConfig, fly, make_controller  # noqa: E402
 from quadopt.sim import SimConfig, simulate  # noqa: E402
 from quadopt.trajectory import line  # noqa: E402
@@ -158,7 +159,7 @@ def comparison(variants, worlds: list[str], threshold: float) -> dict[str, Any]:
     return {"threshold_m": threshold, "se3_exceeds_at_accel": at, "errors": rows}
 
 
-def _fmt(x: float, unit: float = 1.0, width: int = 9, digits: int = 4) -> str:
+def _fmt(x: float | None, unit: float = 1.0, width: int = 9, digits: int = 4) -> str:
     return f"{'-':>{width}s}" if x is None or not math.isfinite(x) else f"{x * unit:{width}.{digits}g}"
 
 
@@ -182,6 +183,7 @@ def print_tables(res: dict[str, Any]) -> None:
     for label, c in res["controllers"].items():
         for key, row in c["maze"]["errors"].items():
             vals = [row[x]["max_position_error_m"] if row[x]["status"] == "success" else math.nan for x in worlds]
+            vals = [math.nan if v is None else v for v in vals]
             bad = [f"{x}: {row[x]['status']}" for x in worlds if row[x]["status"] != "success"]
             worst = max(vals) if not any(map(math.isnan, vals)) else math.nan
             w(f"{label:14s} {key:14s}" + "".join(f" {_fmt(v)}" for v in vals) + f" {_fmt(worst)}"
@@ -207,7 +209,12 @@ def main() -> None:
     ap.add_argument("--cpu", type=int, help="pin the process to this core")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--out", help="also write the JSON object to this file")
+    ap.add_argument("--tables-from", metavar="FILE", help="print the tables of a JSON result written before, and exit")
     args = ap.parse_args()
+    if args.tables_from:
+        with open(args.tables_from) as fh:
+            print_tables(json.load(fh))
+        return
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     import casadi
@@ -229,12 +236,12 @@ def main() -> None:
     res["load_after"] = [round(x, 2) for x in os.getloadavg()]
     res["bench_wall_s"] = time.perf_counter() - t0
     if args.json:
-        sys.stdout.write(json.dumps(res) + "\n")
+        sys.stdout.write(json.dumps(to_jsonable(res)) + "\n")  # NaN (no solver, failed flight) as null
     else:
         print_tables(res)
     if args.out:
         with open(args.out, "w") as fh:
-            json.dump(res, fh, indent=2)
+            json.dump(to_jsonable(res), fh, indent=2)
 
 
 if __name__ == "__main__":

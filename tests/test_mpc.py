@@ -18,7 +18,6 @@ from quadopt.cli import main
 from quadopt.control import ControlSetup, attitude_loop
 from quadopt.controllers import mpc as mpc_module
 from quadopt.controllers.mpc import MPC, QPSolution, thrust_polytope
-from quadopt.dynamics import FlightState
 from quadopt.errors import ParameterError
 from quadopt.flatness import FeasibilityLimits
 from quadopt.pipeline import FlyConfig, FlyStatus, fly
