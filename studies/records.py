@@ -28,7 +28,7 @@ from quadopt.errors import StudyError
 from quadopt.jsonable import to_jsonable
 from quadopt.outputs import write_json
 
-__all__ = ["RunRecord", "RUNS_DB", "LEGACY_RUNS_DIR", "STUDY_FILE", "RecordStore", "read_records",
+__all__ = ["RunRecord", "RUNS_DB", "LEGACY_RUNS_DIR", "STUDY_FILE", "RecordStore", "read_records", "read_statuses",
            "read_study_file", "write_study_file", "TIMING_METRICS"]
 
 logger = logging.getLogger(__name__)
@@ -154,8 +154,13 @@ class RecordStore:
         except sqlite3.Error as exc:
             raise StudyError(f"{self.path}: cannot store {len(rows)} records: {exc}") from None
 
-    def records(self) -> dict[str, RunRecord]:
-        """Every readable record, by run id (an unreadable one is skipped with a warning)."""
+    def records(self, light: bool = False) -> dict[str, RunRecord]:
+        """Every readable record, by run id (an unreadable one is skipped with a warning).
+
+        Args:
+            light: leave out each record's ``config`` (every FlyConfig field, a third of a
+                record) and the traceback of error records, for reports of large studies.
+        """
         out: dict[str, RunRecord] = {}
         bad = 0
         try:
@@ -164,7 +169,11 @@ class RecordStore:
             raise StudyError(f"{self.path}: cannot read the run records: {exc}") from None
         for rid, text in rows:
             try:
-                rec = RunRecord.from_dict(json.loads(text))
+                d = json.loads(text)
+                if light and isinstance(d, dict):
+                    d["config"] = {}
+                    d["error"] = None
+                rec = RunRecord.from_dict(d)
             except (ValueError, TypeError, RecursionError):
                 bad += 1
                 continue
@@ -172,6 +181,29 @@ class RecordStore:
                 bad += 1
                 continue
             out[rid] = rec
+        if bad:
+            logger.warning("studies: %s: skipping %d unreadable records; their runs will be run again", self.path, bad)
+        return out
+
+    def statuses(self) -> dict[str, str]:
+        """Run id -> status of every readable record: what a resume needs, read row by row without
+        keeping the records (an unreadable one is left out with a warning, so its run is done again)."""
+        out: dict[str, str] = {}
+        bad = 0
+        try:
+            cursor = self._db.execute("SELECT run_id, record FROM runs")
+        except sqlite3.Error as exc:
+            raise StudyError(f"{self.path}: cannot read the run records: {exc}") from None
+        for rid, text in cursor:
+            try:
+                rec = RunRecord.from_dict(json.loads(text))
+            except (ValueError, TypeError, RecursionError):
+                bad += 1
+                continue
+            if rec.run_id == rid:
+                out[rid] = rec.status
+            else:
+                bad += 1
         if bad:
             logger.warning("studies: %s: skipping %d unreadable records; their runs will be run again", self.path, bad)
         return out
@@ -210,15 +242,26 @@ def _legacy_records(out_dir: Path, clean: bool) -> Iterator[RunRecord]:
         yield rec
 
 
-def read_records(out_dir: str | Path, clean: bool = False) -> dict[str, RunRecord]:
+def read_records(out_dir: str | Path, clean: bool = False, light: bool = False) -> dict[str, RunRecord]:
     """Every readable record of the study folder ``out_dir``, by run id: those of ``runs.sqlite``,
     and of a ``runs/`` folder of JSON files written by an earlier version (``clean``: remove the
-    temporary files a killed writer of that layout left)."""
+    temporary files a killed writer of that layout left; ``light``: as :meth:`RecordStore.records`)."""
     out_dir = Path(out_dir)
     out = {r.run_id: r for r in _legacy_records(out_dir, clean)}
     if (out_dir / RUNS_DB).is_file():
         with RecordStore(out_dir) as store:
-            out.update(store.records())
+            out.update(store.records(light=light))
+    return out
+
+
+def read_statuses(out_dir: str | Path, clean: bool = False) -> dict[str, str]:
+    """Run id -> status of every readable record of the study folder ``out_dir`` (as
+    :func:`read_records`, without keeping the records: a resume of a large study needs only these)."""
+    out_dir = Path(out_dir)
+    out = {r.run_id: r.status for r in _legacy_records(out_dir, clean)}
+    if (out_dir / RUNS_DB).is_file():
+        with RecordStore(out_dir) as store:
+            out.update(store.statuses())
     return out
 
 

@@ -57,7 +57,7 @@ def load_records(out_dir: Path) -> tuple[list[RunRecord], dict[str, Any]]:
     out_dir = Path(out_dir)
     if not out_dir.is_dir():
         raise StudyError(f"{out_dir}: not a study folder (it does not exist or is a file)")
-    records = read_records(out_dir)
+    records = read_records(out_dir, light=True)
     if not records:
         raise StudyError(f"{out_dir}: no run records in it (run `quadopt study run SPEC --out {out_dir}` first)")
     info: dict[str, Any] = read_study_file(out_dir) or {}

@@ -45,7 +45,7 @@ import quadopt
 from quadopt.errors import StudyError
 from quadopt.jsonable import to_jsonable
 from quadopt.pipeline import FlyConfig, config_to_dict, fly, fly_batch
-from quadopt.studies.records import RecordStore, RunRecord, read_records, read_study_file, write_study_file
+from quadopt.studies.records import RecordStore, RunRecord, read_statuses, read_study_file, write_study_file
 from quadopt.studies.spec import RunSpec, StudySpec
 
 __all__ = ["run_point", "run_batch", "run_each", "run_study", "SweepSummary", "warm_up", "package_version",
@@ -461,8 +461,8 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     t_start = time.perf_counter()
     runs = spec.runs()
     _write_study_file(spec, out, runs)
-    done = read_records(out, clean=True)
-    finished = {rid for rid, rec in done.items() if not (retry_errors and rec.status == "error")}
+    done = read_statuses(out, clean=True)
+    finished = {rid for rid, status in done.items() if not (retry_errors and status == "error")}
     pending = [r for r in runs if r.run_id not in finished]
     n_skipped = len(runs) - len(pending)
     if n_skipped:
