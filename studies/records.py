@@ -256,7 +256,8 @@ def read_records(out_dir: str | Path, clean: bool = False, light: bool = False) 
 
 def read_statuses(out_dir: str | Path, clean: bool = False) -> dict[str, str]:
     """Run id -> status of every readable record of the study folder ``out_dir`` (as
-    :func:`read_records`, without keeping the records: a resume of a large study needs only these)."""
+    :func:`read_records`, ``clean`` included, without keeping the records: a resume of a large study
+    needs only these)."""
     out_dir = Path(out_dir)
     out = {r.run_id: r.status for r in _legacy_records(out_dir, clean)}
     if (out_dir / RUNS_DB).is_file():
