@@ -47,8 +47,7 @@ from typing import Any
 import numpy as np
 
 from quadopt import plugin
-from quadopt.planning import seeded
-from quadopt.planning import PlanningProblem
+from quadopt.planning import PlanningProblem, seeded
 from quadopt.world import load_world, shipped_worlds
 
 BASELINE = "astar-python"
@@ -85,7 +84,7 @@ class RunRecord:
     message: str
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _problem(world: str, resolution: float | None, margin: float | None) -> PlanningProblem:
     return PlanningProblem.from_world(load_world(world), resolution=resolution, margin=margin)
 

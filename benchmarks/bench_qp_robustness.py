@@ -36,12 +36,12 @@ import time
 import numpy as np
 
 from quadopt import plugin
-from quadopt.trajectory import Trajectory
 from quadopt.trajectories._common import with_yaw
 from quadopt.trajectories._corridor_qp import solve_qp
 from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories.synthetic import random_walk
 from quadopt.trajectories.time_allocation import heuristic_durations
+from quadopt.trajectory import Trajectory
 
 #: The settings of the equality-only QP before issue 8: infeasibility tolerances at OSQP's defaults.
 LEGACY_SETTINGS = {"eps_prim_inf": 1e-4, "eps_dual_inf": 1e-4}

@@ -30,12 +30,12 @@ import time
 import numpy as np
 
 from quadopt import plugin
-from quadopt.trajectory import Trajectory
 from quadopt.trajectories._common import with_yaw
 from quadopt.trajectories.collision import colliding_pieces
 from quadopt.trajectories.min_snap_qp import fixed_time_coefficients
 from quadopt.trajectories.synthetic import corner_world, random_walk
 from quadopt.trajectories.time_allocation import heuristic_durations
+from quadopt.trajectory import Trajectory
 
 TARGETS_MS = {10: 2.0, 100: 10.0, 1000: 100.0}
 COLLISION_TARGET_MS = 50.0

@@ -22,12 +22,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from quadopt.errors import PlanningError
+from quadopt.planners import _astar_kernel as K
+from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.world import World
-
-from quadopt.planners import _astar_kernel as K
-from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 
 __all__ = ["GridAStar", "SearchOutcome", "search"]
 

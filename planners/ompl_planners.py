@@ -27,10 +27,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from quadopt.errors import PlanningError
+from quadopt.planners._exact_kernel import point_free, segment_free
 from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
 from quadopt.plugin import ParamSpec, PluginSpec
-
-from quadopt.planners._exact_kernel import point_free, segment_free
 
 __all__ = ["OMPLPlanner", "RRTConnect", "RRTstar", "InformedRRTstar", "BITstar", "PRMstar", "FMTstar"]
 

@@ -15,11 +15,10 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
-from quadopt.plugin import PluginSpec
-
 from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
 from quadopt.planners.grid_astar import GridAStar
+from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
+from quadopt.plugin import PluginSpec
 
 __all__ = ["PythonAStar", "python_search"]
 
@@ -71,7 +70,7 @@ def python_search(graph: VoxelGraph, goal: np.ndarray) -> tuple[list[int], float
         gu = g[u]
         if u in to_goal and gu + to_goal[u] < best:
             best, best_node = gu + to_goal[u], u
-        for off, c, chk, dx, dy, dz in moves:
+        for off, c, chk, _dx, _dy, _dz in moves:
             v = u + off
             if not free[v] or closed[v]:
                 continue

@@ -145,8 +145,8 @@ def write_crazyflie_csv(traj: Trajectory, path: str | Path, max_pieces: int | No
     """Write ``traj`` to ``path`` in the Crazyswarm CSV format, atomically; returns the path.
 
     The written file is read back and must reproduce ``traj`` (within 1e-9 m, times the
-    largest coefficient when that exceeds 1) before it replaces ``path``. A trajectory not starting at t = 0 is written as is: pieces carry
-    durations only.
+    largest coefficient when that exceeds 1) before it replaces ``path``. A trajectory not starting
+    at t = 0 is written as is: pieces carry durations only.
 
     Args:
         traj: pieces of degree 7 at most.
@@ -380,8 +380,9 @@ def refit_pieces(traj: Trajectory, max_pieces: int = MAX_PIECES, tolerance_m: fl
                f"the ends), largest position deviation {dev:.4g} m <= {tol:g} m")
         logger.info("crazyflie: %s", msg)
         return RefitResult(RefitStatus.FITTED, msg, fit, fit.n_segments, dev, tol)
-    msg = (f"the best refit of {traj.n_segments} pieces into {fit.n_segments} deviates {dev:.4g} m from the trajectory, "
-           f"more than the tolerance {tol:g} m; allow a larger tolerance, or use fewer waypoints (a coarser plan)")
+    msg = (f"the best refit of {traj.n_segments} pieces into {fit.n_segments} deviates {dev:.4g} m from the "
+           f"trajectory, more than the tolerance {tol:g} m; allow a larger tolerance, or use fewer waypoints "
+           "(a coarser plan)")
     return RefitResult(RefitStatus.TOLERANCE_NOT_MET, msg, None, fit.n_segments, dev, tol)
 
 
@@ -435,7 +436,8 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
         out, refit = fit.trajectory, True
         rows = crazyflie_rows(out)
     p = Path(path)
-    tol = float(refit_tolerance_m) if refit else ROUND_TRIP_TOL_M * max(1.0, float(np.abs(traj.local_coefficients()).max()))
+    scale = max(1.0, float(np.abs(traj.local_coefficients()).max()))
+    tol = float(refit_tolerance_m) if refit else ROUND_TRIP_TOL_M * scale
     measured: dict[str, float] = {}
 
     def verify(tmp: Path) -> None:

@@ -22,7 +22,8 @@ if TYPE_CHECKING:
     from quadopt.sim import Flight
     from quadopt.world import World
 
-__all__ = ["StepInfo", "step_info", "first_crossing", "TrackingErrors", "tracking_errors", "MissionMetrics", "mission_metrics",
+__all__ = ["StepInfo", "step_info", "first_crossing", "TrackingErrors", "tracking_errors", "MissionMetrics",
+           "mission_metrics",
            "METRIC_KEYS"]
 
 

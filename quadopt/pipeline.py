@@ -31,8 +31,8 @@ import numpy as np
 from quadopt import plugin
 from quadopt.control import Controller
 from quadopt.errors import ParameterError, QuadoptError
-from quadopt.jsonable import to_jsonable
 from quadopt.generation import GenerationResult, TimeAllocation
+from quadopt.jsonable import to_jsonable
 from quadopt.metrics import MissionMetrics, mission_metrics
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem, PlanResult, seeded

@@ -34,9 +34,21 @@ import numba
 import numpy as np
 from numba import types
 
-from quadopt.control import (CMD_SIZE, CONTROLLER_SIGNATURE, MEAS_SIZE, REF_SIZE, AttitudeLoop, CompiledController,
-                             Controller, ControlSetup, _attitude_control, _command_matrix, attitude_loop,
-                             pack_attitude_loop, pack_model)
+from quadopt.control import (
+    CMD_SIZE,
+    CONTROLLER_SIGNATURE,
+    MEAS_SIZE,
+    REF_SIZE,
+    AttitudeLoop,
+    CompiledController,
+    Controller,
+    ControlSetup,
+    _attitude_control,
+    _command_matrix,
+    attitude_loop,
+    pack_attitude_loop,
+    pack_model,
+)
 from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hover_state, pack_plant
 from quadopt.errors import ControllerError, ParameterError
 from quadopt.flatness import FeasibilityLimits
@@ -329,21 +341,22 @@ def _fly_one(step, ref, x0, plant, model, onboard, cparams, cstate, noise, laten
              log_c):  # pragma: no cover - compiled
     """One flight (explicit signature: compiled once for every controller, cached on disk)."""
     return _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys,
-                     dt, t0, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c)
+                     dt, t0, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd,
+                     log_meas, log_c)
 
 
 @numba.njit(types.void(_STEP, _F3, _I1, _F2, _F2, _F1, _F1, _F1, _F1, _F3, _I1, types.int64, types.int64,
                        types.float64, _F1, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean, types.float64,
                        types.float64, _F3, _F3, _F3, _F3, _F2), cache=True, parallel=True, error_model="numpy")
 def _fly_batch(step, refs, n_ticks, x0s, plants, model, onboard, cparams, cstate, noises, latencies, n_att, n_phys,
-               dt, t0s, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas, log_c,
-               out):  # pragma: no cover - compiled
+               dt, t0s, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
+               log_c, out):  # pragma: no cover - compiled
     for f in numba.prange(refs.shape[0]):
         n = n_ticks[f]
         s, ticks, steps, tend = _fly_core(step, refs[f, :n], x0s[f], plants[f], model, onboard, cparams, cstate,
                                           noises[f, :n], latencies[f], n_att, n_phys, dt, t0s[f], dt_pos, blo, bhi,
-                                          bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x[f, :n], log_cmd[f, :n],
-                                          log_meas[f, :n], log_c[f, :n])
+                                          bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x[f, :n],
+                                          log_cmd[f, :n], log_meas[f, :n], log_c[f, :n])
         out[f, 0] = s
         out[f, 1] = ticks
         out[f, 2] = steps
@@ -570,15 +583,16 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
                    np.array([p.x0 for p in preps]), np.array([p.plant for p in preps]), model, onboard, cc.params,
                    cc.state0, noises, np.array([p.latency_steps for p in preps], dtype=np.int64),
                    config.attitude_substeps, config.physics_substeps, dt, np.array([p.t[0] for p in preps]), dt_pos,
-                   blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed, config.max_body_rate, lx, lc, lm, lg, out)
+                   blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed, config.max_body_rate, lx, lc, lm, lg,
+                   out)
         logs = [_Logs(lx[i], lc[i], lm[i], lg[i]) for i in range(nf)]
     else:
         for i, p in enumerate(preps):
             lg_ = logs[i]
             out[i] = _fly_one(cc.step, p.ref, p.x0, p.plant, model, onboard, cc.params, cc.state0, p.noise,
                               p.latency_steps, config.attitude_substeps, config.physics_substeps, dt, float(p.t[0]),
-                              dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed, config.max_body_rate, lg_.x,
-                              lg_.cmd, lg_.meas, lg_.ctrl)
+                              dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed,
+                              config.max_body_rate, lg_.x, lg_.cmd, lg_.meas, lg_.ctrl)
     wall = (time.perf_counter() - t0) / nf
     return [_flight(p, int(out[i, 1]), int(out[i, 0]), int(out[i, 2]), float(out[i, 3]), wall, logs[i], config,
                     controller, cc.log_names) for i, p in enumerate(preps)]
@@ -630,8 +644,8 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
             code = _CONTROLLER
             break
         code, head = _advance(x, cmd, p.plant, model, onboard, config.attitude_substeps, config.physics_substeps, dt,
-                              hist, head, lat, work, ncmd, rdes, blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed,
-                              config.max_body_rate, counters)
+                              hist, head, lat, work, ncmd, rdes, blo, bhi, bcells, bgeom, wlo, whi, check,
+                              config.max_speed, config.max_body_rate, counters)
         if code != _OK:
             break
     wall = time.perf_counter() - t0

@@ -18,7 +18,8 @@ __all__ = ["register"]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    """Add the ``study`` command (``run``, ``report``, ``list``) and the ``report`` command to the subparsers ``sub``."""
+    """Add the ``study`` command (``run``, ``report``, ``list``) and the ``report`` command to the
+    subparsers ``sub``."""
     p = sub.add_parser("study", help="parameter sweeps: run a study spec, summarise its records",
                        description="Sweep missions on a cartesian grid of parameters from a TOML spec, on a "
                                    "process pool or a Dask cluster; resumable; one JSON record per run.")
@@ -71,11 +72,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from quadopt.studies.runner import run_study
-    from quadopt.studies.spec import load_spec
-
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
+    from quadopt.studies.runner import run_study
+    from quadopt.studies.spec import load_spec
 
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, replace
 from quadopt.controllers.se3 import SE3
 from quadopt.vehicle import crazyflie2
 
-__all__ = ["HardwarePlant", "HARDWARE_PLANT", "REPORT_KP_Z"]
+__all__ = ["HardwarePlant", "HARDWARE_PLANT", "PLANT_PRESETS", "REPORT_KP_Z"]
 
 #: The report's altitude gain K_p,z (equation 6), 1/s^2: the controller's default.
 REPORT_KP_Z = float(SE3.spec.defaults()["kp_z"])
@@ -99,3 +99,7 @@ class HardwarePlant:
 
 #: The plant ``quadopt report`` flies as "hardware".
 HARDWARE_PLANT = HardwarePlant()
+
+#: Named plants a study may sweep (``[sweep] plant = ["nominal", "hardware-like"]``): their
+#: overrides of quadopt.vehicle.make_plant; ``plant.KEY`` entries of a study refine them.
+PLANT_PRESETS: dict[str, dict[str, float]] = {"nominal": {}, "hardware-like": HARDWARE_PLANT.as_plant()}

@@ -43,16 +43,33 @@ from quadopt.metrics import tracking_errors
 from quadopt.outputs import atomic_write, save_figure
 from quadopt.pipeline import FlyConfig, FlyResult, fly, make_controller
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
-from quadopt.vehicle import crazyflie2, make_plant
 from quadopt.studies.hardware import HARDWARE_PLANT, HardwarePlant
 from quadopt.studies.lab_report_findings import (
-    REPORT, AxisErrors, Conclusions, ControllerGains, ControllerStep, FigureRef, LabReportFindings,
-    LatencyFindings, MarginFindings, MarginRow, MazeFindings, PlantVariantErrors, StepFindings, StudySummaryRef,
-    Table1, Table1Row, XYExplanation, conclude, crossing)
+    REPORT,
+    AxisErrors,
+    Conclusions,
+    ControllerGains,
+    ControllerStep,
+    FigureRef,
+    LabReportFindings,
+    LatencyFindings,
+    MarginFindings,
+    MarginRow,
+    MazeFindings,
+    PlantVariantErrors,
+    StepFindings,
+    StudySummaryRef,
+    Table1,
+    Table1Row,
+    XYExplanation,
+    conclude,
+    crossing,
+)
 from quadopt.studies.lab_report_render import render_markdown, render_table1
 from quadopt.studies.records import RunRecord, read_records
 from quadopt.studies.runner import run_study
 from quadopt.studies.spec import StudySpec, spec_from_mapping
+from quadopt.vehicle import crazyflie2, make_plant
 
 __all__ = ["LabReportOptions", "LabReport", "MazeFlights", "write_lab_report", "compute_lab_report",
            "fly_maze", "maze_findings", "table1", "PROPELLER_RADIUS_M", "REPORT_FIGURES"]
@@ -257,7 +274,8 @@ def maze_findings(flights: MazeFlights, figures: tuple[FigureRef, ...] = ()) -> 
         pruned_length_m=sim.plan.pruned_length_m, flight_time_s=float(sim.trajectory.duration),
         sim_status=sim.status.value, hardware_status=hw.status.value,
         sim_rmse_m=sim.metrics.position_rmse_m, hardware_rmse_m=hw.metrics.position_rmse_m,
-        sim_max_xy_error_m=sim.metrics.max_horizontal_error_m, hardware_max_xy_error_m=hw.metrics.max_horizontal_error_m,
+        sim_max_xy_error_m=sim.metrics.max_horizontal_error_m,
+        hardware_max_xy_error_m=hw.metrics.max_horizontal_error_m,
         z_offset_m=float(np.median(s.position[:n, 2] - h.position[:n, 2])),
         mean_abs_position_m=tuple(float(v) for v in np.abs(s.position[:n]).mean(axis=0)),
         mean_abs_velocity_m_s=tuple(float(v) for v in np.abs(s.velocity[:n]).mean(axis=0)),
@@ -391,8 +409,8 @@ def _agg(recs: list[RunRecord], key: str, fn: Any) -> float:
 
 def _margin_study(opts: LabReportOptions, out_dir: Path) -> tuple[tuple[MarginFindings, ...], Path]:
     """Every maze at every margin with every controller on the hardware-like plant, through the study runner."""
-    data = {"study": {**_study_base(opts, "lab_margins", "The discussion's claim: the mazes at smaller margins "
-                                    "(A*, bang-bang at the report's acceleration, hardware-like plant), per controller."),
+    data = {"study": {**_study_base(opts, "lab_margins", "The discussion's claim: the mazes at smaller margins (A*, "
+                                    "bang-bang at the report's acceleration, hardware-like plant), per controller."),
                       "repeats": opts.repeats},
             "sweep": {"margin": list(opts.margins)},
             "plant": opts.hardware.as_plant()}

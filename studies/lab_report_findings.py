@@ -916,11 +916,13 @@ class XYExplanationConclusion:
 
     Attributes:
         dominant_factor: per x, y: the single factor whose variant gives the largest position error.
-        single_share: per x, y: (factor, its variant's position error / the full plant's), in :attr:`XYExplanation.single` order.
+        single_share: per x, y: (factor, its variant's position error / the full plant's), in
+            :attr:`XYExplanation.single` order.
         explained_fraction: per x, y: the full plant's position error / the report's.
         log_factor: per x, y: velocity error from the log / from the true state.
         log_explains: per x, y: the log's velocity error / the report's.
-        noise_log_velocity_pct: per x, y: the noise-only variant's velocity error from the log, % (NaN: no noise variant).
+        noise_log_velocity_pct: per x, y: the noise-only variant's velocity error from the log, %
+            (NaN: no noise variant).
         log_verdict: HOLDS if the log's velocity error reaches :data:`LOG_EXPLAINS_FRACTION` of the
             report's on both axes; PARTLY if it exceeds the true-state error there; else DOES_NOT_HOLD.
         misalignment_s: per x, y: the log shift reproducing the report's position error, s.

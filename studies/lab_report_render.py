@@ -12,10 +12,35 @@ from __future__ import annotations
 import math
 
 from quadopt.studies.lab_report_findings import (
-    ERROR_TIE_M, MISALIGNMENT_AGREE_S, OFFSET_PREDICTION_REL_TOL, OFFSET_REMOVED_M, REPORT, TABLE1_FACTOR_TOL,
-    AdaptiveAnswer, Conclusions, FigureRef, GainsCheck, LabReportFindings, LatencyFindings, Limit, LimitConclusion, MarginClaim,
-    MarginFindings, OffsetConclusion, PremiseCheck, Reading, ReadingKind, Relation, StepConclusions, Table1,
-    Table1Conclusion, Verdict, XYExplanation, XYExplanationConclusion, XYLimit)
+    ERROR_TIE_M,
+    MISALIGNMENT_AGREE_S,
+    OFFSET_PREDICTION_REL_TOL,
+    OFFSET_REMOVED_M,
+    REPORT,
+    TABLE1_FACTOR_TOL,
+    AdaptiveAnswer,
+    Conclusions,
+    FigureRef,
+    GainsCheck,
+    LabReportFindings,
+    LatencyFindings,
+    Limit,
+    LimitConclusion,
+    MarginClaim,
+    MarginFindings,
+    OffsetConclusion,
+    PremiseCheck,
+    Reading,
+    ReadingKind,
+    Relation,
+    StepConclusions,
+    Table1,
+    Table1Conclusion,
+    Verdict,
+    XYExplanation,
+    XYExplanationConclusion,
+    XYLimit,
+)
 
 __all__ = ["render_markdown", "render_table1", "reading_text", "gains_sentence", "plant_sentence",
            "step_sentences", "z_step_sentence", "offset_sentence", "table1_sentences", "xy_explanation_sentences",
@@ -102,7 +127,8 @@ def gains_sentence(g: GainsCheck) -> str:
     if g.verdict is Verdict.HOLDS:
         return flown + ": the report's final gains (eqs. 6-9)."
     r = g.report
-    return (flown + f": not the report's final gains (eqs. 6-9: K_p = {_vec(r.kp)}, K_d = 2ζ√K_p with ζ = {r.damping:g}, "
+    return (flown + f": not the report's final gains (eqs. 6-9: K_p = {_vec(r.kp)}, K_d = 2ζ√K_p with "
+            f"ζ = {r.damping:g}, "
             f"K_R = {_vec(r.k_r)}, K_ω = {_vec(r.k_w)}); {_join(list(g.differing))} differ"
             f"{'s' if len(g.differing) == 1 else ''}, so this is not the lab's controller.")
 
@@ -161,7 +187,8 @@ def z_step_sentence(f: LabReportFindings, s: StepConclusions) -> str:
             parts.append(f"with `{ctrl}` it does not settle ({zs.status})")
         else:
             side = "short" if chk.value >= -0.0005 else "past the reference"
-            parts.append(f"with `{ctrl}` it settles {_m(abs(chk.value))} {side} ({abs(zs.info.steady_state_error_pct):.1f} % "
+            pct = abs(zs.info.steady_state_error_pct)
+            parts.append(f"with `{ctrl}` it settles {_m(abs(chk.value))} {side} ({pct:.1f} % "
                          f"of the step), {_BAND[chk.relation]} the report's {reading_text(band)}")
     return f"A {f.step.z_size_m:g} m step in z on the hardware-like plant: {'; '.join(parts)}."
 
@@ -196,7 +223,8 @@ def table1_sentences(t: Table1, c: Table1Conclusion, o: OffsetConclusion) -> lis
     out = [s1, offset_sentence(o)]
     lo, hi = c.report_z_implied_altitude_m
     alt = (f"The report's z error of {_pct(z.report.position_pct)} with its {reading_text(REPORT.altitude_offset_m)} "
-           f"offset implies a mean altitude of {lo:.2f}-{hi:.2f} m; our mazes fly at a mean {c.our_mean_altitude_m:.2f} m, "
+           f"offset implies a mean altitude of {lo:.2f}-{hi:.2f} m; our mazes fly at a mean "
+           f"{c.our_mean_altitude_m:.2f} m, "
            f"{_BAND[c.altitude_relation]} that range")
     if o.flown.agrees and c.altitude_relation is Relation.ABOVE:
         alt += f", so the same offset is a smaller percentage here ({_pct(z.position_pct)})"
@@ -228,7 +256,8 @@ def table1_sentences(t: Table1, c: Table1Conclusion, o: OffsetConclusion) -> lis
     return out
 
 
-def xy_explanation_sentences(x: XYExplanation, c: XYExplanationConclusion, t: Table1, f: LabReportFindings) -> list[str]:
+def xy_explanation_sentences(x: XYExplanation, c: XYExplanationConclusion, t: Table1,
+                             f: LabReportFindings) -> list[str]:
     """Why our x/y Table 1 errors differ from the lab's: the plant variants and log shift ``x``, their
     conclusion ``c``, Table 1 ``t`` (the log velocity column) and the findings ``f`` (the plant)."""
     out = []
@@ -258,7 +287,8 @@ def xy_explanation_sentences(x: XYExplanation, c: XYExplanationConclusion, t: Ta
     if c.misalignment_agrees is Relation.WITHIN:
         out.append(f"Shifting the hardware-like log behind the simulation reproduces the lab's x ({_pct(rx)}) and y "
                    f"({_pct(ry)}) position errors at about the same shift (x {_ms(mx)}, y {_ms(my)}, within "
-                   f"{_ms(MISALIGNMENT_AGREE_S)}): a time misalignment of the lab's logs of that size would explain both.")
+                   f"{_ms(MISALIGNMENT_AGREE_S)}): a time misalignment of the lab's logs of that size would explain "
+                   "both.")
     elif c.misalignment_agrees is Relation.ABOVE:
         out.append(f"Shifting the hardware-like log behind the simulation reproduces the lab's x position error "
                    f"({_pct(rx)}) at a {_ms(mx)} shift and its y error ({_pct(ry)}) at {_ms(my)}: no single "
@@ -435,7 +465,8 @@ def adaptive_answer_sentence(a: AdaptiveAnswer) -> str:
               XYLimit.NONE: f", and x/y stays under {thr:.2f} m with or without latency",
               XYLimit.UNDEFINED: ""}[lim.xy_limit]
     joiner = "and" if (a.offset_removed is Verdict.HOLDS) == (c.verdict is Verdict.HOLDS) else "but"
-    return f"**Answer.** {offset[0].upper() + offset[1:]}, {joiner} {claim}: {why}. {largest[0].upper() + largest[1:]}{driver}."
+    first, second = offset[0].upper() + offset[1:], largest[0].upper() + largest[1:]
+    return f"**Answer.** {first}, {joiner} {claim}: {why}. {second}{driver}."
 
 
 def adaptive_sentences(a: AdaptiveAnswer) -> list[str]:
@@ -481,17 +512,21 @@ def _adaptive_table(a: AdaptiveAnswer) -> list[str]:
     thr = REPORT.xy_tracking_m.value
     rows = [("altitude offset (mean z error) [m]", f"{lb.offset_m:+.3f}", f"{la.offset_m:+.3f}"),
             ("largest vertical error [m]", f"{lb.max_z_error_m:.3f}", f"{la.max_z_error_m:.3f}"),
-            (f"largest x/y error [m] (report: under {thr:.2f})", f"{lb.max_xy_error_m:.3f}", f"{la.max_xy_error_m:.3f}"),
+            (f"largest x/y error [m] (report: under {thr:.2f})", f"{lb.max_xy_error_m:.3f}",
+             f"{la.max_xy_error_m:.3f}"),
             ("x/y premise", _word(cb.premise.verdict), _word(ca.premise.verdict)),
-            ("largest x/y error without latency [m]", f"{lb.xy_without_latency_m:.3f}", f"{la.xy_without_latency_m:.3f}"),
+            ("largest x/y error without latency [m]", f"{lb.xy_without_latency_m:.3f}",
+             f"{la.xy_without_latency_m:.3f}"),
             (f"largest x/y error at {_ms(lb.latency_s)} latency [m]", f"{lb.xy_with_latency_m:.3f}",
              f"{la.xy_with_latency_m:.3f}"),
             ("larger error", lb.limit.value, la.limit.value),
             ("what keeps x/y over the bound", lb.xy_limit.value, la.xy_limit.value),
-            (f"runs failed / collisions at {_margins(ca.claimed_flown)}", f"{cb.n_failed}/{cb.n_runs} / {cb.n_collisions}",
+            (f"runs failed / collisions at {_margins(ca.claimed_flown)}",
+             f"{cb.n_failed}/{cb.n_runs} / {cb.n_collisions}",
              f"{ca.n_failed}/{ca.n_runs} / {ca.n_collisions}"),
             ("smallest clearance there [m]", f"{cb.min_clearance_m:.3f}", f"{ca.min_clearance_m:.3f}"),
-            ("worst-case margin (x/y error + half-span) [m]", f"{cb.required_margin_m:.3f}", f"{ca.required_margin_m:.3f}"),
+            ("worst-case margin (x/y error + half-span) [m]", f"{cb.required_margin_m:.3f}",
+             f"{ca.required_margin_m:.3f}"),
             ("margin claim", _word(cb.verdict), _word(ca.verdict))]
     return [f"| | `{a.baseline}` | `{a.adapted}` |", "|---|---|---|"] + [f"| {q} | {x} | {y} |" for q, x, y in rows]
 
@@ -511,7 +546,8 @@ def render_table1(t: Table1) -> str:
 
 
 def _step_table(f: LabReportFindings) -> list[str]:
-    lines = ["| | rise time [s] | settling time [s] | overshoot [%] | steady-state error [%] |", "|---|---|---|---|---|",
+    lines = ["| | rise time [s] | settling time [s] | overshoot [%] | steady-state error [%] |",
+             "|---|---|---|---|---|",
              "| report (Figure 1, hardware) | " + " | ".join(reading_text(r).rsplit(" ", 1)[0]
                                                            for _, r in REPORT.step.items()) + " |"]
     labels = {"simulated": "simulated, nominal plant", "hardware-like": "simulated, hardware-like plant",
@@ -539,8 +575,9 @@ def _variants_table(x: XYExplanation, t: Table1) -> list[str]:
 
 
 def _margin_table(studies: tuple[MarginFindings, ...]) -> list[str]:
-    lines = ["| controller | maze | margin [m] | success | collisions | flight time [s] | saved [s] | pruned path [m] | "
-             "saved [m] | max x/y error [m] | max vertical error [m] | mean z error [m] | min clearance [m] |",
+    lines = ["| controller | maze | margin [m] | success | collisions | flight time [s] | saved [s] | "
+             "pruned path [m] | saved [m] | max x/y error [m] | max vertical error [m] | mean z error [m] | "
+             "min clearance [m] |",
              "|" + "---|" * 13]
     for m in studies:
         base = {r.world: r for r in m.at(m.baseline_margin_m)}
@@ -564,7 +601,8 @@ def _latency_table(studies: tuple[LatencyFindings, ...]) -> list[str]:
     if not studies:
         return []
     lats = studies[0].latencies_s
-    lines = ["| max x/y error [m] at latency | " + " | ".join(_ms(x) for x in lats) + " |", "|---|" + "---|" * len(lats)]
+    lines = ["| max x/y error [m] at latency | " + " | ".join(_ms(x) for x in lats) + " |",
+             "|---|" + "---|" * len(lats)]
     for s in studies:
         lines.append(f"| `{s.controller}` | " + " | ".join(f"{s.at(x):.3f}" for x in lats) + " |")
     return lines
@@ -599,7 +637,8 @@ def render_markdown(f: LabReportFindings, c: Conclusions) -> str:
 
     md += ["## 1. Step response (Figure 1)", ""]
     md += [line for ref in f.figures if ref.report_number == 1 for line in _figure(ref)]
-    md += [f"A {f.step.size_m:g} m step in {f.step.axis} from hover (the report read its values off a step inside a cube "
+    md += [f"A {f.step.size_m:g} m step in {f.step.axis} from hover (the report read its values off a step inside "
+           "a cube "
            f"trajectory flown on hardware). Rise 10-90 %, settling into ±2 % of the step, overshoot and steady-state "
            f"error in % of the step; the ideal loop has ω_n = √K_p = {f.gains.natural_frequency_xy:.2f} rad/s.", ""]
     md += _step_table(f) + [""]

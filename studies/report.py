@@ -14,17 +14,31 @@ import csv
 import json
 import logging
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-from quadopt.errors import StudyError
-from quadopt.errors import OutputError
+from quadopt.errors import OutputError, StudyError
 from quadopt.outputs import atomic_write, check_output_dir, save_figure, write_text
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
 from quadopt.studies.report_figures import study_figures
-from quadopt.studies.report_stats import (METRIC_BY_KEY, MIN_PAIRS, SUCCESS_RATE, Better, Comparison, GroupStats,
-                                          MetricSpec, PairedTest, StudyAnalysis, Verdict, analyse, decimals_for,
-                                          format_mean_spread, format_number, runs_from_records)
+from quadopt.studies.report_stats import (
+    METRIC_BY_KEY,
+    MIN_PAIRS,
+    SUCCESS_RATE,
+    Better,
+    Comparison,
+    GroupStats,
+    MetricSpec,
+    PairedTest,
+    StudyAnalysis,
+    Verdict,
+    analyse,
+    decimals_for,
+    format_mean_spread,
+    format_number,
+    runs_from_records,
+)
 
 __all__ = ["load_records", "load_rows", "write_study_report", "render_summary", "comparison_sentence",
            "FIGURE_PATTERNS"]

@@ -7,15 +7,25 @@ one colour *and* one marker in every figure (:func:`category_styles`); worlds ar
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
-from quadopt.studies.report_stats import (METRIC_BY_KEY, SAFETY_KEY, Heatmap, LinePlot, MetricSpec, StudyAnalysis,
-                                          StudyDesign, decimals_for, format_number, limits_with_floor)
+from quadopt.studies.report_stats import (
+    METRIC_BY_KEY,
+    SAFETY_KEY,
+    Heatmap,
+    LinePlot,
+    MetricSpec,
+    StudyAnalysis,
+    StudyDesign,
+    decimals_for,
+    format_number,
+    limits_with_floor,
+)
 
 __all__ = ["CategoryStyle", "category_styles", "key_label", "plot_lines", "plot_heatmap", "plot_pareto",
            "plot_safety", "plot_strips", "StudyFigure", "study_figures"]
@@ -111,7 +121,8 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
                 mean = np.array([m.shown(x.mean) for x in s.stats])
                 lo = np.array([m.shown(x.min) for x in s.stats])
                 hi = np.array([m.shown(x.max) for x in s.stats])
-                ax.errorbar(np.asarray(s.x) + dodge[s.category], mean, yerr=[np.maximum(mean - lo, 0.0), np.maximum(hi - mean, 0.0)], color=st.colour,
+                spread = [np.maximum(mean - lo, 0.0), np.maximum(hi - mean, 0.0)]
+                ax.errorbar(np.asarray(s.x) + dodge[s.category], mean, yerr=spread, color=st.colour,
                             marker=st.marker, linestyle=ls_of[s.held], markersize=5, capsize=3, linewidth=1.3)
                 drawn.extend(lo)
                 drawn.extend(hi)

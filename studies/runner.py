@@ -34,12 +34,12 @@ import threading
 import time
 import traceback
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import quadopt
 from quadopt.errors import StudyError
@@ -65,7 +65,7 @@ def package_version() -> str:
 
 
 def _now() -> str:
-    return datetime.now(timezone.utc).isoformat(timespec="milliseconds")
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
 
 
 def _record(run: RunSpec, status: str, message: str, config: dict[str, Any], metrics: dict[str, Any],
@@ -343,7 +343,8 @@ def _completed(executor: cf.Executor, unit_fn: Callable[[Sequence[RunSpec]], lis
 
 
 #: Parameters that do not change a run's plan: runs that differ only in these share it.
-_NOT_PLANNING = ("trajectory", "accel", "times", "controller", "settle_time_s", "preroll_s", "goal_tolerance_m")
+_NOT_PLANNING = ("trajectory", "accel", "times", "controller", "plant", "settle_time_s", "preroll_s",
+                 "goal_tolerance_m")
 _NOT_PLANNING_GROUPS = ("plant.", "trajectory_params.", "controller_params.")
 
 
@@ -554,6 +555,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                 backend.close()
     return SweepSummary(study=spec.name, out_dir=str(out), executor=label, workers=max(n_workers, 1),
                         n_runs=len(runs), n_skipped=n_skipped, n_recorded=sum(counts.values()), n_lost=n_lost,
-                        status_counts=dict(counts), error_messages=tuple(errors.most_common()), wall_time_s=time.perf_counter() - t_start,
+                        status_counts=dict(counts), error_messages=tuple(errors.most_common()),
+                        wall_time_s=time.perf_counter() - t_start,
                         steady_time_s=(t_last - t_first) if t_first is not None else 0.0,
                         compute_time_s=compute)

@@ -19,6 +19,7 @@ A spec names the worlds, planners and trajectory generators to combine, fixes an
     "plant.mass_scale" = [1.0, 1.1]
     "trajectory_params.max_speed" = [2.0, 5.0]
     "controller_params.kp_z" = [11.0, 20.0]
+    plant = ["nominal", "hardware-like"]     # named plants of studies/hardware.py
 
     [plant]                   # fixed plant keys (quadopt.vehicle.PLANT_KEYS)
     mocap_noise_m = 0.0005
@@ -42,16 +43,18 @@ import json
 import logging
 import math
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from quadopt import plugin
 from quadopt.errors import QuadoptError, StudyError
 from quadopt.generation import TimeAllocation
 from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
 from quadopt.pruning import PruningMethod
+from quadopt.studies.hardware import PLANT_PRESETS
 from quadopt.vehicle import PLANT_KEYS, make_plant
 from quadopt.world import load_world, shipped_worlds, world_digest
 
@@ -182,7 +185,9 @@ def config_for(params: dict[str, Any], seed: int) -> FlyConfig:
     kw: dict[str, Any] = {"plant": {}, "planner_params": {}, "trajectory_params": {}, "controller_params": {}}
     for key, value in params.items():
         group, dot, sub = key.partition(".")
-        if dot:
+        if key == "plant":  # a named plant; plant.KEY entries refine it
+            kw["plant"] = {**PLANT_PRESETS[value], **kw["plant"]}
+        elif dot:
             kw[group][sub] = value
         elif key in ("resolution", "start", "goal") and isinstance(value, list):
             kw[key] = tuple(value)
@@ -429,9 +434,11 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                   | {f"controller_params.{k}" for k, _ in c_params})
     for key, values in data.get("sweep", {}).items():
         group, dot, sub = key.partition(".")
-        if key in _RESERVED:
+        if key == "plant":  # named plants (studies/hardware.py), e.g. ["nominal", "hardware-like"]
+            check = _plant_preset
+        elif key in _RESERVED:
             raise c.fail("sweep", key, f"cannot be swept here; use {_RESERVED[key]}")
-        if dot and group == "plant":
+        elif dot and group == "plant":
             if sub not in PLANT_KEYS:
                 raise c.fail("sweep", key, f"unknown plant key {sub!r}; known: {', '.join(PLANT_KEYS)}")
             check = _plant_value(sub)
@@ -468,6 +475,12 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                      "values, or raise the limit with --max-runs")
     _check_points(spec, c, check_problems)
     return spec
+
+
+def _plant_preset(value: Any) -> str:
+    if value not in PLANT_PRESETS:
+        raise ValueError(f"must name a plant of studies/hardware.py: {', '.join(PLANT_PRESETS)}")
+    return str(value)
 
 
 def _plant_value(key: str) -> Callable[[Any], float]:

@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from quadopt.errors import PlanningError
+from quadopt.planners._voxel_graph import connectors
 from quadopt.planning import PlanningProblem
 from quadopt.world import World
-
-from quadopt.planners._voxel_graph import connectors
 
 
 def random_world(rng: np.random.Generator, name: str = "random") -> World:

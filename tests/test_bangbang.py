@@ -4,15 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _trajectory_checks import jumps
 
 from quadopt import plugin
 from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.generation import GenerationStatus
 from quadopt.planning import PlanningProblem
-from quadopt.world import load_world
 from quadopt.trajectories.bangbang import BangBang
-
-from _trajectory_checks import jumps
+from quadopt.world import load_world
 
 W = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 2.0, 1.5], [-0.5, 2.0, 0.5]])
 
@@ -84,11 +83,14 @@ def test_constant_yaw_column():
     np.testing.assert_allclose(tr.yaw(t, 1), 0.0)
 
 
-def test_refuses_optimised_times_and_bad_input():
+def test_optimised_times_are_its_own_and_bad_input_is_refused():
+    """Bang-bang's timing already is the minimum-time rest-to-rest motion of each segment under
+    |a| <= accel (Pontryagin: full acceleration, then full deceleration), so 'optimised' is the same."""
+    a = BangBang(accel=2.0).generate(W).trajectory
+    b = plugin.create(plugin.TRAJECTORIES, "bangbang", accel=2.0, times="optimised").generate(W).trajectory
+    np.testing.assert_array_equal(a.ppoly.c, b.ppoly.c)
     with pytest.raises(ParameterError, match="times"):
-        BangBang(times="optimised")
-    with pytest.raises(ParameterError, match="times"):
-        plugin.create(plugin.TRAJECTORIES, "bangbang", times="optimised")
+        BangBang(times="fastest")
     with pytest.raises(ParameterError, match="accel"):
         BangBang(accel=-1.0)
     with pytest.raises(TrajectoryError):

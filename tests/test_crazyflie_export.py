@@ -14,19 +14,25 @@ import warnings
 
 import numpy as np
 import pytest
+from _trajectory_checks import end_derivative, jumps, start_derivative
 
 from quadopt import plugin
-from quadopt.crazyflie import (ExportError, check_export_path, export_crazyflie, read_crazyflie_csv, refit_pieces,
-                               write_crazyflie_csv)
-from quadopt.errors import TrajectoryError
-from quadopt.trajectory import Trajectory
-from quadopt.crazyflie import HEADER, MAX_PIECES
+from quadopt.crazyflie import (
+    HEADER,
+    MAX_PIECES,
+    ExportError,
+    check_export_path,
+    export_crazyflie,
+    read_crazyflie_csv,
+    refit_pieces,
+    write_crazyflie_csv,
+)
 from quadopt.crazyflie import crazyflie_rows as to_rows
 from quadopt.crazyflie import read_crazyflie_csv as read_csv
 from quadopt.crazyflie import write_crazyflie_csv as write_csv
+from quadopt.errors import TrajectoryError
 from quadopt.trajectories.synthetic import random_walk
-
-from _trajectory_checks import end_derivative, jumps, start_derivative
+from quadopt.trajectory import Trajectory
 
 EXPECTED_HEADER = ("Duration,x^0,x^1,x^2,x^3,x^4,x^5,x^6,x^7,y^0,y^1,y^2,y^3,y^4,y^5,y^6,y^7,"
                    "z^0,z^1,z^2,z^3,z^4,z^5,z^6,z^7,yaw^0,yaw^1,yaw^2,yaw^3,yaw^4,yaw^5,yaw^6,yaw^7")
@@ -179,7 +185,8 @@ def test_file_size_limit_in_the_real_cli_writes_nothing(tmp_path):
         resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
 
     res = subprocess.run([sys.executable, "-m", "quadopt", "trajectory", "--waypoints", str(w),
-                          "--export-crazyflie", str(out)], capture_output=True, text=True, preexec_fn=limit, timeout=120)
+                          "--export-crazyflie", str(out)], capture_output=True, text=True, preexec_fn=limit,
+                         timeout=120)
     assert res.returncode == 2, res.stderr
     assert res.stderr.count("\n") == 1 and str(out) in res.stderr and "File too large" in res.stderr
     assert list(out.parent.iterdir()) == []

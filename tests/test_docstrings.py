@@ -9,7 +9,6 @@ import pkgutil
 
 import pytest
 
-
 # installed as subpackages of quadopt from folders of their own (pyproject's package-dir)
 ROOTS = ("quadopt", "quadopt.planners", "quadopt.trajectories", "quadopt.studies")
 

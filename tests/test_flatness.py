@@ -9,8 +9,13 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from quadopt.errors import ParameterError, TrajectoryError
-from quadopt.flatness import (FeasibilityLimits, check_feasibility, feasibility_time_scale, flat_state,
-                              trajectory_flat_state)
+from quadopt.flatness import (
+    FeasibilityLimits,
+    check_feasibility,
+    feasibility_time_scale,
+    flat_state,
+    trajectory_flat_state,
+)
 from quadopt.trajectory import Trajectory, hover
 from quadopt.vehicle import crazyflie2
 

@@ -6,18 +6,16 @@ import itertools
 
 import numpy as np
 import pytest
+from _planning_worlds import random_problem
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from quadopt.errors import PlanningError
-from quadopt.planning import PlanningProblem, PlanStatus
-from quadopt.world import World, load_world
-
 from quadopt.planners._voxel_graph import build_graph
 from quadopt.planners.grid_astar import GridAStar, search
 from quadopt.planners.python_astar import PythonAStar
-
-from _planning_worlds import random_problem
+from quadopt.planning import PlanningProblem, PlanStatus
+from quadopt.world import World, load_world
 
 N_RANDOM = 30
 

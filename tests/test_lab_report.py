@@ -22,9 +22,27 @@ from quadopt.studies import lab_report_render as render
 from quadopt.studies.hardware import HARDWARE_PLANT, HardwarePlant
 from quadopt.studies.lab_report import LabReportOptions, table1, write_lab_report
 from quadopt.studies.lab_report_findings import (
-    REPORT, AxisErrors, ControllerGains, ControllerStep, LabReportFindings, LatencyFindings, Limit, MarginFindings,
-    MarginRow, MazeFindings, PlantVariantErrors, Reading, ReadingKind, Relation, StepFindings, Verdict,
-    XYExplanation, XYLimit, conclude, crossing)
+    REPORT,
+    AxisErrors,
+    ControllerGains,
+    ControllerStep,
+    LabReportFindings,
+    LatencyFindings,
+    Limit,
+    MarginFindings,
+    MarginRow,
+    MazeFindings,
+    PlantVariantErrors,
+    Reading,
+    ReadingKind,
+    Relation,
+    StepFindings,
+    Verdict,
+    XYExplanation,
+    XYLimit,
+    conclude,
+    crossing,
+)
 
 OPTS = LabReportOptions(mazes=("maze1",), margins=(0.3, 0.15), repeats=1, workers=0, progress=False)
 FACTORS = tuple(HARDWARE_PLANT.as_plant())

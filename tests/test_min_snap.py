@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from _trajectory_checks import end_derivative, jumps, start_derivative
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -15,17 +16,15 @@ from quadopt import plugin
 from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.generation import GenerationStatus
 from quadopt.planning import PlanningProblem
-from quadopt.trajectory import Trajectory
-from quadopt.world import load_world
 from quadopt.trajectories import _corridor_qp, min_snap_qp
-from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories._common import with_yaw
+from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories.collision import chords_in_collision, default_step, sample_path
 from quadopt.trajectories.min_snap_qp import MinimumJerk, MinimumSnap, fixed_time_coefficients
 from quadopt.trajectories.synthetic import corner_world, random_walk
 from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, segment_cost, trapezoid_time
-
-from _trajectory_checks import end_derivative, jumps, start_derivative
+from quadopt.trajectory import Trajectory
+from quadopt.world import load_world
 
 GENERATORS = {"minsnap": (MinimumSnap, 4), "minjerk": (MinimumJerk, 3)}
 

@@ -6,16 +6,14 @@ import logging
 
 import numpy as np
 import pytest
+from _planning_worlds import random_problem
 
 from quadopt import plugin
 from quadopt.errors import ParameterError, PlanningError
-from quadopt.planning import PlanningProblem, PlanStatus
-from quadopt.world import World, load_world, shipped_worlds
-
 from quadopt.planners import ompl_planners as O
 from quadopt.planners._exact_kernel import point_free, segment_free
-
-from _planning_worlds import random_problem
+from quadopt.planning import PlanningProblem, PlanStatus
+from quadopt.world import World, load_world, shipped_worlds
 
 PLANNERS = [O.RRTConnect, O.RRTstar, O.InformedRRTstar, O.BITstar, O.PRMstar, O.FMTstar]
 

@@ -11,15 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import PEER_WORLDS
 
 from quadopt.cli import main
-from quadopt.planning import PlanningProblem
-from quadopt.world import World
-
 from quadopt.planners._voxel_graph import build_graph
 from quadopt.planners.grid_astar import search
-
-from conftest import PEER_WORLDS
+from quadopt.planning import PlanningProblem
+from quadopt.world import World
 
 COURSE_WORLD = PEER_WORLDS / "course_test_world.json"
 

@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _planning_worlds import random_problem
 
 from quadopt.errors import PlanningError
-from quadopt.planning import PlanningProblem, path_length
-from quadopt.world import World, load_world, shipped_worlds
-
 from quadopt.planners.grid_astar import GridAStar
+from quadopt.planning import PlanningProblem, path_length
 from quadopt.pruning import PruningMethod, prune
-
-from _planning_worlds import random_problem
+from quadopt.world import World, load_world, shipped_worlds
 
 N_RANDOM = 110
 

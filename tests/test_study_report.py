@@ -8,10 +8,11 @@ import importlib
 import inspect
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import product
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,10 +22,22 @@ from quadopt.outputs import write_json
 from quadopt.studies.records import STUDY_FILE, RecordStore, RunRecord
 from quadopt.studies.report import comparison_sentence, render_summary, write_study_report
 from quadopt.studies.report_figures import category_styles, study_figures
-from quadopt.studies.report_stats import (METRIC_BY_KEY, MIN_PAIRS, Better, Verdict, analyse, compare,
-                                          format_mean_spread, holm, limits_with_floor, pareto_front, rank_biserial,
-                                          runs_from_records, signed_rank_test, study_design)
-
+from quadopt.studies.report_stats import (
+    METRIC_BY_KEY,
+    MIN_PAIRS,
+    Better,
+    Verdict,
+    analyse,
+    compare,
+    format_mean_spread,
+    holm,
+    limits_with_floor,
+    pareto_front,
+    rank_biserial,
+    runs_from_records,
+    signed_rank_test,
+    study_design,
+)
 
 # ------------------------------------------------------------------------------------------ synthetic records
 

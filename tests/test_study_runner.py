@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 import quadopt.studies.runner as runner
-from quadopt.pipeline import FlyConfig, fly
 from quadopt.outputs import write_json
+from quadopt.pipeline import FlyConfig, fly
 from quadopt.studies.records import LEGACY_RUNS_DIR, RUNS_DB, STUDY_FILE, TIMING_METRICS, RecordStore, read_records
 from quadopt.studies.runner import batches, run_batch, run_point, run_study
 from quadopt.studies.spec import load_spec, spec_from_mapping
@@ -200,8 +200,6 @@ def test_a_sweep_too_large_is_refused_at_once(tmp_path: Path) -> None:
     from quadopt.errors import StudyError
 
     big = tmp_path / "big.toml"
-    sweep = "\n".join(f'"trajectory_params.max_speed{i}" = [{", ".join(str(j + 1) for j in range(10))}]' for i in range(1))
-    del sweep
     values = ", ".join(str(0.1 + 0.001 * j) for j in range(1000))
     big.write_text(f'[study]\nname = "big"\n[sweep]\nmargin = [{values}]\naccel = [{values}]\n'
                    f'settle_time_s = [{values}]\ngoal_tolerance_m = [{values}]\n')

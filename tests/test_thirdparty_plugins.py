@@ -55,8 +55,10 @@ def _build_wheel(out: Path) -> Path:
     """A pure-Python wheel written by hand (PEP 427): no network, no particular setuptools."""
     files, eps = _examples()
     dist = f"{NAME}-{VERSION}.dist-info"
-    files = {**files, f"{dist}/METADATA": f"Metadata-Version: 2.1\nName: {NAME.replace('_', '-')}\nVersion: {VERSION}\n",
-             f"{dist}/WHEEL": "Wheel-Version: 1.0\nGenerator: quadopt-tests\nRoot-Is-Purelib: true\nTag: py3-none-any\n",
+    files = {**files,
+             f"{dist}/METADATA": f"Metadata-Version: 2.1\nName: {NAME.replace('_', '-')}\nVersion: {VERSION}\n",
+             f"{dist}/WHEEL": "Wheel-Version: 1.0\nGenerator: quadopt-tests\nRoot-Is-Purelib: true\n"
+                              "Tag: py3-none-any\n",
              f"{dist}/entry_points.txt": eps}
     record = []
     for name, text in files.items():

@@ -80,11 +80,12 @@ def test_bad_input_is_one_line_exit_2(capsys, tmp_path, content, match):
 
 def test_bad_options_exit_2(capsys, waypoints_file):
     w = str(waypoints_file)
-    assert main(["trajectory", "--waypoints", w, "--generator", "bangbang", "--times", "optimised"]) == 2
+    assert main(["trajectory", "--waypoints", w, "--param", "times=optimised"]) == 2  # --times is the route
     assert main(["trajectory", "--waypoints", w, "--param", "solver=nope"]) == 2
     assert main(["trajectory", "--waypoints", w, "--generator", "nope"]) == 2
+    assert main(["trajectory", "--waypoints", w, "--resolution", "0.2"]) == 2  # no effect without --world
     err = capsys.readouterr().err
-    assert "times" in err and "solver" in err and "available" in err
+    assert "use --times" in err and "solver" in err and "available" in err and "no effect without --world" in err
 
 
 FLY_KEYS = ("status", "reached_goal", "collided", "flight_time_s", "min_clearance_m", "position_rmse_m",

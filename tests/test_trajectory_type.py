@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _trajectory_checks import jumps
 
 from quadopt.errors import TrajectoryError
 from quadopt.trajectory import Trajectory, hover, line, step
-
-from _trajectory_checks import jumps
 
 
 def random_pieces(rng: np.random.Generator, n: int = 5, k: int = 7) -> tuple[np.ndarray, np.ndarray]:

@@ -23,10 +23,10 @@ from quadopt.flatness import FeasibilityLimits
 from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
-from quadopt.trajectory import Trajectory
-from quadopt.vehicle import VehicleParams
 from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility
 from quadopt.trajectories.collision import polyline_collisions, warm_up
+from quadopt.trajectory import Trajectory
+from quadopt.vehicle import VehicleParams
 
 __all__ = ["BangBang", "bangbang_coefficients"]
 
@@ -63,8 +63,10 @@ class BangBang:
     Args:
         vehicle, limits: feasibility model and limits (constructor-only, not plugin parameters).
         **params: the parameters of ``spec`` (``quadopt trajectories`` lists them): ``accel``,
-            the nominal acceleration a in m/s^2; ``times``, only ``"heuristic"`` (bang-bang's own
-            physics timing ``sqrt(4 L / a)``; there is nothing to optimise); ``check_feasibility``
+            the nominal acceleration a in m/s^2; ``times``: both allocations give bang-bang's own
+            timing ``sqrt(4 L / a)``, which already is the time-optimal rest-to-rest motion of each
+            segment under ``|a| <= accel`` (so a study can sweep ``times`` over every generator);
+            ``check_feasibility``
             and ``enforce_feasibility`` (stretch time until the limits hold: the effective
             acceleration becomes ``a / k^2``).
     """
@@ -75,8 +77,9 @@ class BangBang:
         params=(
             ParamSpec("accel", REPORT_ACCEL_M_S2, 1e-3, 1e3,
                       description="nominal acceleration a, m/s^2 (segment time sqrt(4 L / a))"),
-            ParamSpec("times", TimeAllocation.HEURISTIC, choices=(TimeAllocation.HEURISTIC,),
-                      description="only its own physics timing sqrt(4 L / a); 'optimised' is not supported"),
+            ParamSpec("times", TimeAllocation.HEURISTIC, choices=tuple(TimeAllocation),
+                      description="both give sqrt(4 L / a), already the time-optimal rest-to-rest timing "
+                                  "of each segment under the acceleration"),
             ParamSpec("check_feasibility", True,
                       description="report thrust, tilt and body-rate violations (quadopt.flatness)"),
             ParamSpec("enforce_feasibility", False, description="stretch time until the feasibility limits hold"),

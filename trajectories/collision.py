@@ -73,7 +73,7 @@ def sample_path(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
     return traj.ppoly(t)[:, :3], piece
 
 
-_NEAR_CACHE: "weakref.WeakKeyDictionary[OccupancyGrid, OccupancyGrid]" = weakref.WeakKeyDictionary()
+_NEAR_CACHE: weakref.WeakKeyDictionary[OccupancyGrid, OccupancyGrid] = weakref.WeakKeyDictionary()
 
 
 def _near_occupied(grid: OccupancyGrid) -> OccupancyGrid:

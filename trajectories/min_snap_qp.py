@@ -54,14 +54,14 @@ from quadopt.flatness import FeasibilityLimits
 from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
-from quadopt.trajectory import Trajectory
-from quadopt.vehicle import VehicleParams
 from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, with_yaw
 from quadopt.trajectories._corridor_qp import POSITION_TOL_M, solve_qp
 from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories.collision import colliding_pieces, default_step, polyline_collisions, warm_up
 from quadopt.trajectories.corridor import safe_corridors
 from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, trapezoid_time
+from quadopt.trajectory import Trajectory
+from quadopt.vehicle import VehicleParams
 
 __all__ = ["MinimumSnap", "MinimumJerk", "MinimumDerivative", "fixed_time_coefficients", "waypoint_miss",
            "CollisionHandling"]
@@ -273,7 +273,8 @@ class MinimumDerivative:
                     return failed(GenerationStatus.COLLISION,
                                   f"{bad.size} pieces still collide after inserting {repairs} waypoints "
                                   f"(max_repairs={self.params.max_repairs})")
-                w, durations, constrained = _split(w, durations, constrained, split, self.params.accel, self.params.max_speed)
+                w, durations, constrained = _split(w, durations, constrained, split, self.params.accel,
+                                                   self.params.max_speed)
                 repairs += int(split.size)
                 warm = None  # a different system
             logger.debug("%s: round %d: %d colliding pieces, %d split", self.spec.name, round_, bad.size, split.size)

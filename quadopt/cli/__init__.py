@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import pkgutil
 import logging
+import pkgutil
 import sys
 from importlib.metadata import entry_points
 

@@ -94,7 +94,8 @@ def write_export(traj: Any, args: argparse.Namespace) -> dict[str, Any]:
     from quadopt.errors import OutputError
 
     try:
-        res = export_crazyflie(traj, args.export_crazyflie, refit_tolerance_m=getattr(args, "export_crazyflie_refit", None))
+        res = export_crazyflie(traj, args.export_crazyflie,
+                               refit_tolerance_m=getattr(args, "export_crazyflie_refit", None))
     except OutputError as exc:
         raise OutputError(f"--export-crazyflie {exc}") from None
     return {"export_crazyflie": str(res.path), "export_crazyflie_pieces": res.n_pieces,

@@ -6,9 +6,18 @@ import argparse
 import sys
 
 from quadopt.cli import EXIT_FAILED, EXIT_NO_PATH, EXIT_OK
-from quadopt.cli._common import (add_controller_options, add_export_refit_option, add_plant_option, add_world_options,
-                                 check_export_options, export_line, parse_params, print_json, resolution_arg,
-                                 write_export)
+from quadopt.cli._common import (
+    add_controller_options,
+    add_export_refit_option,
+    add_plant_option,
+    add_world_options,
+    check_export_options,
+    export_line,
+    parse_params,
+    print_json,
+    resolution_arg,
+    write_export,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -8,8 +8,16 @@ import sys
 from typing import Any
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
-from quadopt.cli._common import (add_export_refit_option, add_world_options, check_export_options, export_line,
-                                 parse_params, print_json, resolution_arg, write_export)
+from quadopt.cli._common import (
+    add_export_refit_option,
+    add_world_options,
+    check_export_options,
+    export_line,
+    parse_params,
+    print_json,
+    resolution_arg,
+    write_export,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

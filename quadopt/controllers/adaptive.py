@@ -30,8 +30,16 @@ from typing import Any, ClassVar
 import numba
 import numpy as np
 
-from quadopt.control import (CMD_SIZE, CONTROLLER_SIGNATURE, M_G, M_MASS, Command, CommandMode, CompiledController,
-                             ControlSetup)
+from quadopt.control import (
+    CMD_SIZE,
+    CONTROLLER_SIGNATURE,
+    M_G,
+    M_MASS,
+    Command,
+    CommandMode,
+    CompiledController,
+    ControlSetup,
+)
 from quadopt.controllers.se3 import P_KD, P_KP, SE3_PARAMS, SE3_PARAMS_SIZE, geometric_command, pack_se3
 from quadopt.dynamics import FlightState
 from quadopt.plugin import ParamSpec, PluginSpec

@@ -22,8 +22,18 @@ from typing import Any, ClassVar
 import numba
 import numpy as np
 
-from quadopt.control import (CMD_SIZE, CONTROLLER_SIGNATURE, M_G, M_MASS, Command, CommandMode,
-                             CompiledController, ControlSetup, attitude_from_force, pack_model)
+from quadopt.control import (
+    CMD_SIZE,
+    CONTROLLER_SIGNATURE,
+    M_G,
+    M_MASS,
+    Command,
+    CommandMode,
+    CompiledController,
+    ControlSetup,
+    attitude_from_force,
+    pack_model,
+)
 from quadopt.dynamics import FlightState
 from quadopt.plugin import ParamSpec, PluginSpec
 
@@ -36,7 +46,8 @@ SE3_PARAMS = (
     ParamSpec("damping", 1.0, low=0.0, high=100.0,
               description="damping ratio of each axis: Kd = 2 damping sqrt(Kp), 1/s (report: 1, critical)"),
     ParamSpec("feedforward", False,
-              description="add the body-rate feed-forward from the reference jerk (Mellinger-Kumar; off in the report)"),
+              description="add the body-rate feed-forward from the reference jerk (Mellinger-Kumar; "
+                          "off in the report)"),
 )
 
 # Packed parameter indices of se3 (and of controllers built on it).
