@@ -27,8 +27,13 @@ import numpy as np
 from quadopt.errors import PlanningError
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem
+from quadopt.resources import check_memory
 
-__all__ = ["VoxelGraph", "build_graph", "connectors", "DIRECTIONS"]
+__all__ = ["VoxelGraph", "build_graph", "connectors", "DIRECTIONS", "SEARCH_BYTES_PER_VOXEL"]
+
+#: Memory of the search per padded voxel: free mask, its copy with the goal bits, g (8), parent (1),
+#: heap (4), key (8), heap position (4), bytes.
+SEARCH_BYTES_PER_VOXEL = 1 + 1 + 8 + 1 + 4 + 8 + 4
 
 #: The 26 moves, shape (26, 3), in a fixed order (faces, then edges, then corners).
 DIRECTIONS = np.array(sorted((d for d in itertools.product((-1, 0, 1), repeat=3) if any(d)),
@@ -167,6 +172,8 @@ def build_graph(problem: PlanningProblem, max_radius: int = 3) -> VoxelGraph:
     padded = tuple(int(n) for n in shape + 2)
     if int(np.prod(padded)) >= 2**31 - 1:
         raise PlanningError(f"astar: a grid of {padded} padded voxels is too large (limit 2^31 - 1)")
+    check_memory(f"the A* search of {int(np.prod(padded)):.3g} voxels", float(np.prod(padded)) * SEARCH_BYTES_PER_VOXEL,
+                 "choose a coarser --resolution")
     strides = np.array([padded[1] * padded[2], padded[2], 1], dtype=np.int64)
     free = np.zeros(padded, dtype=np.uint8)
     free[1:-1, 1:-1, 1:-1] = ~grid.occupied

@@ -23,7 +23,7 @@ import numpy as np
 
 from quadopt.errors import PlanningError
 from quadopt.planners import _astar_kernel as K
-from quadopt.planners._voxel_graph import DIRECTIONS, VoxelGraph, build_graph
+from quadopt.planners._voxel_graph import DIRECTIONS, SEARCH_BYTES_PER_VOXEL, VoxelGraph, build_graph
 from quadopt.planning import PlanningProblem, PlanResult, coincident, no_path, solved
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.world import World
@@ -35,8 +35,6 @@ logger = logging.getLogger(__name__)
 # Expansions per kernel call between clock checks when a time limit is set.
 _SLICE = 250_000
 
-# Bytes of search state per padded voxel (mask, g, parent, heap, key, pos).
-_BYTES_PER_NODE = 1 + 8 + 1 + 4 + 8 + 4
 
 _compiled = False
 
@@ -79,9 +77,9 @@ def search(graph: VoxelGraph, goal: np.ndarray, deadline: float | None = None) -
         heap = np.empty(n, dtype=np.int32)
         key = np.empty(n, dtype=np.float64)
         pos = np.empty(n, dtype=np.int32)
-    except MemoryError:
-        raise PlanningError(f"astar: not enough memory to search {n} voxels ({n * _BYTES_PER_NODE / 1e9:.1f} GB); "
-                            "choose a coarser resolution") from None
+    except MemoryError:  # under the limit, but the machine has less free
+        raise PlanningError(f"astar: not enough memory to search {n} voxels ({n * SEARCH_BYTES_PER_VOXEL / 1e9:.1f} "
+                            "GB); choose a coarser resolution") from None
     mask[graph.goal_nodes] |= K.GOAL
     state = np.array([0, -1, 0, 0], dtype=np.int64)
     best = np.array([np.inf])

@@ -43,5 +43,10 @@ class OutputError(QuadoptError, OSError):
     folder is expected (or the reverse), or the disk is full."""
 
 
+class ResourceLimitError(QuadoptError, MemoryError):
+    """A grid, a search, a flight log or a sweep would need more memory than the limit
+    (:mod:`quadopt.resources`); refused before it is allocated, with the estimate."""
+
+
 class StudyError(QuadoptError, ValueError):
     """A study specification is malformed: unknown keys, bad values or an empty sweep."""

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from quadopt.errors import ParameterError, TrajectoryError
+from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams, crazyflie2
 
@@ -30,6 +31,8 @@ __all__ = ["FlatState", "flat_state", "trajectory_flat_state", "FeasibilityLimit
 
 # Below this thrust-vector norm (N per kg, i.e. m/s^2) the attitude is undefined (free fall).
 _TINY = 1e-9
+# Memory of one sample of the check: the derivatives evaluated and the kinematic terms, bytes.
+_BYTES_PER_SAMPLE = 800
 
 
 @dataclass(frozen=True, slots=True)
@@ -255,7 +258,11 @@ def _sample_times(traj: Trajectory, dt: float, samples_per_piece: int | None = N
     if samples_per_piece is not None:
         counts = np.full(dur.size, max(int(samples_per_piece), 2), dtype=np.int64)
     else:
-        counts = np.maximum(np.ceil(dur / dt).astype(np.int64), 2)
+        with np.errstate(over="ignore", invalid="ignore"):
+            n = np.ceil(dur / dt)
+        check_memory(f"the feasibility check of {float(n.sum()):.3g} samples", float(n.sum()) * _BYTES_PER_SAMPLE,
+                     "check fewer or shorter pieces, or sample per piece (samples_per_piece)")
+        counts = np.maximum(n.astype(np.int64), 2)
     piece = np.repeat(np.arange(dur.size), counts + 1)
     start = np.repeat(np.cumsum(counts + 1) - (counts + 1), counts + 1)
     s = (np.arange(piece.size) - start) / np.repeat(counts, counts + 1)

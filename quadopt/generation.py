@@ -16,10 +16,14 @@ import numpy as np
 from quadopt.errors import TrajectoryError
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import PluginSpec
+from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 
 __all__ = ["REPORT_ACCEL_M_S2", "TimeAllocation", "GenerationStatus", "GenerationResult", "TrajectoryGenerator",
            "check_waypoints"]
+
+#: Memory a generator may need per waypoint (its system, QP rows, verification samples), bytes.
+BYTES_PER_WAYPOINT = 20_000
 
 #: The report's nominal acceleration (section 3.2), m/s^2: every generator's default ``accel``.
 REPORT_ACCEL_M_S2 = 1.5
@@ -100,6 +104,8 @@ def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
     if np.any(step == 0):
         i = int(np.argmax(step == 0))
         raise TrajectoryError(f"waypoints {i} and {i + 1} coincide at {w[i].tolist()}")
+    check_memory(f"a trajectory through {w.shape[0]} waypoints", w.shape[0] * BYTES_PER_WAYPOINT,
+                 "plan with fewer waypoints (prune, or a coarser path)")
     return w
 
 

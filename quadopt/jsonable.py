@@ -13,8 +13,12 @@ from typing import Any
 import numpy as np
 
 from quadopt.errors import QuadoptError
+from quadopt.resources import check_memory
 
 __all__ = ["to_jsonable", "read_json"]
+
+#: Python's objects of a parsed JSON file of numbers take about this many bytes per byte of text.
+BYTES_PER_JSON_BYTE = 25
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -50,6 +54,8 @@ def read_json(path: str | Path, what: str, error: type[QuadoptError]) -> Any:
         if str(path) == "-":
             raw = sys.stdin.buffer.read()
         else:
+            check_memory(f"reading {label} ({Path(path).stat().st_size / 1e6:.3g} MB of JSON)",
+                         Path(path).stat().st_size * BYTES_PER_JSON_BYTE, "give a smaller file")
             raw = Path(path).read_bytes()
         text = raw.decode("utf-8-sig")  # a byte-order mark is tolerated
     except OSError as exc:

@@ -19,6 +19,7 @@ import numba
 import numpy as np
 
 from quadopt.errors import ParameterError
+from quadopt.resources import check_memory
 from quadopt.world import World
 
 __all__ = ["OccupancyGrid", "as_resolution", "segment_hits_boxes", "box_index", "segment_hits_indexed"]
@@ -29,6 +30,8 @@ logger = logging.getLogger(__name__)
 _EPS = 1e-9
 # Largest grid built (one byte per voxel here; the planners need about 30 bytes per voxel).
 _MAX_VOXELS = 2e9
+# Memory of a grid per voxel: the occupancy, its dilated copy for the trajectory check, the bounds masks.
+_GRID_BYTES_PER_VOXEL = 3
 
 
 def as_resolution(resolution: float | np.ndarray | list[float]) -> np.ndarray:
@@ -115,6 +118,8 @@ class OccupancyGrid:
         if not n_cells <= _MAX_VOXELS:
             raise ParameterError(f"resolution {res.tolist()} m on bounds of {size.tolist()} m gives "
                                  f"{n_cells:.3g} voxels (limit {_MAX_VOXELS:.0e}); choose a coarser one")
+        check_memory(f"the occupancy grid of {n_cells:.3g} voxels ({res.tolist()} m on {size.tolist()} m)",
+                     n_cells * _GRID_BYTES_PER_VOXEL, "choose a coarser --resolution")
         shape = counts.astype(np.int64)
         free_lo = world.bounds_lower + bm_lo
         free_hi = world.bounds_upper - bm_hi

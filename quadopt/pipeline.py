@@ -38,7 +38,8 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem, PlanResult, seeded
 from quadopt.plugin import Params
 from quadopt.pruning import PruningMethod
-from quadopt.sim import Flight, FlightStatus, SimConfig, simulate_batch
+from quadopt.resources import check_memory
+from quadopt.sim import BYTES_PER_TICK, Flight, FlightStatus, SimConfig, simulate_batch
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import make_plant
 from quadopt.world import World, load_world, world_digest
@@ -393,6 +394,10 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
             if not isinstance(c.world, World):
                 worlds[name] = world
             pcls = plugin.load(plugin.PLANNERS, c.planner)
+            # what the flight's log needs besides the trajectory: known before any planning
+            check_memory(f"the log of a {c.preroll_s + c.settle_time_s:.3g} s pre-roll and settle",
+                         (c.preroll_s + c.settle_time_s) * SimConfig().position_rate_hz * BYTES_PER_TICK,
+                         "choose a shorter --preroll or settle time")
             m = _Mission(config=c, world=world, plant=make_plant(**c.plant),
                          planner=pcls(**seeded(pcls.spec, c.planner_params, c.seed)),
                          generator=make_generator(c.trajectory, **c.generator_params()),

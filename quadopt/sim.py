@@ -53,6 +53,7 @@ from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hove
 from quadopt.errors import ControllerError, ParameterError
 from quadopt.flatness import FeasibilityLimits
 from quadopt.occupancy import box_index, segment_hits_indexed
+from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import Plant, VehicleParams, crazyflie2
 from quadopt.world import World
@@ -63,6 +64,9 @@ logger = logging.getLogger(__name__)
 
 _OK, _COLLISION, _DIVERGED_NAN, _DIVERGED_SPEED, _DIVERGED_RATE, _OUT_OF_BOUNDS, _CONTROLLER = 0, 1, 2, 3, 4, 5, 6
 _HIST = 13  # ring-buffer row: position, velocity, attitude, body rates
+#: Memory per logged tick of a flight, bytes: the state, command, measurement and controller logs,
+#: the reference with the derivatives it is sampled from, the noise, and the batch's copies of them.
+BYTES_PER_TICK = 1400
 
 
 @dataclass(frozen=True, slots=True)
@@ -546,6 +550,10 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
     bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0]
     if bad:
         raise ParameterError(f"sim: seeds must be integers >= 0, got {bad[0]!r}")
+    ticks = sum((duration if duration is not None else tr.duration + config.settle_time_s) * config.position_rate_hz
+                for tr in trajs)
+    check_memory(f"the log of {nf} flight(s) of {ticks / config.position_rate_hz:.3g} s in all", ticks * BYTES_PER_TICK,
+                 "fly shorter (a shorter --duration, --preroll or settle time) or fewer flights at once")
     preps = [_prepare(tr, pl, config, duration, None if x0s is None else x0s[i], seeds[i])
              for i, (tr, pl) in enumerate(zip(trajs, plants))]
     setup = _setup(model, loop, config, limits)

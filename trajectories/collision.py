@@ -20,6 +20,7 @@ import weakref
 import numpy as np
 
 from quadopt.occupancy import OccupancyGrid
+from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 
 __all__ = ["warm_up", "default_step", "sample_path", "chords_in_collision", "colliding_pieces", "polyline_collisions"]
@@ -64,7 +65,11 @@ def sample_path(traj: Trajectory, step: float) -> tuple[np.ndarray, np.ndarray]:
     # longest coarse chord (about its peak speed), not its mean, or the fastest stretch of a
     # rest-to-rest piece is sampled about twice as coarsely as ``step``.
     longest = np.linalg.norm(np.diff(coarse, axis=1), axis=2).max(axis=1) * _COARSE
-    counts = np.maximum(np.ceil(1.1 * longest / step).astype(np.int64), _MIN_SAMPLES)
+    with np.errstate(over="ignore", invalid="ignore"):
+        n_samples = np.ceil(1.1 * longest / step)
+    check_memory(f"the collision check of {float(n_samples.sum()):.3g} samples", float(n_samples.sum()) * 200.0,
+                 "use fewer or shorter segments, or a coarser grid (the check samples a quarter of its resolution)")
+    counts = np.maximum(n_samples.astype(np.int64), _MIN_SAMPLES)
     total = int(counts.sum())
     piece = np.repeat(np.arange(n), counts)
     first = np.repeat(np.cumsum(counts) - counts, counts)

@@ -14,12 +14,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import pkgutil
 import sys
 from importlib.metadata import entry_points
 
 from quadopt.errors import QuadoptError
 from quadopt.native_output import reserved_stdout
+from quadopt.resources import MEMORY_LIMIT_ENV
 
 __all__ = ["main"]
 
@@ -45,6 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (repeatable)")
     parser.add_argument("--version", action="version", version=f"quadopt {quadopt.__version__}")
+    parser.add_argument("--memory-limit", type=float, metavar="GB",
+                        help="refuse work whose estimated memory exceeds this (default 2 GB, or "
+                             "$QUADOPT_MEMORY_LIMIT_GB)")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND")
     for info in pkgutil.iter_modules(__path__):
         if not info.name.startswith("_"):
@@ -61,6 +66,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.memory_limit is not None:  # the CLI's own setting, inherited by the workers it starts
+        if not (args.memory_limit > 0 and args.memory_limit < float("inf")):
+            sys.stderr.write(f"quadopt: error: --memory-limit must be a positive number of GB, got "
+                             f"{args.memory_limit}\n")
+            return EXIT_BAD_INPUT
+        os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # library messages are led by their component's name, so the format adds only the level
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)

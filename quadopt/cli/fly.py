@@ -18,6 +18,7 @@ from quadopt.cli._common import (
     resolution_arg,
     write_export,
 )
+from quadopt.cli._progress import busy
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -79,7 +80,8 @@ def run(args: argparse.Namespace) -> int:
                        planner_params=parse_params(args.planner_param, "--planner-param"),
                        trajectory_params=parse_params(args.trajectory_param, "--trajectory-param"),
                        controller_params=parse_params(args.controller_param, "--controller-param"))
-    result = fly(config)
+    with busy("quadopt fly"):
+        result = fly(config)
     summary = result.summary()
     written = []
     if args.export_crazyflie is not None and result.trajectory is not None:

@@ -8,6 +8,7 @@ import sys
 
 from quadopt.cli import EXIT_NO_PATH, EXIT_OK
 from quadopt.cli._common import add_world_options, check_figure_file, parse_params, print_json, resolution_arg
+from quadopt.cli._progress import busy
 
 logger = logging.getLogger(__name__)
 
@@ -49,8 +50,9 @@ def _plan(args: argparse.Namespace) -> int:
     world = load_world(args.world)
     problem = PlanningProblem.from_world(world, start=args.start, goal=args.goal,
                                          resolution=resolution_arg(args.resolution), margin=args.margin)
-    result = plan(problem, args.planner, time_limit_s=args.time_limit, seed=args.seed, pruning=args.pruning,
-                  **parse_params(args.param))
+    with busy(f"quadopt plan ({args.planner})"):
+        result = plan(problem, args.planner, time_limit_s=args.time_limit, seed=args.seed, pruning=args.pruning,
+                      **parse_params(args.param))
     if args.plot:
         from quadopt.outputs import save_figure
         from quadopt.plots import plot_plan
