@@ -73,7 +73,14 @@ _IPOPT_BASE = {
     "ipopt.mu_strategy": "adaptive",
     "ipopt.tol": 1e-6,
     "ipopt.constr_viol_tol": 1e-7,
-    "ipopt.acceptable_tol": 1e-4,
+    # "acceptable": feasible and the objective stalled (relative change under 1e-5 for 10
+    # iterations) -- the degenerate directions of a minimum-time problem otherwise keep IPOPT's
+    # dual infeasibility from settling for hundreds of iterations at no gain
+    "ipopt.acceptable_tol": 1e2,
+    "ipopt.acceptable_dual_inf_tol": 1e10,
+    "ipopt.acceptable_constr_viol_tol": 1e-6,
+    "ipopt.acceptable_compl_inf_tol": 1e-3,
+    "ipopt.acceptable_obj_change_tol": 1e-5,
     "ipopt.acceptable_iter": 10,
     "ipopt.linear_solver": "mumps",
 }
@@ -242,6 +249,30 @@ def _piece_function(rows: int, samples: int, accel_rows: bool) -> ca.Function:
     return ca.Function("timeopt_piece", [pa, xa, pb, xb, th, nrm, off, glob], [ca.vertcat(*out), reg])
 
 
+def global_params(tau: float, length: float, limits: Limits, yaw: float, regulariser: float) -> np.ndarray:
+    """The spline NLP's parameters shared by all pieces, shape (13,).
+
+    Args:
+        tau: time scale, s.
+        length: length scale, m.
+        limits: tightened limits.
+        yaw: constant yaw, rad.
+        regulariser: weight of the snap term (scaled units).
+    """
+    glob = np.zeros(_N_GLOBAL)
+    glob[_TAU], glob[_LEN], glob[_GRAV] = tau, length, limits.gravity
+    glob[_F2], glob[_TAN2] = limits.thrust_accel**2, limits.tan_tilt**2
+    # |r| <= |db3/dt| / cos(tilt) at constant yaw, so one bound covers roll-pitch and yaw rates
+    cos_tilt = 1.0 / math.sqrt(1.0 + limits.tan_tilt**2)
+    glob[_W2] = min(limits.body_rate, limits.yaw_rate * cos_tilt) ** 2
+    glob[_WY2] = limits.yaw_rate**2
+    glob[_A2] = min(limits.accel, 1e6) ** 2
+    glob[_FZMIN] = limits.min_thrust_accel
+    glob[_COSPSI], glob[_SINPSI] = math.cos(yaw), math.sin(yaw)
+    glob[_REG] = regulariser
+    return glob
+
+
 @dataclass(frozen=True, eq=False)
 class SplineNLP:
     """The time-optimal spline NLP of one size, and the IPOPT solver built for it.
@@ -286,12 +317,17 @@ class SplineNLP:
         return 7 * self.rows + (5 if self.accel_rows else 4) * self.samples
 
     def pack(self, theta: np.ndarray, derivs: np.ndarray, sub_positions: np.ndarray) -> np.ndarray:
-        """Decision vector from durations/tau (P,), scaled interior knot derivatives (P-1, 9) and
-        positions of the knots inside segments (P - n_segments, 3), m."""
+        """The decision vector.
+
+        Args:
+            theta: piece durations over tau, shape (P,).
+            derivs: scaled velocity, acceleration and jerk of the interior knots, shape (P-1, 9).
+            sub_positions: positions of the knots inside segments, m, shape (P - n_segments, 3).
+        """
         return np.concatenate([theta, np.asarray(derivs).ravel(), np.asarray(sub_positions).ravel()])
 
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Inverse of :meth:`pack`."""
+        """``theta``, ``derivs`` and ``sub_positions`` of the decision vector ``x`` (:meth:`pack`)."""
         p = self.n_pieces
         n_sub = p - self.n_segments
         theta = x[:p]
@@ -301,7 +337,9 @@ class SplineNLP:
 
     def solve(self, x0: np.ndarray, params: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               deadline: float) -> SolveOutcome:
-        """Solve from ``x0`` with parameter vector ``params`` (see :func:`spline_params`)."""
+        """Solve from ``x0`` with parameter vector ``params`` (:meth:`params`), variable bounds
+        ``lbx`` and ``ubx``, every constraint at most zero, stopping at the wall-clock ``deadline``
+        (``time.perf_counter()`` seconds)."""
         return _solve(self.solver, self.callback, x0, params, lbx, ubx, np.full(self.n_g, -np.inf),
                       np.zeros(self.n_g), deadline)
 
@@ -319,17 +357,7 @@ class SplineNLP:
             yaw: constant yaw, rad.
             regulariser: weight of the snap term.
         """
-        glob = np.zeros(_N_GLOBAL)
-        glob[_TAU], glob[_LEN], glob[_GRAV] = tau, length, limits.gravity
-        glob[_F2], glob[_TAN2] = limits.thrust_accel**2, limits.tan_tilt**2
-        # |r| <= |db3/dt| / cos(tilt) at constant yaw, so one bound covers roll-pitch and yaw rates
-        cos_tilt = 1.0 / math.sqrt(1.0 + limits.tan_tilt**2)
-        glob[_W2] = min(limits.body_rate, limits.yaw_rate * cos_tilt) ** 2
-        glob[_WY2] = limits.yaw_rate**2
-        glob[_A2] = min(limits.accel, 1e6) ** 2
-        glob[_FZMIN] = limits.min_thrust_accel
-        glob[_COSPSI], glob[_SINPSI] = math.cos(yaw), math.sin(yaw)
-        glob[_REG] = regulariser
+        glob = global_params(tau, length, limits, yaw, regulariser)
         # column i of the (3 rows, P) normals parameter is piece i's (rows, 3) block, column-major
         nrm = np.asarray(normals, dtype=float).reshape(self.n_pieces, self.rows, 3).transpose(0, 2, 1)
         return np.concatenate([np.asarray(waypoints, dtype=float).ravel(), nrm.ravel(),
@@ -435,7 +463,8 @@ class PointMassNLP:
     callback: _Deadline
 
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """dt (n,), interior positions (n, N-1, 3), velocities at nodes 1..nN-1 (nN-1, 3), accelerations (nN, 3)."""
+        """The decision vector ``x`` as interval durations dt (n,), s, interior node positions
+        (n, N-1, 3), m, velocities at nodes 1..nN-1 (nN-1, 3), m/s, accelerations (nN, 3), m/s^2."""
         n, nn = self.n_segments, self.nodes
         i = 0
         dt = x[i:i + n]
@@ -448,19 +477,28 @@ class PointMassNLP:
         return dt, pos, vel, acc
 
     def pack(self, dt: np.ndarray, pos: np.ndarray, vel: np.ndarray, acc: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`unpack`."""
+        """The decision vector of ``dt``, ``pos``, ``vel`` and ``acc`` (shapes of :meth:`unpack`)."""
         return np.concatenate([np.ravel(dt), np.ravel(pos), np.ravel(vel), np.ravel(acc)])
 
     def solve(self, x0: np.ndarray, params: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               deadline: float) -> SolveOutcome:
-        """Solve from ``x0``: equalities to zero, inequalities at most zero."""
+        """Solve from ``x0`` with parameter vector ``params`` (:meth:`params`), variable bounds
+        ``lbx`` and ``ubx`` (dynamics equal to zero, the other rows at most zero), stopping at the
+        wall-clock ``deadline`` (``time.perf_counter()`` seconds)."""
         lbg = np.concatenate([np.zeros(self.n_eq), np.full(self.n_g - self.n_eq, -np.inf)])
         return _solve(self.solver, self.callback, x0, params, lbx, ubx, lbg, np.zeros(self.n_g), deadline)
 
     def params(self, waypoints: np.ndarray, normals: np.ndarray, offsets: np.ndarray, limits: Limits,
                velocity_scale: float) -> np.ndarray:
-        """Parameter vector: waypoints (n+1, 3), per-segment half-spaces (n, rows, 3) and (n, rows),
-        limits, velocity scale (m/s) of the defects."""
+        """The parameter vector.
+
+        Args:
+            waypoints: m, shape (n+1, 3).
+            normals: each segment's half-space normals, shape (n, rows, 3).
+            offsets: their offsets, m, shape (n, rows).
+            limits: the acceleration set.
+            velocity_scale: scale of the velocity defects, m/s.
+        """
         lim = np.array([limits.gravity, limits.thrust_accel**2, limits.tan_tilt**2, min(limits.accel, 1e6) ** 2,
                         velocity_scale])
         return np.concatenate([np.asarray(waypoints, float).ravel(), np.asarray(normals, float).ravel(),
