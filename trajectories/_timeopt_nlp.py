@@ -17,8 +17,9 @@ the knot derivatives ``d_k = (L / tau^k) xi_k`` (k = 1, 2, 3) and the sub-knot p
 - at ``M`` samples ``s_j = j / M`` (j < M) of its normalised time, with ``f = a + g e3``
   (thrust per unit mass): ``|f|^2 <= F^2`` (thrust), ``f_x^2 + f_y^2 <= tan^2(tilt) f_z^2``
   and ``f_z >= f_min > 0`` (tilt cone, upright), ``|f x j|^2 <= w^2 |f|^4`` (roll-pitch rate
-  ``|f x j| / |f|^2`` of :mod:`quadopt.flatness`), the body yaw rate at constant yaw squared
-  under its limit, and ``|a|^2 <= a_max^2``.
+  ``|f x j| / |f|^2`` of :mod:`quadopt.flatness`; with ``w = min(rate, yaw_rate cos(tilt))``,
+  since at constant yaw the body yaw rate is at most the roll-pitch rate over ``cos(tilt)``),
+  and, when an acceleration bound is asked for, ``|a|^2 <= a_max^2``.
 
 Objective: ``sum theta_i`` plus ``reg * sum theta_i^-7 (q_i / L)^T M q_i / L`` (the snap
 integral in the scaled units; a small weight, to make the optimum unique). All of it is one

@@ -3,33 +3,44 @@
 :class:`TimeOptimal` (plugin ``timeopt``) minimises the flight time through the waypoints:
 
 1. Initial guess and fallback: minimum snap (:class:`~quadopt.trajectories.min_snap_qp.MinimumSnap`,
-   optimised times, corridor collision handling) at the acceleration where it just meets the
-   flatness limits (an unbounded ``accel`` time-scaled back until :mod:`quadopt.flatness` is
-   satisfied), or at ``accel`` when that is given. Its knots (the waypoints, plus any minimum
-   snap inserted) are the knots here, so the result is never slower than it: an optimiser that
-   does not beat it returns it.
-2. The NLP (:mod:`quadopt.trajectories._timeopt_nlp`): every segment is cut into
-   ``pieces_per_segment`` degree-7 pieces in Hermite form, free durations, free velocity,
-   acceleration and jerk at every interior knot, free positions at the knots inside a segment,
-   waypoints exact and rest (zero velocity, acceleration and jerk) at both ends, so the curve is
-   continuous up to jerk by construction and exports to the Crazyflie (degree <= 7). Minimise
-   the total time subject to: the Bezier control points of each piece inside the safe convex
-   corridor of its segment (:func:`~quadopt.trajectories.corridor.safe_corridors`, the leash
-   and buffer minimum snap uses), and at ``samples_per_piece`` samples of each piece thrust at
-   most the limit, tilt in the cone of the limit (and the vehicle upright, ``f_z >= 0.2 g``),
-   roll-pitch and yaw body rates within theirs, ``|a| <= accel`` if given; the sampled limits
-   are tightened by ``margin``. IPOPT solves it, within the wall-time budget ``time_limit``.
+   optimised times, corridor collision handling, verified collision-free) at the acceleration
+   where it just meets the flatness limits (an unbounded ``accel`` time-scaled back until
+   :mod:`quadopt.flatness` is satisfied), or at ``accel`` when that is given. Its knots (the
+   waypoints, plus any minimum snap inserted) are the knots here, and a result that is not faster
+   than it is replaced by it, so timeopt is never slower than minimum snap.
+2. The NLP (:mod:`quadopt.trajectories._timeopt_nlp`): degree-7 pieces in Hermite form with free
+   durations, free velocity, acceleration and jerk at every interior knot and free positions at
+   knots inside a segment; waypoints exact, rest (zero velocity, acceleration and jerk) at both
+   ends, so the curve is continuous up to jerk by construction and exports to the Crazyflie
+   (degree <= 7). Minimise ``T + smoothing * T_ms * J / J_ms`` (``J`` the integral of |snap|^2;
+   ``T_ms``, ``J_ms`` minimum snap's; a regulariser that makes the optimum unique and the flight
+   trackable) subject to: the Bezier control points of every piece inside the safe convex corridor
+   of its segment (:func:`~quadopt.trajectories.corridor.safe_corridors` with minimum snap's leash
+   and buffer; convex hull: the whole piece), and at ``samples_per_piece`` samples of every piece
+   thrust at most ``thrust_fraction`` of the maximum, thrust inside the tilt cone (and upright,
+   ``f_z >= 0.2 g``), roll-pitch rate ``|f x j| / |f|^2`` within ``min(rate, yaw rate x
+   cos(tilt))`` (which bounds the body yaw rate at constant yaw too), ``|a| <= accel`` if given;
+   sampled limits tightened by ``margin``. Two stages: one piece a segment (small: tens of IPOPT
+   iterations), then the first and last segments cut into ``end_pieces`` (a single rest-to-rest
+   piece has no freedom to ramp) and inner ones into ``pieces_per_segment``, re-solved from the
+   first stage's solution cut exactly. Corridor half-spaces form an active set (those the start
+   comes near, plus any the solution leaves, re-solved).
 3. Verification: the exact collision check of minimum snap
    (:func:`~quadopt.trajectories.collision.colliding_pieces`) and :func:`~quadopt.flatness.check_feasibility`
-   every millisecond; a violation left between the NLP's samples is removed by the
-   smallest time stretch (:func:`~quadopt.flatness.feasibility_time_scale`, reported as
-   ``time_scale``). A failed solve or verification returns the minimum-snap guess with the
-   reason in the message (``fallback=True``) or the status INFEASIBLE (``fallback=False``).
+   every millisecond; a violation left between the NLP's samples is removed by the smallest time
+   stretch (:func:`~quadopt.flatness.feasibility_time_scale`, reported as ``time_scale``). A failed
+   solve or verification returns the minimum-snap guess with the reason in the message
+   (``fallback=True``) or the status INFEASIBLE (``fallback=False``); hover beyond the thrust
+   limit and limits the stretched guess cannot meet are INFEASIBLE, a straight segment through an
+   obstacle (no corridor) is COLLISION.
+
+IPOPT runs under the wall-time budget ``time_limit`` (an iteration callback stops it); the NLPs are
+built once per size and cached, and ``generation_time_s`` excludes that one-time build (the
+message gives it). Everything is deterministic: fixed initialisation, no randomness, IPOPT with
+MUMPS (within the time limit).
 
 :func:`point_mass_lower_bound` is the yardstick: the minimum time of a point mass through the
 same waypoints and corridors with its acceleration in the same convex set.
-
-Everything is deterministic: fixed initialisation, no randomness, IPOPT with MUMPS.
 """
 
 from __future__ import annotations
@@ -74,6 +85,9 @@ CORRIDOR_EPS_M = 1e-4
 ACTIVE_SLACK_M = (0.5, 0.15)
 #: Rounds of adding corridor half-spaces before a stage gives up.
 MAX_ROUNDS = 4
+#: IPOPT iterations of the refined stage: it starts from a feasible, nearly optimal point (the
+#: first stage's solution cut exactly) and gains about 1 % late in its iterations, if at all.
+REFINE_ITERATIONS = 150
 #: Sample spacing of the feasibility verification, s (and both sides of every breakpoint).
 VERIFY_DT_S = 1e-3
 #: IPOPT statuses whose iterate is taken as a solution (then verified).
@@ -157,6 +171,21 @@ def _corridor_slack(traj: Trajectory, normals: np.ndarray, offsets: np.ndarray) 
     return out
 
 
+def _snap_integral(traj: Trajectory) -> float:
+    """Integral of |d^4 p / dt^4|^2 over the trajectory (position), m^2/s^7."""
+    c = traj.local_coefficients()[:, :, :3]
+    deg = c.shape[1] - 1
+    if deg < 4:
+        return 0.0
+    k = np.arange(4, deg + 1)
+    fall = np.array([math.prod(range(j - 3, j + 1)) for j in k], dtype=float)
+    s = c[:, 4:, :] * fall[None, :, None]  # snap coefficients of t^(k-4)
+    e = (k - 4)[:, None] + (k - 4)[None, :] + 1  # exponent of the integral of t^a t^b
+    dur = traj.durations[:, None, None]
+    gram = dur ** e[None] / e[None]  # (P, K, K)
+    return float(np.einsum("pka,pkl,pla->", s, gram, s))
+
+
 def _select_rows(normals: np.ndarray, offsets: np.ndarray, active: np.ndarray,
                  pad_to: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """The ``active`` half-spaces of every segment, padded (``0 . x <= 1``) to a common count, a
@@ -232,12 +261,12 @@ def _params() -> tuple[ParamSpec, ...]:
 
 @dataclass(frozen=True, slots=True)
 class _Guess:
-    """The minimum-snap initial guess split into the NLP's pieces (internal)."""
+    """A start of the NLP, in its variables (internal)."""
 
     knots: np.ndarray  # waypoints of the NLP, m, (n+1, 3)
     theta: np.ndarray  # piece durations / tau, (P,)
     derivs: np.ndarray  # scaled interior knot derivatives, (P-1, 9)
-    sub: np.ndarray  # sub-knot positions, m, (n (m-1), 3)
+    sub: np.ndarray  # positions of the knots inside segments, m, (P - n, 3)
     tau: float  # s
     length: float  # m
     snap: float  # integral of |snap|^2 over the guess, m^2/s^7
@@ -310,8 +339,8 @@ class TimeOptimal:
         vehicle: model of the flatness limits (default Crazyflie 2.0); not a plugin parameter.
         limits: feasibility limits (default :class:`~quadopt.flatness.FeasibilityLimits`).
         **params: the parameters of ``spec`` (``quadopt trajectories`` lists them, with ranges):
-            accel, times, collision, pieces_per_segment, samples_per_piece, margin, smoothing,
-            min_piece_time, time_limit, max_iterations, check_feasibility, fallback.
+            accel, times, collision, pieces_per_segment, end_pieces, samples_per_piece, margin,
+            smoothing, min_piece_time, time_limit, max_iterations, check_feasibility, fallback.
     """
 
     spec: ClassVar[PluginSpec] = PluginSpec(
@@ -407,8 +436,9 @@ class TimeOptimal:
             if stage.raw is None:
                 break
             start = stage.raw  # the next stage starts from the unstretched solution
-            if stage.trajectory is not None:
-                best = stage  # the refined stage has the better objective
+            if stage.trajectory is not None and (best is None or self._objective(stage.trajectory, reference)
+                                                 < self._objective(best.trajectory, reference)):
+                best = stage
         elapsed = time.perf_counter() - t_start - build_s
         solver_note = "; ".join(notes)
         if best is None or best.trajectory.duration >= guess_traj.duration:
@@ -464,8 +494,10 @@ class TimeOptimal:
                 sel_n, sel_c = np.zeros((n, 0, 3)), np.zeros((n, 0))
             t_build = time.perf_counter()
             hits = nlp.spline_nlp.cache_info().hits
+            refine = bool(np.any(counts > 1))
+            iters = min(int(p.max_iterations), REFINE_ITERATIONS) if refine else int(p.max_iterations)
             problem = nlp.spline_nlp(tuple(int(c) for c in counts), sel_n.shape[1], int(p.samples_per_piece),
-                                     p.accel is not None, int(p.max_iterations), warm=bool(np.any(counts > 1)))
+                                     p.accel is not None, iters, warm=refine)
             build_s += 0.0 if nlp.spline_nlp.cache_info().hits > hits else time.perf_counter() - t_build
             lim = nlp_limits(vehicle, limits, p.accel, p.margin)
             # T / tau + smoothing (T_ref / tau) J / J_ref in the NLP's units (J = L^2 tau^-7 * its sum)
@@ -514,6 +546,10 @@ class TimeOptimal:
         traj = raw.time_scaled(scale) if scale > 1.0 else raw
         note = f"{problem.n_pieces} pieces: " + ", then ".join(notes) + f": {traj.duration:.3f} s"
         return _Stage(traj, raw, scale, note, iterations, build_s)
+
+    def _objective(self, traj: Trajectory, reference: tuple[float, float]) -> float:
+        """The NLP's objective ``T + smoothing T_ref J / J_ref``, s, of a (verified) trajectory."""
+        return traj.duration + self.params.smoothing * reference[0] * _snap_integral(traj) / reference[1]
 
     @staticmethod
     def _failed(problem: nlp.SplineNLP, notes: list[str], reason: str, iterations: int, build_s: float,
