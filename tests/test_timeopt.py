@@ -140,7 +140,7 @@ def test_nlp_limit_rows_match_flatness():
     samples = 8
     fn = nlp._piece_function(0, samples, False)
     yaw = 0.4
-    glob = nlp.global_params(0.7, 0.5, lim, yaw, 0.0)
+    glob = nlp.global_params(0.7, 0.5, lim, 0.0)
     tilt_lim = math.atan(lim.tan_tilt)
     checked = 0
     for _ in range(40):

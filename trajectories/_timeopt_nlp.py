@@ -37,7 +37,8 @@ Objective ``sum N dt_i``.
 Both are solved by IPOPT (``casadi.nlpsol(..., "ipopt", ...)``) with printing silenced and a
 wall-clock deadline enforced by an iteration callback (IPOPT stops with
 ``User_Requested_Stop``); the solver object is cached per problem size, the data are
-parameters, so a second problem of the same size costs only the solve.
+parameters, so a second problem of the same size costs only the solve. A cached solver holds
+its deadline in its callback: one solve at a time per process (studies run processes, not threads).
 """
 
 from __future__ import annotations
@@ -57,10 +58,10 @@ __all__ = ["Limits", "SolveOutcome", "SplineNLP", "spline_nlp", "PointMassNLP", 
 
 _ORDER = 4
 _NC = 2 * _ORDER
-_N_GLOBAL = 13
+_N_GLOBAL = 9
 
 # entries of the global parameter vector of the spline NLP
-(_TAU, _LEN, _GRAV, _F2, _TAN2, _W2, _WY2, _A2, _FZMIN, _COSPSI, _SINPSI, _REG, _HALF) = range(_N_GLOBAL)
+(_TAU, _LEN, _GRAV, _F2, _TAN2, _W2, _A2, _FZMIN, _REG) = range(_N_GLOBAL)
 
 #: IPOPT options of a solve that starts from a (time-optimal) solution of a coarser NLP: a small
 #: initial barrier parameter and bound push keep it near that point instead of re-centring.
@@ -250,14 +251,13 @@ def _piece_function(rows: int, samples: int, accel_rows: bool) -> ca.Function:
     return ca.Function("timeopt_piece", [pa, xa, pb, xb, th, nrm, off, glob], [ca.vertcat(*out), reg])
 
 
-def global_params(tau: float, length: float, limits: Limits, yaw: float, regulariser: float) -> np.ndarray:
-    """The spline NLP's parameters shared by all pieces, shape (13,).
+def global_params(tau: float, length: float, limits: Limits, regulariser: float) -> np.ndarray:
+    """The spline NLP's parameters shared by all pieces, shape (9,).
 
     Args:
         tau: time scale, s.
         length: length scale, m.
         limits: tightened limits.
-        yaw: constant yaw, rad.
         regulariser: weight of the snap term (scaled units).
     """
     glob = np.zeros(_N_GLOBAL)
@@ -266,10 +266,8 @@ def global_params(tau: float, length: float, limits: Limits, yaw: float, regular
     # |r| <= |db3/dt| / cos(tilt) at constant yaw, so one bound covers roll-pitch and yaw rates
     cos_tilt = 1.0 / math.sqrt(1.0 + limits.tan_tilt**2)
     glob[_W2] = min(limits.body_rate, limits.yaw_rate * cos_tilt) ** 2
-    glob[_WY2] = limits.yaw_rate**2
     glob[_A2] = min(limits.accel, 1e6) ** 2
     glob[_FZMIN] = limits.min_thrust_accel
-    glob[_COSPSI], glob[_SINPSI] = math.cos(yaw), math.sin(yaw)
     glob[_REG] = regulariser
     return glob
 
@@ -345,7 +343,7 @@ class SplineNLP:
                       np.zeros(self.n_g), deadline)
 
     def params(self, waypoints: np.ndarray, normals: np.ndarray, offsets: np.ndarray, tau: float,
-               length: float, limits: Limits, yaw: float, regulariser: float) -> np.ndarray:
+               length: float, limits: Limits, regulariser: float) -> np.ndarray:
         """The parameter vector.
 
         Args:
@@ -355,10 +353,9 @@ class SplineNLP:
             tau: time scale, s.
             length: length scale, m.
             limits: tightened limits.
-            yaw: constant yaw, rad.
             regulariser: weight of the snap term.
         """
-        glob = global_params(tau, length, limits, yaw, regulariser)
+        glob = global_params(tau, length, limits, regulariser)
         # column i of the (3 rows, P) normals parameter is piece i's (rows, 3) block, column-major
         nrm = np.asarray(normals, dtype=float).reshape(self.n_pieces, self.rows, 3).transpose(0, 2, 1)
         return np.concatenate([np.asarray(waypoints, dtype=float).ravel(), nrm.ravel(),

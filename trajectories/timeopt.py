@@ -244,7 +244,8 @@ def _params() -> tuple[ParamSpec, ...]:
         ParamSpec("smoothing", 1e-2, 0.0, 1.0,
                   description="weight of the snap regulariser: the objective is T + smoothing * T_ms * "
                               "J / J_ms, J the integral of |snap|^2, T_ms and J_ms minimum snap's "
-                              "(0: pure minimum time; larger: smoother, easier to track, slower)"),
+                              "(larger: smoother, easier to track, slower; about 1e-6 is near minimum "
+                              "time, and below 1e-7 the degenerate problem often defeats IPOPT)"),
         ParamSpec("min_piece_time", 0.02, 1e-3, 10.0, description="shortest piece, s"),
         ParamSpec("time_limit", 10.0, 1e-2, 1e5,
                   description="wall-time budget of the generation, s (the solver stops at it and the "
@@ -503,7 +504,7 @@ class TimeOptimal:
             # T / tau + smoothing (T_ref / tau) J / J_ref in the NLP's units (J = L^2 tau^-7 * its sum)
             reg = p.smoothing * reference[0] * guess.length**2 / (guess.tau**8 * reference[1])
             params = problem.params(guess.knots, np.repeat(sel_n, counts, axis=0), np.repeat(sel_c, counts, axis=0),
-                                    guess.tau, guess.length, lim, yaw, reg)
+                                    guess.tau, guess.length, lim, reg)
             x0 = problem.pack(guess.theta, guess.derivs, guess.sub)
             lbx = np.full(problem.n_x, -np.inf)
             ubx = np.full(problem.n_x, np.inf)
