@@ -35,9 +35,10 @@ import enum
 import functools
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from importlib import resources
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, cast, runtime_checkable
 
 import numba
 import numpy as np
@@ -46,7 +47,7 @@ from numba import types
 from quadopt.dynamics import FlightState
 from quadopt.errors import ParameterError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.plugin import PluginSpec
+from quadopt.plugin import Params, PluginSpec
 from quadopt.vehicle import VehicleParams
 
 __all__ = ["CommandMode", "Command", "AttitudeLoop", "attitude_loop", "ControlSetup", "CompiledController",
@@ -127,12 +128,17 @@ class AttitudeLoop:
                 raise ParameterError(f"attitude loop: {f} must be three finite numbers >= 0, got {v!r}")
 
 
+def _three(values: Iterable[float]) -> tuple[float, float, float]:
+    """``tuple(values)``, typed as the per-axis triple it must be (``AttitudeLoop`` checks the length)."""
+    return cast("tuple[float, float, float]", tuple(values))
+
+
 @functools.cache
 def attitude_loop() -> AttitudeLoop:
     """The Crazyflie's onboard attitude loop with the report's gains (``quadopt/data/crazyflie2.toml``)."""
     text = resources.files("quadopt.data").joinpath("crazyflie2.toml").read_text(encoding="utf-8")
     o = tomllib.loads(text)["onboard"]
-    return AttitudeLoop(k_r=tuple(map(float, o["attitude_gain"])), k_w=tuple(map(float, o["rate_gain"])))
+    return AttitudeLoop(k_r=_three(map(float, o["attitude_gain"])), k_w=_three(map(float, o["rate_gain"])))
 
 
 @dataclass(frozen=True, slots=True)
@@ -198,6 +204,8 @@ class Controller(Protocol):
     """
 
     spec: ClassVar[PluginSpec]
+    #: Its validated parameters, ``self.spec.bind(params)`` of the constructor's keyword arguments.
+    params: Params
     #: Names of the values :meth:`step` returns in its log (Python path), with units.
     log_names: tuple[str, ...]
 

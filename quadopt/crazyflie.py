@@ -433,11 +433,16 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
         if not fit.success:
             raise TrajectoryError(f"crazyflie export: {traj.n_segments} pieces do not fit in the firmware's "
                                   f"{max_pieces}: {fit.message}")
+        assert fit.trajectory is not None  # a successful refit holds its trajectory
         out, refit = fit.trajectory, True
         rows = crazyflie_rows(out)
     p = Path(path)
     scale = max(1.0, float(np.abs(traj.local_coefficients()).max()))
-    tol = float(refit_tolerance_m) if refit else ROUND_TRIP_TOL_M * scale
+    if refit:
+        assert refit_tolerance_m is not None  # a refit is only made with a tolerance (above)
+        tol = float(refit_tolerance_m)
+    else:
+        tol = ROUND_TRIP_TOL_M * scale
     measured: dict[str, float] = {}
 
     def verify(tmp: Path) -> None:

@@ -313,7 +313,8 @@ def _check_dt(dt: float) -> float:
     return dt
 
 
-def _samples(traj: Trajectory, dt: float, samples_per_piece: int | None) -> tuple[np.ndarray, ...]:
+def _samples(traj: Trajectory, dt: float,
+             samples_per_piece: int | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Velocity, acceleration, jerk (N, 3), yaw and yaw rate (N,) at the check's sample times, and
     the largest spacing (s)."""
     t = _sample_times(traj, _check_dt(dt), samples_per_piece)

@@ -15,7 +15,7 @@ import numpy as np
 
 from quadopt.errors import TrajectoryError
 from quadopt.occupancy import OccupancyGrid
-from quadopt.plugin import PluginSpec
+from quadopt.plugin import Params, PluginSpec
 from quadopt.trajectory import Trajectory
 
 __all__ = ["REPORT_ACCEL_M_S2", "TimeAllocation", "GenerationStatus", "GenerationResult", "TrajectoryGenerator",
@@ -116,6 +116,8 @@ class TrajectoryGenerator(Protocol):
     """
 
     spec: ClassVar[PluginSpec]
+    #: Its validated parameters, ``self.spec.bind(params)`` of the constructor's keyword arguments.
+    params: Params
 
     def generate(self, waypoints: np.ndarray, grid: OccupancyGrid | None = None,
                  yaw: float = 0.0) -> GenerationResult:

@@ -13,6 +13,7 @@ Voxel ``(i, j, k)`` spans ``origin + [i, i+1] * resolution`` per axis; its centr
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numba
@@ -31,7 +32,7 @@ _EPS = 1e-9
 _MAX_VOXELS = 2e9
 
 
-def as_resolution(resolution: float | np.ndarray | list[float]) -> np.ndarray:
+def as_resolution(resolution: float | Sequence[float] | np.ndarray) -> np.ndarray:
     """A positive finite resolution, scalar or per axis, as an array of shape (3,), m.
 
     Raises:
@@ -83,7 +84,7 @@ class OccupancyGrid:
     free_upper: np.ndarray
 
     @classmethod
-    def build(cls, world: World, resolution: float | np.ndarray, margin: float,
+    def build(cls, world: World, resolution: float | Sequence[float] | np.ndarray, margin: float,
               bounds_margin: float | np.ndarray | None = None) -> OccupancyGrid:
         """Voxelise ``world``.
 
@@ -139,8 +140,8 @@ class OccupancyGrid:
             i_hi = np.clip(i_hi + 1, 0, shape)  # exclusive
             for (x0, y0, z0), (x1, y1, z1) in zip(i_lo, i_hi):
                 occupied[x0:x1, y0:y1, z0:z1] = True
-        for a in (occupied, inf_lo, inf_hi, free_lo, free_hi, res, origin, bm_lo, bm_hi):
-            a.setflags(write=False)
+        for arr in (occupied, inf_lo, inf_hi, free_lo, free_hi, res, origin, bm_lo, bm_hi):
+            arr.setflags(write=False)
         return cls(world=world, resolution=res, margin=margin, bounds_margin_lower=bm_lo,
                    bounds_margin_upper=bm_hi, origin=origin, occupied=occupied,
                    inflated_lower=inf_lo, inflated_upper=inf_hi, free_lower=free_lo, free_upper=free_hi)

@@ -130,7 +130,8 @@ def atomic_write(path: str | Path, mode: str = "w", check: Callable[[Path], None
         raise OutputError(f"{p}: cannot write: {exc.strerror or exc}; nothing was written") from None
     try:
         os.fchmod(fd, _file_mode(p))
-        with os.fdopen(fd, mode, **({"encoding": "utf-8", "newline": ""} if "b" not in mode else {})) as f:
+        text: dict[str, Any] = {"encoding": "utf-8", "newline": ""} if "b" not in mode else {}
+        with os.fdopen(fd, mode, **text) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())

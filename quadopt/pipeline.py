@@ -226,7 +226,7 @@ class FlyResult:
     def warnings(self) -> list[str]:
         """Sentences on what the status does not say: flatness-limit violations with their reason,
         a flown clearance inside the safety margin."""
-        out = []
+        out: list[str] = []
         if self.generation is not None:
             out.extend(f"feasibility: {v}" for v in self.generation.feasibility_violations)
         clearance, margin = self.metrics.min_clearance_m, self.problem.grid.margin
@@ -339,7 +339,7 @@ def _key(*parts: Any) -> str:
 
 @dataclass
 class _Mission:
-    """One configuration's stages while a batch flies (internal)."""
+    """One configuration's stages while a batch flies (internal); a mission exists once it is planned."""
 
     config: FlyConfig
     world: World
@@ -347,10 +347,10 @@ class _Mission:
     planner: Any
     generator: Any
     controller: Controller
-    problem: PlanningProblem | None = None
-    plan: PlanResult | None = None
+    problem: PlanningProblem
+    plan: PlanResult
+    plan_key: str
     generation: GenerationResult | None = None
-    plan_key: str = ""
     generation_key: str = ""
 
 
@@ -393,20 +393,23 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
             if not isinstance(c.world, World):
                 worlds[name] = world
             pcls = plugin.load(plugin.PLANNERS, c.planner)
-            m = _Mission(config=c, world=world, plant=make_plant(**c.plant),
-                         planner=pcls(**seeded(pcls.spec, c.planner_params, c.seed)),
-                         generator=make_generator(c.trajectory, **c.generator_params()),
-                         controller=make_controller(c.controller, **c.controller_params))
-            missions[i] = m
-            m.plan_key = _key(world_digest(world), c.planner, dict(m.planner.params), c.resolution, c.margin, c.start,
-                              c.goal, c.time_limit_s, c.pruning)
-            if m.plan_key not in plans:
+            # the ignore: c.plant's keys are meant to be PLANT_KEYS, but nothing stops a "model" key from
+            # binding make_plant's model argument (left as it is; a positional-only model would refuse it)
+            plant = make_plant(**c.plant)  # type: ignore[arg-type]
+            planner = pcls(**seeded(pcls.spec, c.planner_params, c.seed))
+            generator = make_generator(c.trajectory, **c.generator_params())
+            controller = make_controller(c.controller, **c.controller_params)
+            plan_key = _key(world_digest(world), c.planner, dict(planner.params), c.resolution, c.margin, c.start,
+                            c.goal, c.time_limit_s, c.pruning)
+            if plan_key not in plans:
                 problem = PlanningProblem.from_world(world, start=c.start, goal=c.goal, resolution=c.resolution,
                                                      margin=c.margin)
                 logger.info("pipeline: planning with %s on %s", c.planner, world.name)
-                plans[m.plan_key] = (problem, m.planner.solve(problem, time_limit=c.time_limit_s)
-                                     .pruned(problem.grid, c.pruning))
-            m.problem, m.plan = plans[m.plan_key]
+                plans[plan_key] = (problem, planner.solve(problem, time_limit=c.time_limit_s)
+                                   .pruned(problem.grid, c.pruning))
+            problem, plan_result = plans[plan_key]
+            missions[i] = _Mission(config=c, world=world, plant=plant, planner=planner, generator=generator,
+                                   controller=controller, problem=problem, plan=plan_result, plan_key=plan_key)
         except QuadoptError as exc:
             fail(i, exc)
     for i, m in list(missions.items()):  # generate, once per generation input
@@ -421,8 +424,10 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
         except QuadoptError as exc:
             fail(i, exc)
     batches: dict[str, list[int]] = {}
+    trajectories: dict[int, Trajectory] = {}  # the missions that fly, with their trajectories
     for i, m in missions.items():
         if m.generation is not None and m.generation.success and m.generation.trajectory is not None:
+            trajectories[i] = m.generation.trajectory
             c = m.config
             k = _key(world_digest(m.world), c.controller, dict(m.controller.params), c.preroll_s, c.settle_time_s)
             batches.setdefault(k, []).append(i)
@@ -432,7 +437,7 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
         c = first.config
         refs = []
         for i in members:
-            traj = missions[i].generation.trajectory
+            traj = trajectories[i]
             refs.append(_with_preroll(traj, c.preroll_s) if c.preroll_s > 0 else traj)
         t0 = time.perf_counter()
         logger.info("pipeline: flying %d mission(s) with %s", len(members), c.controller)
@@ -441,7 +446,7 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
                               seeds=[missions[i].config.seed for i in members], parallel=parallel)
         logger.info("pipeline: flew %d missions in %.4f s wall time", len(members), time.perf_counter() - t0)
         for i, f in zip(members, done):
-            flights[i] = f.since(missions[i].generation.trajectory.t_start) if c.preroll_s > 0 else f
+            flights[i] = f.since(trajectories[i].t_start) if c.preroll_s > 0 else f
     for i, m in missions.items():
         out[i] = _result(m, flights.get(i))
     return out
@@ -456,9 +461,11 @@ def _result(m: _Mission, flight: Flight | None) -> FlyResult:
     metrics = mission_metrics(plan_result, gen, flight, m.world, m.problem.goal, c.goal_tolerance_m)
     if not plan_result.success:
         return FlyResult(status=FlyStatus.NO_PATH, message=plan_result.message, metrics=metrics, **meta)
+    assert gen is not None  # a planned mission is generated (or dropped with its exception)
     if flight is None:
         return FlyResult(status=FlyStatus.INFEASIBLE, message=gen.message, metrics=metrics, **meta)
     traj = gen.trajectory
+    assert traj is not None and plan_result.waypoints is not None  # it flew: generated through the waypoints
     status = _FLIGHT_STATUS.get(flight.status, FlyStatus.SUCCESS)
     if status is FlyStatus.SUCCESS and not metrics.reached_goal:
         status = FlyStatus.MISSED_GOAL

@@ -14,7 +14,7 @@ import dataclasses
 import enum
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
@@ -22,7 +22,7 @@ import numpy as np
 
 from quadopt.errors import PlanningError
 from quadopt.occupancy import OccupancyGrid, as_resolution
-from quadopt.plugin import PluginSpec
+from quadopt.plugin import Params, PluginSpec
 from quadopt.pruning import PruningMethod, prune
 from quadopt.world import World
 
@@ -47,7 +47,7 @@ def path_length(points: np.ndarray) -> float:
     return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
 
 
-def grid_options(world: World, resolution: float | np.ndarray | None = None,
+def grid_options(world: World, resolution: float | Sequence[float] | np.ndarray | None = None,
                  margin: float | None = None) -> tuple[np.ndarray, float]:
     """The grid resolution (m, shape (3,)) and safety margin (m) of a query: the given values, else
     the world file's, else the report's 0.125 m and 0.3 m. The one home of these defaults.
@@ -72,7 +72,7 @@ def seeded(spec: PluginSpec, params: Mapping[str, Any], seed: int | None) -> dic
     return out
 
 
-def _query_point(name: str, value: np.ndarray | None, world: World) -> np.ndarray:
+def _query_point(name: str, value: Sequence[float] | np.ndarray | None, world: World) -> np.ndarray:
     if value is None:
         raise PlanningError(f"no {name} given and world {world.name!r} defines none")
     p = np.asarray(value, dtype=float)
@@ -107,8 +107,9 @@ class PlanningProblem:
         return self.grid.world
 
     @classmethod
-    def from_world(cls, world: World, start: np.ndarray | None = None, goal: np.ndarray | None = None,
-                   resolution: float | np.ndarray | None = None, margin: float | None = None,
+    def from_world(cls, world: World, start: Sequence[float] | np.ndarray | None = None,
+                   goal: Sequence[float] | np.ndarray | None = None,
+                   resolution: float | Sequence[float] | np.ndarray | None = None, margin: float | None = None,
                    bounds_margin: float | None = None) -> PlanningProblem:
         """Pose a query on ``world``; defaults come from the world file, then from the report.
 
@@ -263,6 +264,8 @@ class Planner(Protocol):
     """
 
     spec: ClassVar[PluginSpec]
+    #: Its validated parameters, ``self.spec.bind(params)`` of the constructor's keyword arguments.
+    params: Params
 
     def solve(self, problem: PlanningProblem, time_limit: float | None = None) -> PlanResult:
         """Plan from ``problem.start`` to ``problem.goal`` within ``time_limit`` seconds (None: the

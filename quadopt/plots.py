@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d import Axes3D
 
     from quadopt.occupancy import OccupancyGrid
     from quadopt.planning import PlanResult
@@ -38,8 +38,8 @@ def _box_faces(lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
     return [c[list(f)] for f in idx]
 
 
-def plot_world(ax: Axes, world: World, alpha: float = 0.35, bounds: bool = True,
-               equal_aspect: bool = True) -> Axes:
+def plot_world(ax: Axes3D, world: World, alpha: float = 0.35, bounds: bool = True,
+               equal_aspect: bool = True) -> Axes3D:
     """Draw ``world``'s boxes (their colours, translucent) and its bounds into 3D axes ``ax``.
 
     Args:
@@ -59,8 +59,8 @@ def plot_world(ax: Axes, world: World, alpha: float = 0.35, bounds: bool = True,
         hi = np.minimum(world.blocks_upper[k], hi_b)
         if np.any(hi < lo):
             continue
-        color = world.colors[k] if k < len(world.colors) and world.colors[k] is not None \
-            else _DEFAULT_BLOCK_COLOR
+        block_color = world.colors[k] if k < len(world.colors) else None
+        color = block_color if block_color is not None else _DEFAULT_BLOCK_COLOR
         ax.add_collection3d(Poly3DCollection(_box_faces(lo, hi), facecolors=[(*color, alpha)],
                                              edgecolors=[(*color, min(1.0, alpha + 0.3))], linewidths=0.3))
     if bounds:
@@ -101,6 +101,7 @@ def plot_plan(world: World, result: PlanResult, grid: OccupancyGrid | None = Non
     plot_world(ax, world)
     if result.success:
         p, w = result.path, result.waypoints
+        assert w is not None  # a solved result is drawn after the pruning stage gave its waypoints
         ax.plot(p[:, 0], p[:, 1], p[:, 2], color="red", linewidth=1.5, label=f"path {result.path_length_m:.2f} m")
         ax.plot(w[:, 0], w[:, 1], w[:, 2], color="purple", linewidth=0.8, alpha=0.6)
         ax.scatter(w[:, 0], w[:, 1], w[:, 2], color="purple", s=25, depthshade=False,

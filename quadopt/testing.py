@@ -291,6 +291,7 @@ def check_controller(controller: Any, params: dict[str, Any] | None = None) -> N
     from quadopt.pipeline import generate
 
     traj = generate(np.array([[0.0, 0.0, 1.0], [2.0, 1.0, 1.3]]), "minsnap", accel=1.0).trajectory
+    assert traj is not None  # minimum snap on one free segment, no grid, always succeeds
     a = simulate(traj, controller=_make(cls, params), config=SimConfig(settle_time_s=1.0))
     who = f"controller {name} (line)"
     _check(a.success, who, f"must fly a gentle line, got {a.status.value}: {a.message}")

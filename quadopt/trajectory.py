@@ -9,6 +9,7 @@ Outside ``[t_start, t_end]`` the trajectory holds its end value and its derivati
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,7 +66,7 @@ class Trajectory:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_local_coefficients(cls, durations: np.ndarray, coeffs: np.ndarray, t_start: float = 0.0,
+    def from_local_coefficients(cls, durations: Sequence[float] | np.ndarray, coeffs: np.ndarray, t_start: float = 0.0,
                                 waypoints: np.ndarray | None = None, name: str = "") -> Trajectory:
         """Build from per-piece coefficients in ascending powers of local time.
 

@@ -11,8 +11,10 @@ import dataclasses
 import functools
 import math
 import tomllib
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib import resources
+from typing import cast
 
 import numpy as np
 
@@ -135,17 +137,22 @@ class Plant:
     mocap: MocapParams = MocapParams()
 
 
+def _three(values: Iterable[float]) -> tuple[float, float, float]:
+    """``tuple(values)``, typed as the per-axis triple it must be (``VehicleParams`` checks the length)."""
+    return cast("tuple[float, float, float]", tuple(values))
+
+
 @functools.cache
 def crazyflie2() -> VehicleParams:
     """The nominal Crazyflie 2.0 from ``quadopt/data/crazyflie2.toml``."""
     text = resources.files("quadopt.data").joinpath("crazyflie2.toml").read_text(encoding="utf-8")
     v = tomllib.loads(text)["vehicle"]
     return VehicleParams(
-        name=v["name"], mass=float(v["mass"]), inertia=tuple(map(float, v["inertia"])),
+        name=v["name"], mass=float(v["mass"]), inertia=_three(map(float, v["inertia"])),
         arm_length=float(v["arm_length"]), thrust_coefficient=float(v["thrust_coefficient"]),
         drag_torque_coefficient=float(v["drag_torque_coefficient"]),
         rotor_speed_min=float(v["rotor_speed_min"]), rotor_speed_max=float(v["rotor_speed_max"]),
-        motor_time_constant=float(v["motor_time_constant"]), drag=tuple(map(float, v["drag"])),
+        motor_time_constant=float(v["motor_time_constant"]), drag=_three(map(float, v["drag"])),
         gravity=float(v["gravity"]))
 
 
@@ -202,12 +209,12 @@ def make_plant(model: VehicleParams | None = None, **overrides: float) -> Plant:
         model,
         name=f"{model.name}-plant",
         mass=o.get("mass", model.mass * o.get("mass_scale", 1.0)),
-        inertia=tuple(i * o.get("inertia_scale", 1.0) for i in model.inertia),
+        inertia=_three(i * o.get("inertia_scale", 1.0) for i in model.inertia),
         thrust_coefficient=model.thrust_coefficient * o.get("thrust_scale", 1.0),
         drag_torque_coefficient=model.drag_torque_coefficient * o.get("drag_torque_scale", 1.0),
         motor_time_constant=o.get("motor_time_constant", model.motor_time_constant),
         rotor_speed_max=o.get("rotor_speed_max", model.rotor_speed_max),
-        drag=tuple(drag),
+        drag=_three(drag),
     )
     mocap = MocapParams(noise_m=o.get("mocap_noise_m", 0.0),
                         velocity_noise_m_s=o.get("mocap_velocity_noise_m_s", 0.0),

@@ -58,24 +58,26 @@ def _plan(args: argparse.Namespace) -> int:
         save_figure(plot_plan(world, result, problem.grid), args.plot, dpi=120)
     grid = problem.grid
     res = grid.resolution
+    waypoints = result.waypoints
+    assert waypoints is not None  # plan() prunes: every result it returns has its waypoints
     out = {
         "status": result.status.value, "planner": args.planner, "world": world.name,
         "message": result.message,
         "resolution": float(res[0]) if np.all(res == res[0]) else res.tolist(), "margin": grid.margin,
         "start": problem.start, "goal": problem.goal, "pruning": result.pruning,
         "path_length_m": result.path_length_m, "pruned_length_m": result.pruned_length_m,
-        "n_waypoints": int(result.waypoints.shape[0]), "planning_time_s": result.planning_time_s,
+        "n_waypoints": int(waypoints.shape[0]), "planning_time_s": result.planning_time_s,
         "pruning_time_s": result.pruning_time_s, "expansions": result.expansions,
-        "graph_vertices": result.graph_vertices, "path": result.path, "waypoints": result.waypoints,
+        "graph_vertices": result.graph_vertices, "path": result.path, "waypoints": waypoints,
     }
     if args.json:
         print_json(out)
     elif result.success:
         sys.stdout.write(f"{args.planner} on {world.name}: solved, path {result.path_length_m:.3f} m "
                          f"({result.path.shape[0]} points), pruned {result.pruned_length_m:.3f} m "
-                         f"({result.waypoints.shape[0]} waypoints), {result.planning_time_s * 1e3:.1f} ms"
+                         f"({waypoints.shape[0]} waypoints), {result.planning_time_s * 1e3:.1f} ms"
                          + (f", {result.expansions} expansions" if result.expansions is not None else "") + "\n")
-        for w in result.waypoints:
+        for w in waypoints:
             sys.stdout.write("  " + " ".join(f"{v:8.3f}" for v in w) + "\n")
     if args.plot and not args.json:
         sys.stdout.write(f"wrote {args.plot}\n")

@@ -187,7 +187,7 @@ def hover_model(vehicle: VehicleParams, k_r: float, k_w: float, kind: str = "att
         a[0:3, 3:6] = np.eye(3)
         b = np.zeros((6, 3))
         b[3:6] = np.eye(3)
-        names = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
+        names: tuple[str, ...] = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s")
         return LinearModel(a=a, b=b, state_names=names)
     if kind != "attitude-loop":
         raise ParameterError(f"mpc: model must be one of {list(MODELS)}, got {kind!r}")
@@ -555,7 +555,7 @@ class MPC:
 
     def _predict_now(self, x: np.ndarray) -> np.ndarray:
         """The delayed estimate ``x`` carried over the latency with the commands sent since."""
-        prep = self._prep
+        prep = self._started()
         for i in range(1, self._n_lat + 1):  # u_hist: the commands of ticks k - 1 - n_lat ... k - 1
             x = prep.a_tick @ x + prep.b_tick @ self._u_hist[i] + prep.d_tick @ self._d
         return x
@@ -589,7 +589,7 @@ class MPC:
         """Move the disturbance estimate toward what the last tick's velocity change says."""
         if self._gain_d == 0.0 or self._x_prev is None:
             return
-        prep = self._prep
+        prep = self._started()
         pred = prep.a_tick @ self._x_prev + prep.b_tick @ self._u_hist[0] + prep.d_tick @ self._d
         self._d = self._d + self._gain_d * (x_del[3:6] - pred[3:6]) / self._dt
 
@@ -617,7 +617,8 @@ class MPC:
             logger.warning("mpc: the %s QP failed at t = %.3f s with status %r; holding the plan of t = %.3f s",
                            self.params.solver, t, sol.status, t - (k - self._plan_k) * self._dt)
             a_cmd = self._shifted(self._plan, k - self._plan_k).reshape(-1, 3)[0]
-        f = _project_exact(a_cmd + np.array([0.0, 0.0, self._g]), self._prep.f_max, self._prep.tan_tilt)
+        prep = self._started()
+        f = _project_exact(a_cmd + np.array([0.0, 0.0, self._g]), prep.f_max, prep.tan_tilt)
         m = self._mass
         qx, qy, qz, qw = (float(v) for v in state.attitude)
         b3 = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
@@ -631,7 +632,6 @@ class MPC:
         self._thrust = u1 + (self._thrust - u1) * self._alpha
         u_applied = f - np.array([0.0, 0.0, self._g])
         if self._lag.size:
-            prep = self._prep
             self._lag = (prep.a_tick[6:, 6:] @ self._lag + prep.b_tick[6:] @ u_applied)
         self._u_hist = np.roll(self._u_hist, -1, axis=0)
         self._u_hist[-1] = u_applied
