@@ -15,7 +15,7 @@ import numpy as np
 
 from quadopt.errors import TrajectoryError
 from quadopt.occupancy import OccupancyGrid
-from quadopt.plugin import PluginSpec
+from quadopt.plugin import Params, PluginSpec
 from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 
@@ -122,6 +122,8 @@ class TrajectoryGenerator(Protocol):
     """
 
     spec: ClassVar[PluginSpec]
+    #: Its validated parameters, ``self.spec.bind(params)`` of the constructor's keyword arguments.
+    params: Params
 
     def generate(self, waypoints: np.ndarray, grid: OccupancyGrid | None = None,
                  yaw: float = 0.0) -> GenerationResult:
