@@ -13,6 +13,7 @@ from pathlib import Path
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.errors import StudyError
+from quadopt.studies.records import RUNS_DB
 
 __all__ = ["register"]
 
@@ -26,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     ss = p.add_subparsers(dest="study_command", required=True, metavar="SUBCOMMAND",
                           parser_class=type(p))
     r = ss.add_parser("run", help="run (or resume) a study", description="Run every unfinished run of a "
-                      "study spec; finished runs (records in DIR/runs/) are skipped, so re-running resumes.")
+                      "study spec; finished runs (records in DIR/runs.sqlite) are skipped, so re-running resumes.")
     r.add_argument("spec", metavar="NAME_OR_PATH", help="a study TOML file or a shipped study's name "
                    "(`quadopt study list`)")
     r.add_argument("--out", metavar="DIR", help="output folder (default: ./<study name>)")
@@ -67,6 +68,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     lab.add_argument("--controllers", nargs="+", metavar="NAME",
                      help="controllers of the margin and latency studies; the first is the report's and flies "
                           "the mazes (default: se3 se3-adaptive)")
+    lab.add_argument("--generators", nargs="*", metavar="NAME",
+                     help="generators of the extension study (section 6.1); the first is the baseline (default: "
+                          "bangbang minjerk minsnap timeopt; none given: no extension)")
     lab.add_argument("--no-progress", action="store_true", help="no progress bars")
     lab.set_defaults(func=_lab_report)
 
@@ -97,7 +101,7 @@ def _run(args: argparse.Namespace) -> int:
         counts = ", ".join(f"{v} {k}" for k, v in sorted(s.status_counts.items())) or "nothing new"
         sys.stdout.write(
             f"{s.study}: {s.n_runs} runs, {s.n_skipped} already recorded, {s.n_recorded} run now ({counts})"
-            f"{f', {s.n_lost} lost (re-run to do them)' if s.n_lost else ''}; records in {s.out_dir}/runs\n")
+            f"{f', {s.n_lost} lost (re-run to do them)' if s.n_lost else ''}; records in {Path(s.out_dir) / RUNS_DB}\n")
         if s.n_recorded:
             sys.stdout.write(
                 f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} flights/s overall; "
@@ -134,15 +138,21 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _lab_report(args: argparse.Namespace) -> int:
+    from quadopt.outputs import check_output_dir
     from quadopt.studies.lab_report import LabReportOptions, write_lab_report
 
     opts = LabReportOptions.from_args(mazes=args.mazes, margins=args.margins, repeats=args.repeats,
                                       workers=args.workers, progress=not args.no_progress,
-                                      controllers=args.controllers)
+                                      controllers=args.controllers, generators=args.generators)
+    check_output_dir(args.out, "--out")
     report = write_lab_report(Path(args.out), opts)
     sys.stdout.write(report.table1_text + "\n")
     for answer in report.conclusions.adaptive:
         sys.stdout.write(f"{answer.adapted}: margin claim {answer.claim_adapted.verdict.value}, altitude offset "
                          f"removed: {answer.offset_removed.value}, x/y limit: {answer.limit_adapted.xy_limit.value}\n")
+    ext = report.conclusions.extension
+    if ext is not None:
+        sys.stdout.write(f"extension: faster than {ext.baseline}: {ext.claim.value}; fastest tracked: "
+                         f"{ext.fastest_generator or 'none'}\n")
     sys.stdout.write(f"wrote {report.markdown_path} ({len(report.figures)} figures) in {report.wall_time_s:.1f} s\n")
     return EXIT_OK

@@ -28,7 +28,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +44,7 @@ from quadopt.outputs import atomic_write, save_figure
 from quadopt.pipeline import FlyConfig, FlyResult, fly, make_controller
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 from quadopt.studies.hardware import HARDWARE_PLANT, HardwarePlant
+from quadopt.studies.lab_report_extension import ExtensionFindings, GeneratorRun
 from quadopt.studies.lab_report_findings import (
     REPORT,
     AxisErrors,
@@ -105,6 +106,12 @@ class LabReportOptions:
             and settles first, as in the lab, so the hardware-like vehicle starts at its steady
             altitude offset and an adaptive controller has converged.
         max_shift_s: the largest log misalignment scanned for Table 1's x/y errors, s.
+        generators: generators of the extension (the report's section 6.1); the first is the
+            baseline the others are compared with (empty: no extension section).
+        extension_accels: acceleration bounds the extension sweeps, m/s^2 (``accel`` is added).
+        extension_controller_params: parameters of the report's controller in the extension,
+            (key, value) pairs (None: its body-rate feed-forward on when it declares
+            ``feedforward``, as the minimum-snap reference [1] flies; else its defaults).
         progress: show the studies' progress bars.
     """
 
@@ -121,6 +128,9 @@ class LabReportOptions:
     hardware_seed: int = 1
     preroll_s: float = 3.0
     max_shift_s: float = 1.0
+    generators: tuple[str, ...] = ("bangbang", "minjerk", "minsnap", "timeopt")
+    extension_accels: tuple[float, ...] = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
+    extension_controller_params: tuple[tuple[str, Any], ...] | None = None
     progress: bool = True
 
     def __post_init__(self) -> None:
@@ -149,13 +159,27 @@ class LabReportOptions:
             raise StudyError(f"report: latencies must be numbers >= 0 (s), got {list(self.latencies)}")
         if not (math.isfinite(self.max_shift_s) and self.max_shift_s > 0):
             raise StudyError(f"report: max_shift_s must be a number of seconds > 0, got {self.max_shift_s!r}")
+        if len(set(self.generators)) != len(self.generators):
+            raise StudyError(f"report: generators must be distinct names, got {list(self.generators)}")
+        for name in self.generators:
+            try:
+                plugin.load(plugin.TRAJECTORIES, name)
+            except PluginError as exc:
+                raise StudyError(f"report: generators: {exc}") from None
+        if self.generators and (not self.extension_accels or not all(
+                math.isfinite(a) and a > 0 for a in self.extension_accels)):
+            raise StudyError(f"report: extension_accels must be numbers > 0 (m/s^2), got {list(self.extension_accels)}")
+        try:
+            spec.bind(self.extension_params)
+        except (ValueError, TypeError) as exc:
+            raise StudyError(f"report: extension_controller_params: {exc}") from None
 
     @classmethod
     def from_args(cls, mazes: list[str] | None = None, margins: list[float] | None = None, repeats: int = 3,
                   workers: int | None = None, progress: bool = True,
-                  controllers: list[str] | None = None) -> LabReportOptions:
+                  controllers: list[str] | None = None, generators: list[str] | None = None) -> LabReportOptions:
         """Options from CLI values (None: the default): ``mazes``, ``margins`` (m), ``repeats``,
-        ``workers``, ``progress`` and ``controllers``."""
+        ``workers``, ``progress``, ``controllers`` and ``generators`` (empty: no extension)."""
         kw: dict[str, Any] = {"repeats": repeats, "workers": workers, "progress": progress}
         if mazes:
             kw["mazes"] = tuple(mazes)
@@ -163,7 +187,22 @@ class LabReportOptions:
             kw["margins"] = tuple(float(m) for m in margins)
         if controllers:
             kw["controllers"] = tuple(controllers)
+        if generators is not None:
+            kw["generators"] = tuple(generators)
         return cls(**kw)
+
+    @property
+    def extension_params(self) -> dict[str, Any]:
+        """The report's controller's parameters in the extension (:attr:`extension_controller_params` resolved)."""
+        if self.extension_controller_params is not None:
+            return dict(self.extension_controller_params)
+        spec = plugin.load(plugin.CONTROLLERS, self.controllers[0]).spec
+        return {"feedforward": True} if spec.has_param("feedforward") else {}
+
+    @property
+    def all_extension_accels(self) -> tuple[float, ...]:
+        """The extension's acceleration bounds: :attr:`extension_accels` with :attr:`accel`, ascending, m/s^2."""
+        return tuple(sorted({float(self.accel), *map(float, self.extension_accels)}))
 
     @property
     def all_latencies(self) -> tuple[float, ...]:
@@ -464,6 +503,61 @@ def _latency_study(opts: LabReportOptions, out_dir: Path) -> tuple[tuple[Latency
     return tuple(out), study_dir
 
 
+def _extension_spec(opts: LabReportOptions) -> StudySpec:
+    base = {k: v for k, v in _study_base(opts, "lab_extension", "The report's extension (section 6.1): every "
+                                         "generator through the mazes at each acceleration bound (A*, the report's "
+                                         "margin, hardware-like plant, the report's controller).").items()
+            if k != "accel"}
+    data: dict[str, Any] = {
+        "study": {**base, "trajectories": list(opts.generators), "controllers": [opts.controllers[0]], "repeats": 1,
+                  "margin": opts.margin},
+        "sweep": {"accel": list(opts.all_extension_accels)},
+        "plant": opts.hardware.as_plant()}
+    if opts.extension_params:
+        data["controller_params"] = opts.extension_params
+    return spec_from_mapping(data, source="quadopt report (extension study)")
+
+
+def _extension_study(opts: LabReportOptions, out_dir: Path) -> tuple[ExtensionFindings, Path, StudySpec]:
+    """Every generator through every maze at every acceleration bound on the hardware-like plant."""
+    spec = _extension_spec(opts)
+    study_dir = out_dir / "extension_study"
+    run_study(spec, study_dir, workers=opts.workers, progress=opts.progress)
+    runs = tuple(GeneratorRun(
+        generator=r.params["trajectory"], world=r.params["world"], accel_m_s2=float(r.params["accel"]),
+        status=r.status, flight_time_s=_metric(r, "flight_time_s"), max_xy_error_m=_metric(r, "max_horizontal_error_m"),
+        max_z_error_m=_metric(r, "max_vertical_error_m"), min_clearance_m=_metric(r, "min_clearance_m"),
+        generation_time_s=_metric(r, "trajectory_time_s"), feasible=not r.metrics.get("feasibility_violations"))
+        for r in _spec_records(spec, study_dir).values())
+    found = ExtensionFindings(controller=opts.controllers[0], controller_params=tuple(opts.extension_params.items()),
+                              mazes=tuple(opts.mazes), generators=tuple(opts.generators),
+                              accels_m_s2=opts.all_extension_accels, report_accel_m_s2=float(opts.accel),
+                              threshold_m=REPORT.xy_tracking_m.value, runs=runs)
+    return found, study_dir, spec
+
+
+def _extension_figures(found: ExtensionFindings, spec: StudySpec, fig_dir: Path, out_dir: Path
+                       ) -> tuple[FigureRef, ...]:
+    """The sweep figure, and each generator's speed through each maze at its fastest tracked setting
+    (the report's acceleration when none is tracked), re-flown from the study's own run."""
+    from quadopt.studies.lab_report_figures import extension_figure, speed_figure
+
+    sweep = save_figure(extension_figure(found), fig_dir / "extension_generators.png")
+    chosen = {g: (s.accel_m_s2 if (s := found.fastest(g)) is not None else found.report_accel_m_s2)
+              for g in found.generators}
+    flown: dict[str, list[tuple[str, FlyResult]]] = {w: [] for w in found.mazes}
+    for run in spec.runs():
+        g, w = run.params["trajectory"], run.params["world"]
+        if float(run.params["accel"]) == chosen[g]:
+            label = f"{g} ({chosen[g]:g} m/s²{'' if found.setting(g, chosen[g]).tracked else ', not tracked'})"
+            flown[w].append((label, fly(run.config())))
+    speed = save_figure(speed_figure(flown), fig_dir / "extension_speed.png")
+    return (FigureRef("Extension: total flight time and largest x/y error against the acceleration bound, per "
+                      "generator (hardware-like plant)", sweep.relative_to(out_dir)),
+            FigureRef("Extension: flown speed per maze, each generator at its fastest tracked setting",
+                      speed.relative_to(out_dir)))
+
+
 def _summarise(study_dir: Path, out_dir: Path) -> StudySummaryRef:
     """Write the study report of ``study_dir``; a failure is recorded in the result, not fatal."""
     from quadopt.studies.report import write_study_report
@@ -517,7 +611,12 @@ def compute_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions(
 
     margin_studies, margin_dir = _margin_study(opts, out_dir)
     latency_studies, latency_dir = _latency_study(opts, out_dir)
-    studies = (_summarise(margin_dir, out_dir), _summarise(latency_dir, out_dir))
+    studies = [_summarise(margin_dir, out_dir), _summarise(latency_dir, out_dir)]
+    extension = None
+    if opts.generators:
+        extension, ext_dir, ext_spec = _extension_study(opts, out_dir)
+        studies.append(_summarise(ext_dir, out_dir))
+        extension = replace(extension, figures=_extension_figures(extension, ext_spec, fig_dir, out_dir))
     v = crazyflie2()
     body_radius = v.arm_length + PROPELLER_RADIUS_M
     mpath = save_figure(margin_figure(margin_studies, REPORT.xy_tracking_m.value, body_radius),
@@ -529,8 +628,8 @@ def compute_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions(
         preroll_s=opts.preroll_s, repeats=opts.repeats, controllers=tuple(opts.controllers),
         vehicle_mass_kg=v.mass, body_radius_m=body_radius, hardware=opts.hardware,
         gains=_gains(opts.controllers[0]), step=step, maze_results=mazes, table1=t1, xy_explanation=xy,
-        margin_studies=margin_studies, latency_studies=latency_studies, studies=studies, figures=tuple(figures),
-        wall_time_s=time.perf_counter() - t0)
+        margin_studies=margin_studies, latency_studies=latency_studies, studies=tuple(studies), figures=tuple(figures),
+        extension=extension, wall_time_s=time.perf_counter() - t0)
 
 
 def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions()) -> LabReport:

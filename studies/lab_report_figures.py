@@ -14,9 +14,10 @@ from matplotlib.figure import Figure
 
 from quadopt.pipeline import FlyResult
 from quadopt.step import StepResponse
+from quadopt.studies.lab_report_extension import ExtensionFindings
 from quadopt.studies.lab_report_findings import MarginFindings
 
-__all__ = ["step_figure", "maze_figures", "margin_figure", "MAZE_FIGURE_KINDS"]
+__all__ = ["step_figure", "maze_figures", "margin_figure", "extension_figure", "speed_figure", "MAZE_FIGURE_KINDS"]
 
 #: The per-maze figures, in the report's order: (stem, what it shows).
 MAZE_FIGURE_KINDS = (("3d", "Crazyflie (hardware-like) vs. simulation"), ("position", "XYZ position"),
@@ -88,4 +89,52 @@ def margin_figure(studies: tuple[MarginFindings, ...], threshold_m: float, body_
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     fig.suptitle("Margin study on the hardware-like plant (max / min over mazes and seeds)", fontsize=10)
+    return fig
+
+
+def extension_figure(found: ExtensionFindings) -> Figure:
+    """The extension study ``found`` against the acceleration bound, one colour per generator: the total
+    flight time over the mazes and the largest x/y error with the tracking threshold; filled
+    markers where the setting is tracked (every maze succeeded within the threshold), open where not."""
+    fig = Figure(figsize=(9, 3.8), layout="constrained")
+    ax_t, ax_e = fig.subplots(1, 2, sharex=True)
+    for k, g in enumerate(found.generators):
+        colour = f"C{k}"
+        settings = found.settings(g)
+        xs = [s.accel_m_s2 for s in settings]
+        for ax, ys in ((ax_t, [s.total_flight_time_s for s in settings]),
+                       (ax_e, [s.max_xy_error_m for s in settings])):
+            ax.plot(xs, ys, "-", color=colour, lw=1.0, label=g)
+            for s, y in zip(settings, ys):
+                ax.plot([s.accel_m_s2], [y], "o", color=colour, mfc=colour if s.tracked else "none")
+    ax_e.axhline(found.threshold_m, color="k", lw=0.8, ls=":", label=f"x/y threshold {found.threshold_m:g} m")
+    ax_t.axvline(found.report_accel_m_s2, color="0.5", lw=0.8, ls="--",
+                 label=f"report {found.report_accel_m_s2:g} m/s²")
+    ax_t.set_ylabel(f"total flight time over {len(found.mazes)} maze(s) [s]")
+    ax_e.set_ylabel("largest x/y error [m]")
+    for ax in (ax_t, ax_e):
+        ax.set_xlabel("acceleration bound [m/s²]")
+        ax.set_xscale("log")
+        ax.set_xticks(found.accels_m_s2, [f"{a:g}" for a in found.accels_m_s2])
+        ax.minorticks_off()
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"Generators on the hardware-like plant ({found.controller}; filled: tracked within "
+                 f"{found.threshold_m:g} m, goal reached, no collision)", fontsize=10)
+    return fig
+
+
+def speed_figure(flown: dict[str, list[tuple[str, FlyResult]]]) -> Figure:
+    """Flown speed against time, one panel per maze (``flown``: maze -> (label, flight) per generator)."""
+    fig = Figure(figsize=(9, 2.6 * max(1, len(flown))), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(max(1, len(flown)), 1, squeeze=False)[:, 0])
+    for ax, (world, results) in zip(axes, flown.items()):
+        for k, (label, r) in enumerate(results):
+            if r.flight is not None:
+                ax.plot(r.flight.t, np.linalg.norm(r.flight.velocity, axis=1), color=f"C{k}", lw=1.0, label=label)
+        ax.set_title(world, fontsize=9)
+        ax.set_ylabel("speed [m/s]")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper right")
+    axes[-1].set_xlabel("time [s]")
     return fig

@@ -21,12 +21,16 @@ import enum
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from quadopt.metrics import StepInfo
 from quadopt.planning import REPORT_MARGIN_M
 from quadopt.studies.hardware import HardwarePlant
+
+if TYPE_CHECKING:  # the extension's module builds on this one's Verdict and FigureRef
+    from quadopt.studies.lab_report_extension import ExtensionConclusion, ExtensionFindings
 
 __all__ = [
     "Relation", "Verdict", "Limit", "XYLimit", "ReadingKind", "Reading", "StepReadings", "Table1Reading",
@@ -707,6 +711,7 @@ class LabReportFindings:
         latency_studies: the latency study per controller.
         studies: the studies flown and their summaries.
         figures: figures not tied to a maze (the step response, the margin figure).
+        extension: the extension study (None: not flown).
         wall_time_s: time taken to compute, s.
     """
 
@@ -729,6 +734,7 @@ class LabReportFindings:
     latency_studies: tuple[LatencyFindings, ...]
     studies: tuple[StudySummaryRef, ...] = ()
     figures: tuple[FigureRef, ...] = ()
+    extension: ExtensionFindings | None = None
     wall_time_s: float = math.nan
 
     @property
@@ -751,8 +757,9 @@ class LabReportFindings:
         return next((m for m in self.latency_studies if m.controller == controller), None)
 
     def all_figures(self) -> tuple[FigureRef, ...]:
-        """Every figure: the report-wide ones, then each maze's."""
-        return self.figures + tuple(f for m in self.maze_results for f in m.figures)
+        """Every figure: the report-wide ones, each maze's, then the extension's."""
+        ext = self.extension.figures if self.extension is not None else ()
+        return self.figures + tuple(f for m in self.maze_results for f in m.figures) + ext
 
 
 # ------------------------------------------------------------------ conclusions
@@ -1077,6 +1084,7 @@ class Conclusions:
         limits: per controller.
         latency_crossings_s: per controller, the latency at which the x/y error reaches 0.10 m, s (NaN: never).
         adaptive: one per controller after the report's.
+        extension: the extension's (None: not flown).
     """
 
     gains: GainsCheck
@@ -1089,6 +1097,7 @@ class Conclusions:
     limits: tuple[LimitConclusion, ...]
     latency_crossings_s: tuple[tuple[str, float], ...]
     adaptive: tuple[AdaptiveAnswer, ...] = field(default_factory=tuple)
+    extension: ExtensionConclusion | None = None
 
     def margin_claim(self, controller: str) -> MarginClaim:
         """The margin claim of ``controller``."""
@@ -1308,6 +1317,8 @@ def _conclude_adaptive(base: LimitConclusion, other: LimitConclusion, claim_base
 
 def conclude(findings: LabReportFindings, report: LabReportReadings = REPORT) -> Conclusions:
     """Every conclusion of the report from ``findings`` against the lab report's numbers ``report``."""
+    from quadopt.studies.lab_report_extension import conclude_extension
+
     f = findings
     claims = tuple(_conclude_margin(m, f.body_radius_m, report) for m in f.margin_studies)
     lat_s = f.hardware.mocap_latency_s
@@ -1324,4 +1335,5 @@ def conclude(findings: LabReportFindings, report: LabReportReadings = REPORT) ->
                        offset=_conclude_offset(f, report), table1=_conclude_table1(f.table1, report),
                        xy_explanation=_conclude_xy(f.xy_explanation, f.table1),
                        premise_nominal=_premise("nominal simulation", f.nominal_max_xy_error_m, report),
-                       margin_claims=claims, limits=limits, latency_crossings_s=crossings, adaptive=adaptive)
+                       margin_claims=claims, limits=limits, latency_crossings_s=crossings, adaptive=adaptive,
+                       extension=conclude_extension(f.extension) if f.extension is not None else None)

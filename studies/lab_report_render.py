@@ -10,6 +10,7 @@ can feed them synthetic conclusions.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 from quadopt.studies.lab_report_findings import (
     ERROR_TIE_M,
@@ -42,10 +43,14 @@ from quadopt.studies.lab_report_findings import (
     XYLimit,
 )
 
+if TYPE_CHECKING:
+    from quadopt.studies.lab_report_extension import ExtensionConclusion, ExtensionFindings, GeneratorSetting
+
 __all__ = ["render_markdown", "render_table1", "reading_text", "gains_sentence", "plant_sentence",
            "step_sentences", "z_step_sentence", "offset_sentence", "table1_sentences", "xy_explanation_sentences",
            "premise_sentence", "savings_sentence", "margin_claim_sentence", "latency_sentence", "limit_sentence",
-           "adaptive_answer_sentence", "adaptive_sentences", "clearance_sentence", "FACTOR_NAMES"]
+           "adaptive_answer_sentence", "adaptive_sentences", "clearance_sentence", "extension_sentences",
+           "extension_table", "FACTOR_NAMES"]
 
 #: How the report names the hardware-like plant's factors.
 FACTOR_NAMES = {"mass_scale": "the mass error", "mocap_noise_m": "the motion-capture noise",
@@ -531,6 +536,82 @@ def _adaptive_table(a: AdaptiveAnswer) -> list[str]:
     return [f"| | `{a.baseline}` | `{a.adapted}` |", "|---|---|---|"] + [f"| {q} | {x} | {y} |" for q, x, y in rows]
 
 
+def _setting_text(s: GeneratorSetting, top_m_s2: float) -> str:
+    top = ", the largest bound flown: a larger one may be sooner still" if s.accel_m_s2 >= top_m_s2 else ""
+    return f"{s.total_flight_time_s:.1f} s at {s.accel_m_s2:g} m/s² (largest x/y error {_m(s.max_xy_error_m)}{top})"
+
+
+def _sooner_text(pct: float, baseline: str) -> str:
+    if not math.isfinite(pct):
+        return "n/a"
+    return f"{abs(pct):.0f} % {'sooner' if pct > 0 else 'later'} than `{baseline}`" if round(abs(pct)) else \
+        f"as soon as `{baseline}`"
+
+
+def extension_sentences(f: ExtensionFindings, c: ExtensionConclusion) -> list[str]:
+    """The extension's findings: the fastest generator, each against the baseline, and the claim's verdict."""
+    n = len(f.mazes)
+    top = max(f.accels_m_s2)
+    lead = (f"A setting counts when every maze ({n}) reached the goal without collision inside the flatness limits "
+            f"with the largest x/y error at most {f.threshold_m:.2f} m (the report's bound).")
+    out = [lead]
+    base = c.baseline_fastest
+    if c.fastest_generator:
+        best = base if c.fastest_generator == c.baseline else c.answer(c.fastest_generator).fastest
+        assert best is not None
+        out.append(f"The fastest is `{c.fastest_generator}`: {_setting_text(best, top)} over the mazes.")
+    else:
+        out.append(f"No generator kept every maze within {f.threshold_m:.2f} m at any acceleration flown "
+                   f"({_join([f'{a:g}' for a in f.accels_m_s2])} m/s²).")
+    out.append(f"`{c.baseline}` (the baseline): " + (
+        f"{_setting_text(base, top)}." if base is not None else
+        f"no acceleration flown kept every maze within {f.threshold_m:.2f} m."))
+    for a in c.answers:
+        at, b_at = a.at_report_accel, c.baseline_at_report_accel
+        at_text = (f"at the report's {f.report_accel_m_s2:g} m/s² it takes {at.total_flight_time_s:.1f} s against "
+                   f"{b_at.total_flight_time_s:.1f} s ({_sooner_text(a.sooner_at_report_accel_pct, c.baseline)})"
+                   if math.isfinite(a.sooner_at_report_accel_pct) else
+                   f"at the report's {f.report_accel_m_s2:g} m/s² a maze has no trajectory "
+                   f"({at.n_success}/{at.n_mazes} succeeded)")
+        if a.fastest is None:
+            out.append(f"`{a.generator}`: no acceleration flown kept every maze within {f.threshold_m:.2f} m; "
+                       f"{at_text}.")
+        elif base is None:
+            out.append(f"`{a.generator}`: {_setting_text(a.fastest, top)}, where `{c.baseline}` has no such setting; "
+                       f"{at_text}.")
+        else:
+            out.append(f"`{a.generator}`: {_setting_text(a.fastest, top)}, "
+                       f"{_sooner_text(a.sooner_pct, c.baseline)}; {at_text}.")
+    holds = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.HOLDS]
+    fails = [f"`{a.generator}`" for a in c.answers if a.faster is not Verdict.HOLDS]
+    claim = (f"So the report's proposal, a generator with continuous movement between waypoints flies the mazes sooner "
+             f"than `{c.baseline}`, {_VERDICT_CLAIM[c.claim]}")
+    if c.claim is Verdict.PARTLY:
+        claim += f": for {_join(holds)}, not for {_join(fails)}."
+    else:
+        claim += "."
+    out.append(claim)
+    return out
+
+
+def extension_table(f: ExtensionFindings) -> list[str]:
+    """Per generator and acceleration bound: total flight time and largest x/y error (bold: tracked)."""
+    lines = ["| generator | " + " | ".join(f"{a:g} m/s²" for a in f.accels_m_s2) + " |",
+             "|---|" + "---|" * len(f.accels_m_s2)]
+    for g in f.generators:
+        cells = []
+        for s in f.settings(g):
+            if not math.isfinite(s.total_flight_time_s):
+                cells.append(f"{s.n_success}/{s.n_mazes} ok")
+                continue
+            text = f"{s.total_flight_time_s:.1f} s, {s.max_xy_error_m:.3f} m"
+            if s.n_success < s.n_mazes:
+                text += f" ({s.n_success}/{s.n_mazes} ok)"
+            cells.append(f"**{text}**" if s.tracked else text)
+        lines.append(f"| `{g}` | " + " | ".join(cells) + " |")
+    return lines
+
+
 # ------------------------------------------------------------------ tables
 
 
@@ -708,6 +789,22 @@ def render_markdown(f: LabReportFindings, c: Conclusions) -> str:
     if not c.adaptive:
         md += ["No controller besides the report's was flown, so the conclusion was not revisited without the altitude "
                "offset.", ""]
+
+    if f.extension is not None and c.extension is not None:
+        e = f.extension
+        params = ", ".join(f"{k}={v!r}" for k, v in e.controller_params) or "defaults"
+        md += [f"## {5 + len(c.adaptive)}. The extension: faster trajectories than bang-bang (section 6.1)", "",
+               "> Given another session in the lab, we would attempt a more aggressive trajectory generation "
+               "method, such as minimum jerk or snap, that would enable continuous movement between waypoints.", "",
+               f"Each generator ({_join([f'`{g}`' for g in e.generators])}) through the same A* waypoints of "
+               f"{_join(list(e.mazes))} at each acceleration bound on the hardware-like plant, flown by "
+               f"`{e.controller}` ({params}); the bound is bang-bang's nominal acceleration, the polynomial "
+               "generators' acceleration limit and timeopt's extra bound besides the flatness limits (records: "
+               f"{_study_link(f, 'extension_study')}). Total flight time over the mazes and largest x/y error; "
+               "bold where every maze reached the goal without collision within the x/y bound:", ""]
+        md += extension_table(e) + [""]
+        md += [line for ref in e.figures for line in _figure(ref)]
+        md += [" ".join(extension_sentences(e, c.extension)), ""]
 
     md += ["## Files", "", "- figures: " + ", ".join(f"[{ref.path.name}]({ref.path.as_posix()})"
                                                    for ref in f.all_figures())]

@@ -44,7 +44,8 @@ from quadopt.studies.lab_report_findings import (
     crossing,
 )
 
-OPTS = LabReportOptions(mazes=("maze1",), margins=(0.3, 0.15), repeats=1, workers=0, progress=False)
+OPTS = LabReportOptions(mazes=("maze1",), margins=(0.3, 0.15), repeats=1, workers=0, progress=False,
+                        generators=("bangbang", "minsnap", "timeopt"), extension_accels=(1.0,))
 FACTORS = tuple(HARDWARE_PLANT.as_plant())
 
 
@@ -413,7 +414,7 @@ def test_report_md_links_existing_figures(report) -> None:
     md = report.markdown_path.read_text(encoding="utf-8")
     for link in _links(md):
         assert (report.out_dir / link).is_file(), link
-    assert len(report.figures) == 7  # step, margin figure, and maze1's five
+    assert len(report.figures) == 9  # step, margin figure, maze1's five and the extension's two
     for fig in report.figures:
         assert fig.stat().st_size > 5_000 and f"figures/{fig.name}" in md
 
@@ -458,12 +459,37 @@ def test_the_adaptive_controller_flies_the_same_margin_study(report) -> None:
 
 def test_cli_report_command(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "quadopt", "report", "--out", str(tmp_path), "--mazes", "maze2",
-                        "--margins", "0.3", "0.2", "--repeats", "1", "--workers", "0", "--no-progress"],
+                        "--margins", "0.3", "0.2", "--repeats", "1", "--workers", "0", "--no-progress",
+                        "--generators", "bangbang", "minjerk"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert re.search(r"^\| Z \| [\d.]+ % \| [\d.]+ % \|", r.stdout, re.M)
     assert re.search(r"^se3-adaptive: margin claim \w+, altitude offset removed: \w+", r.stdout, re.M)
     assert (tmp_path / "report.md").is_file() and (tmp_path / "figures" / "fig04_maze2_3d.png").is_file()
+    assert re.search(r"^extension: faster than bangbang: (holds|partly|does_not_hold|not_tested); fastest tracked: "
+                     r"(bangbang|minjerk|none)$", r.stdout, re.M)
+    assert (tmp_path / "figures" / "extension_speed.png").is_file()
+
+
+def test_the_extension_flies_every_generator_at_every_bound(report) -> None:
+    """The extension's table and sentences print the study's own records."""
+    from quadopt.studies.records import read_records
+
+    e, c = report.findings.extension, report.conclusions.extension
+    assert e is not None and c is not None and e.accels_m_s2 == (1.0, 1.5)
+    recs = read_records(report.out_dir / "extension_study")
+    assert len(recs) == len(e.runs) == 3 * 2
+    by = {(r.params["trajectory"], float(r.params["accel"])): r for r in recs.values()}
+    for run in e.runs:
+        rec = by[(run.generator, run.accel_m_s2)]
+        assert run.flight_time_s == rec.metrics["flight_time_s"] and run.status == rec.status
+    # timeopt is never slower than minimum snap (its initial guess) at the same bound
+    for a in e.accels_m_s2:
+        assert e.run("timeopt", "maze1", a).flight_time_s <= e.run("minsnap", "maze1", a).flight_time_s + 1e-9
+    md = report.markdown_path.read_text(encoding="utf-8")
+    assert " ".join(render.extension_sentences(e, c)) in md
+    s = e.setting("bangbang", 1.5)
+    assert f"{s.total_flight_time_s:.1f} s, {s.max_xy_error_m:.3f} m" in md
 
 
 def test_a_reused_folder_reports_only_the_runs_asked_for(tmp_path: Path) -> None:
@@ -486,6 +512,10 @@ def test_a_reused_folder_reports_only_the_runs_asked_for(tmp_path: Path) -> None
     (dict(controllers=()), "controllers"),
     (dict(controllers=("se3", "no-such-controller")), "unknown controller"),
     (dict(latencies=(-0.01,)), "latencies"),
+    (dict(generators=("bangbang", "no-such-generator")), "unknown trajectory"),
+    (dict(generators=("minsnap", "minsnap")), "distinct"),
+    (dict(extension_accels=(0.0,)), "extension_accels"),
+    (dict(extension_controller_params=(("no_such_gain", 1.0),)), "extension_controller_params"),
 ])
 def test_bad_options_are_refused_before_any_flight(kw, needle) -> None:
     from quadopt.errors import StudyError

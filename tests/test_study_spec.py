@@ -85,7 +85,7 @@ def test_shipped_specs_load_and_are_large_enough() -> None:
     mva = load_spec("margin_vs_accel")
     assert mva.n_points >= 24 and mva.repeats >= 2
     assert set(mva.trajectories) == {"bangbang", "minsnap"} and len(mva.worlds) == 3
-    assert set(load_spec("generator_comparison").trajectories) == {"bangbang", "minsnap", "minjerk"}
+    assert set(load_spec("generator_comparison").trajectories) == {"bangbang", "minsnap", "minjerk", "timeopt"}
     pc = load_spec("planner_comparison.toml", check_problems=False)
     assert "astar" in pc.planners and any(p.startswith("ompl-") for p in pc.planners)
 

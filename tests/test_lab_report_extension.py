@@ -1,0 +1,114 @@
+"""The lab report's extension: the conclusion and its sentence follow the flights' numbers.
+
+Synthetic findings (no flight): each case moves one number across its threshold (a flight time
+past the baseline's, an x/y error past 0.10 m, a collision, a flatness violation) and checks that
+the verdict and the printed words flip with it. The real run is in test_lab_report.py.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from quadopt.studies import lab_report_render as render
+from quadopt.studies.lab_report_extension import ExtensionFindings, GeneratorRun, conclude_extension
+from quadopt.studies.lab_report_findings import Verdict
+
+MAZES = ("maze1", "maze2")
+ACCELS = (1.0, 1.5, 3.0)
+
+
+def _run(gen: str, world: str, accel: float, time_s: float, xy: float, status: str = "success",
+         feasible: bool = True) -> GeneratorRun:
+    return GeneratorRun(generator=gen, world=world, accel_m_s2=accel, status=status, flight_time_s=time_s,
+                        max_xy_error_m=xy, max_z_error_m=0.1, min_clearance_m=0.3, generation_time_s=0.01,
+                        feasible=feasible)
+
+
+def _findings(times: dict[str, tuple[float, float, float]], errors: dict[str, tuple[float, float, float]],
+              extra: tuple[GeneratorRun, ...] = ()) -> ExtensionFindings:
+    """Each generator's per-maze flight time (the same in every maze) and x/y error per bound."""
+    runs = [_run(g, w, a, times[g][k], errors[g][k]) for g in times for w in MAZES for k, a in enumerate(ACCELS)]
+    keys = {(r.generator, r.world, r.accel_m_s2) for r in extra}
+    runs = [r for r in runs if (r.generator, r.world, r.accel_m_s2) not in keys] + list(extra)
+    return ExtensionFindings(controller="se3", controller_params=(("feedforward", True),), mazes=MAZES,
+                             generators=tuple(times), accels_m_s2=ACCELS, report_accel_m_s2=1.5, threshold_m=0.10,
+                             runs=tuple(runs))
+
+
+BASE_T = {"bangbang": (18.0, 15.0, 10.0), "minsnap": (20.0, 17.0, 11.0), "timeopt": (16.0, 13.0, 8.0)}
+BASE_E = {"bangbang": (0.09, 0.13, 0.3), "minsnap": (0.03, 0.04, 0.06), "timeopt": (0.03, 0.04, 0.07)}
+
+
+def test_the_fastest_tracked_setting_is_the_fastest_under_the_threshold() -> None:
+    f = _findings(BASE_T, BASE_E)
+    assert f.fastest("bangbang").accel_m_s2 == 1.0  # 1.5 and 3 exceed 0.10 m
+    assert f.fastest("minsnap").accel_m_s2 == 3.0
+    c = conclude_extension(f)
+    assert c.claim is Verdict.HOLDS and c.fastest_generator == "timeopt"
+    ms = c.answer("minsnap")
+    assert ms.sooner_pct == pytest.approx(100 * (1 - 22.0 / 36.0))  # two mazes: 2 x 11 against 2 x 18
+    assert ms.sooner_at_report_accel_pct == pytest.approx(100 * (1 - 34.0 / 30.0))  # later at 1.5 m/s^2
+    text = " ".join(render.extension_sentences(f, c))
+    assert "The fastest is `timeopt`: 16.0 s at 3 m/s²" in text
+    assert f"{100 * (1 - 22 / 36):.0f} % sooner than `bangbang`" in text
+    assert f"{100 * (34 / 30 - 1):.0f} % later than `bangbang`" in text
+    assert "the largest bound flown" in text  # 3 m/s^2 is the top of the sweep
+    assert text.endswith("holds.")
+
+
+def test_a_generator_that_is_no_sooner_flips_the_claim_to_partly_then_does_not_hold() -> None:
+    slow = {**BASE_T, "minsnap": (40.0, 30.0, 19.0)}  # its fastest tracked 2 x 19 > bang-bang's 2 x 18
+    c = conclude_extension(_findings(slow, BASE_E))
+    assert c.answer("minsnap").faster is Verdict.DOES_NOT_HOLD and c.claim is Verdict.PARTLY
+    text = " ".join(render.extension_sentences(_findings(slow, BASE_E), c))
+    assert "holds only in part: for `timeopt`, not for `minsnap`." in text
+    both = {**slow, "timeopt": (40.0, 30.0, 19.0)}
+    c = conclude_extension(_findings(both, BASE_E))
+    assert c.claim is Verdict.DOES_NOT_HOLD and c.fastest_generator == "bangbang"
+    assert render.extension_sentences(_findings(both, BASE_E), c)[-1].endswith("does not hold.")
+
+
+def test_an_error_over_the_threshold_a_collision_or_a_violation_is_not_tracked() -> None:
+    f = _findings(BASE_T, BASE_E)
+    assert f.setting("timeopt", 3.0).tracked
+    over = _findings(BASE_T, {**BASE_E, "timeopt": (0.03, 0.04, 0.101)})
+    assert not over.setting("timeopt", 3.0).tracked and over.fastest("timeopt").accel_m_s2 == 1.5
+    hit = _findings(BASE_T, BASE_E, (_run("timeopt", "maze2", 3.0, 8.0, 0.05, status="collision"),))
+    s = hit.setting("timeopt", 3.0)
+    assert not s.tracked and (s.n_success, s.n_mazes) == (1, 2)
+    bad = _findings(BASE_T, BASE_E, (_run("timeopt", "maze1", 3.0, 8.0, 0.05, feasible=False),))
+    assert not bad.setting("timeopt", 3.0).tracked
+    assert "(1/2 ok)" in " ".join(render.extension_table(hit))
+
+
+def test_nothing_tracked_is_not_tested_and_a_missing_trajectory_has_no_total() -> None:
+    high = {g: (0.2, 0.3, 0.4) for g in BASE_E}
+    f = _findings(BASE_T, high)
+    c = conclude_extension(f)
+    assert c.claim is Verdict.NOT_TESTED and c.fastest_generator == ""
+    assert "No generator kept every maze within 0.10 m" in " ".join(render.extension_sentences(f, c))
+    gone = _findings(BASE_T, BASE_E, (_run("minsnap", "maze1", 1.5, math.nan, math.nan, status="infeasible"),))
+    assert math.isnan(gone.setting("minsnap", 1.5).total_flight_time_s)
+    c = conclude_extension(gone)
+    assert math.isnan(c.answer("minsnap").sooner_at_report_accel_pct)
+    assert "a maze has no trajectory (1/2 succeeded)" in " ".join(render.extension_sentences(gone, c))
+
+
+def test_a_baseline_never_tracked_makes_any_tracked_generator_faster() -> None:
+    f = _findings(BASE_T, {**BASE_E, "bangbang": (0.2, 0.3, 0.4)})
+    c = conclude_extension(f)
+    assert c.baseline_fastest is None and c.claim is Verdict.HOLDS
+    assert all(math.isnan(a.sooner_pct) for a in c.answers)
+    assert "where `bangbang` has no such setting" in " ".join(render.extension_sentences(f, c))
+
+
+def test_the_table_bolds_exactly_the_tracked_settings() -> None:
+    f = _findings(BASE_T, BASE_E)
+    rows = {line.split(" | ")[0].strip("| `"): line for line in render.extension_table(f)[2:]}
+    assert rows["bangbang"].count("**") == 2  # only 1 m/s^2
+    assert rows["minsnap"].count("**") == 2 * len(ACCELS)
+    f2 = replace(f, threshold_m=0.05)
+    assert render.extension_table(f2)[-1].count("**") == 2 * 2  # timeopt: 0.03 and 0.04 m only
