@@ -162,3 +162,35 @@ def test_course_world_matches_its_expected_path_length(capsys):
     cut = search(course.with_corner_cutting(), prob.goal).cost_m
     assert cut == pytest.approx(expected, abs=0.01)
     assert no_cut == pytest.approx(20.894, abs=0.001)
+
+
+def test_a_seed_given_to_a_seedless_planner_is_reported_not_silently_dropped(capsys):
+    code, out, _ = _run(capsys, "--seed", "7")
+    assert code == 0 and out.startswith("warning: --seed 7 has no effect: planner 'astar' takes no seed")
+    code, out, _ = _run(capsys, "--seed", "7", "--json")
+    assert json.loads(out)["warnings"] == ["--seed 7 has no effect: planner 'astar' takes no seed"]
+    code, out, _ = _run(capsys, "--json")
+    assert "warnings" not in json.loads(out)
+
+
+def test_seeds_change_a_sampling_planners_path_and_repeat_it(capsys):
+    paths = {}
+    for seed in ("1", "1", "2"):
+        code, out, _ = _run(capsys, "--planner", "ompl-rrtconnect", "--seed", seed, "--param", "simplify=false",
+                            "--json")
+        assert code == 0
+        paths.setdefault(seed, []).append(json.loads(out)["path"])
+    assert paths["1"][0] == paths["1"][1] and paths["1"][0] != paths["2"][0]
+
+
+def test_an_internal_error_is_one_line_and_exit_1(capsys, monkeypatch):
+    import quadopt.pipeline
+
+    def broken(*args, **kwargs):
+        raise ZeroDivisionError("injected")
+
+    monkeypatch.setattr(quadopt.pipeline, "plan", broken)
+    code, out, err = _run(capsys)
+    assert code == 1 and out == ""
+    assert _own_lines(err) == ["quadopt plan: internal error: ZeroDivisionError: injected (a bug in quadopt or a "
+                               "plugin; -vv prints the traceback)"]

@@ -6,7 +6,8 @@ with :mod:`pkgutil`, in alphabetical order. Other distributions
 add subcommands through the entry-point group ``quadopt.commands`` (a callable taking the
 subparsers object). Exit codes: 0 success, 2 bad input or an output that cannot be written
 (one line on stderr), 3 no path, 4 a flight, step or generation that failed (collision,
-divergence, missed goal, controller failure, infeasible), 130 interrupted.
+divergence, missed goal, controller failure, infeasible), 1 an internal error (a bug: one line
+on stderr, the traceback with ``-vv``), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from quadopt.resources import MEMORY_LIMIT_ENV
 __all__ = ["main"]
 
 EXIT_OK = 0
+EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_PATH = 3
 EXIT_FAILED = 4
@@ -89,3 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"quadopt {args.command}: interrupted\n")
         return 130
+    except OSError as exc:  # the machine's, not ours: a file, a disk, a permission
+        sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # a bug: one line, and the traceback when asked for (-vv)
+        logging.getLogger(__name__).debug("traceback of the internal error", exc_info=True)
+        sys.stderr.write(f"quadopt {args.command}: internal error: {type(exc).__name__}: {exc} (a bug in quadopt "
+                         "or a plugin; -vv prints the traceback)\n")
+        return EXIT_INTERNAL

@@ -26,7 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planner", default="astar", help="registered planner name (default: astar)")
     p.add_argument("--time-limit", type=float, metavar="S",
                    help="planning time limit, s (default: the planner's; A* none, OMPL planners 1)")
-    p.add_argument("--seed", type=int, default=0, help="random seed, for planners that take one (default 0)")
+    p.add_argument("--seed", type=int, help="random seed of a sampling planner (default: its own, 0); a planner "
+                   "without one (astar) ignores it with a warning")
     p.add_argument("--pruning", choices=[m.value for m in PruningMethod], default=PruningMethod.FEWEST.value,
                    help="how the dense path becomes waypoints (default: fewest; greedy is the report's pass)")
     p.add_argument("--param", nargs="+", default=[], metavar="KEY=VALUE",
@@ -39,6 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _plan(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from quadopt import plugin
     from quadopt.errors import ParameterError
     from quadopt.pipeline import plan
     from quadopt.planning import PlanningProblem
@@ -48,6 +50,9 @@ def _plan(args: argparse.Namespace) -> int:
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError(f"--time-limit must be > 0 s, got {args.time_limit}")
     world = load_world(args.world)
+    ignored = []
+    if args.seed is not None and not plugin.load(plugin.PLANNERS, args.planner).spec.has_param("seed"):
+        ignored.append(f"--seed {args.seed} has no effect: planner {args.planner!r} takes no seed")
     problem = PlanningProblem.from_world(world, start=args.start, goal=args.goal,
                                          resolution=resolution_arg(args.resolution), margin=args.margin)
     with busy(f"quadopt plan ({args.planner})"):
@@ -72,9 +77,13 @@ def _plan(args: argparse.Namespace) -> int:
         "pruning_time_s": result.pruning_time_s, "expansions": result.expansions,
         "graph_vertices": result.graph_vertices, "path": result.path, "waypoints": waypoints,
     }
+    if ignored:
+        out["warnings"] = ignored
     if args.json:
         print_json(out)
-    elif result.success:
+    for w in [] if args.json else ignored:
+        sys.stdout.write(f"warning: {w}\n")
+    if not args.json and result.success:
         sys.stdout.write(f"{args.planner} on {world.name}: solved, path {result.path_length_m:.3f} m "
                          f"({result.path.shape[0]} points), pruned {result.pruned_length_m:.3f} m "
                          f"({waypoints.shape[0]} waypoints), {result.planning_time_s * 1e3:.1f} ms"
