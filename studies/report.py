@@ -25,13 +25,16 @@ from quadopt.studies.report_figures import study_figures
 from quadopt.studies.report_stats import (
     METRIC_BY_KEY,
     MIN_PAIRS,
+    MIN_TREND_RUNS,
     SUCCESS_RATE,
     Better,
     Comparison,
+    Direction,
     GroupStats,
     MetricSpec,
     PairedTest,
     StudyAnalysis,
+    Trend,
     Verdict,
     analyse,
     decimals_for,
@@ -41,7 +44,7 @@ from quadopt.studies.report_stats import (
 )
 
 __all__ = ["load_records", "load_rows", "write_study_report", "render_summary", "comparison_sentence",
-           "FIGURE_PATTERNS"]
+           "trend_cell", "trend_sentence", "trend_section", "FIGURE_PATTERNS"]
 
 logger = logging.getLogger(__name__)
 
@@ -141,6 +144,8 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 def _p(p: float) -> str:
     if not math.isfinite(p):
         return "–"
+    if p == 0.0:  # underflow: smaller than any double
+        return "< 1e-300"
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
@@ -236,6 +241,59 @@ def _comparison_sentence(c: Comparison) -> str:
     return s
 
 
+def trend_cell(t: Trend) -> str:
+    """The trend column of ``t``'s row: its direction, with the numbers it was read from."""
+    if t.direction is Direction.CONSTANT:
+        return "the same in every run of a block"
+    if t.direction is Direction.TOO_FEW_RUNS:
+        return f"not tested ({t.n} runs; needs {MIN_TREND_RUNS})"
+    numbers = f"ρ = {t.rho:+.2f}, Holm-adjusted p = {_p(t.p_adjusted)}, {t.n} runs"
+    if t.direction is Direction.NO_SIGNIFICANT_TREND:
+        return f"no significant trend ({numbers})"
+    return f"**{t.direction.value}** ({numbers})"
+
+
+def trend_sentence(t: Trend) -> str:
+    """One sentence on ``t``: how its metric moves from the lowest to the highest swept value."""
+    m = METRIC_BY_KEY[t.metric]
+    ends = [(x, v) for x, v in zip(t.x, t.means) if math.isfinite(v)]
+    span = (f" (mean {_value(ends[0][1], m)} at {t.key} = {ends[0][0]:g}, {_value(ends[-1][1], m)} at "
+            f"{ends[-1][0]:g})") if len(ends) >= 2 else ""
+    who = f"`{t.category}`: " if t.category != "all runs" else ""
+    if t.direction in (Direction.RISES, Direction.FALLS):
+        return f"{who}{m.label} {t.direction.value} with {t.key}{span}."
+    if t.direction is Direction.NO_SIGNIFICANT_TREND:
+        return f"{who}{m.label} shows no significant trend with {t.key}{span}."
+    if t.direction is Direction.CONSTANT:
+        return f"{who}{m.label} does not change with {t.key}{span}."
+    return f"{who}{m.label} against {t.key}: too few runs to test."
+
+
+def trend_section(a: StudyAnalysis) -> list[str]:
+    """summary.md's "against the swept values" section: a table per swept key, then its moving metrics."""
+    lines = ["## Against the swept values", "",
+             "Per compared category: the metric's mean at each swept value (over worlds, the other swept values and "
+             "repeats), and Spearman's rank correlation ρ between the value and the metric, each block (one world "
+             "and one value of every other swept key) centred on its mean, so that differences between worlds are "
+             f"not read as scatter; p-values Holm-corrected over the {len(a.trends)} trends, at α = {a.alpha:g}. "
+             + _which_runs(a), ""]
+    for key in a.design.numeric_keys:
+        rows = [t for t in a.trends if t.key == key]
+        if not rows:
+            continue
+        xs = rows[0].x
+        lines += [f"### {key}", ""]
+        lines += _table(["category", "metric", *(f"{x:g}" for x in xs), "trend"],
+                        [[t.category, METRIC_BY_KEY[t.metric].column,
+                          *(_value(v, METRIC_BY_KEY[t.metric]).removesuffix(f" {METRIC_BY_KEY[t.metric].unit}")
+                            if math.isfinite(v) else "–" for v in t.means), trend_cell(t)] for t in rows])
+        moving = [t for t in rows if t.direction in (Direction.RISES, Direction.FALLS)]
+        lines += [""] + [f"- {trend_sentence(t)}" for t in moving] + ([""] if moving else [])
+        if not moving:
+            lines += [f"No metric moves significantly with {key}.", ""]
+    return lines
+
+
 # ------------------------------------------------------------------------------------------ markdown
 
 
@@ -328,6 +386,8 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
             lines += [f"- {comparison_sentence(c)}" for c in comps]
             lines.append("")
 
+    if a.trends:
+        lines += trend_section(a)
     for key, groups in a.pooled.items():
         over = [x for x in ("worlds" if d.panel_key else None,
                             *(k for k in d.compared_keys if k != key), *d.numeric_keys) if x]

@@ -25,6 +25,13 @@ tested against each other one with the Wilcoxon signed-rank test (two-sided;
 :func:`signed_rank_test`), the p-values Holm-corrected for those k - 1 tests. The effect
 size is the matched-pairs rank-biserial correlation, oriented so that +1 means the first is
 better in every pair, and the median paired difference.
+
+Trends (:func:`trends`): for each swept numeric key, each category and each
+:attr:`MetricSpec.trend` metric, Spearman's rank correlation between the key's value and the
+metric over the runs, after subtracting each block's mean (a block: one world and one value of
+every other swept key), so that the difference between worlds is not read as scatter; the
+p-values Holm-corrected over all the trends of the study. A significant correlation rises or
+falls; the means at each value are pooled over the blocks.
 """
 
 from __future__ import annotations
@@ -48,7 +55,8 @@ __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
            "ParetoPoint", "ParetoPlot", "pareto_front", "SafetyCurve", "SafetyPlot", "StripPlot", "StudyAnalysis",
-           "analyse", "MAX_HELD_LINES", "limits_with_floor", "decimals_for", "format_number", "format_mean_spread"]
+           "analyse", "Direction", "Trend", "trends", "MIN_TREND_RUNS",
+           "MAX_HELD_LINES", "limits_with_floor", "decimals_for", "format_number", "format_mean_spread"]
 
 
 # ------------------------------------------------------------------------------------------ metrics
@@ -95,6 +103,7 @@ class MetricSpec:
         tolerance: differences up to this, SI, count as ties on the Pareto front (a point
             slower by 0.01 s is not kept for being 0.2 mm more accurate); None: exact.
         log_scale: drawn on a logarithmic axis when its values span more than a decade.
+        trend: its trend against each swept numeric key is tested and tabled (:func:`trends`).
     """
 
     key: str
@@ -111,6 +120,7 @@ class MetricSpec:
     relevant_to: tuple[str, ...] = ()
     tolerance: float | None = None
     log_scale: bool = False
+    trend: bool = False
 
     def relevant(self, keys: Iterable[str]) -> bool:
         """Whether the metric is about one of the compared ``keys`` (see :attr:`relevant_to`)."""
@@ -142,16 +152,17 @@ _ERR = dict(unit="mm", scale=1e3, decimals=1, min_span=0.01, tolerance=0.001)
 #: Every metric the report knows, in the order it shows them; the one table of directions.
 METRICS: tuple[MetricSpec, ...] = (
     MetricSpec(SUCCESS_RATE, "success rate", "%", 100.0, Better.HIGHER, decimals=0, min_span=0.2),
-    MetricSpec("max_position_error_m", "max 3-D position error", better=Better.LOWER, lines=True, heatmap=True, **_ERR),
+    MetricSpec("max_position_error_m", "max 3-D position error", better=Better.LOWER, lines=True, heatmap=True,
+               trend=True, **_ERR),
     MetricSpec("position_rmse_m", "3-D position RMSE", better=Better.LOWER, lines=True, heatmap=True, **_ERR),
-    MetricSpec("max_horizontal_error_m", "max x/y position error", better=Better.LOWER, **_ERR),
+    MetricSpec("max_horizontal_error_m", "max x/y position error", better=Better.LOWER, trend=True, **_ERR),
     MetricSpec("max_vertical_error_m", "max z position error", better=Better.LOWER, **_ERR),
     MetricSpec("mean_z_error_m", "mean z error", better=Better.CLOSER_TO_ZERO, **_ERR),
     MetricSpec("altitude_offset_m", "altitude offset", better=Better.CLOSER_TO_ZERO, lines=True, **_ERR),
     MetricSpec("min_clearance_m", "min clearance", better=Better.HIGHER, over_all_runs=True, safety=True,
-               lines=True, **_ERR),
+               lines=True, trend=True, **_ERR),
     MetricSpec("flight_time_s", "flight time", "s", 1.0, Better.LOWER, decimals=2, min_span=0.1, lines=True,
-               tolerance=0.05),
+               tolerance=0.05, trend=True),
     MetricSpec("path_length_m", "path length", "m", 1.0, Better.LOWER, decimals=2, min_span=0.1, lines=True,
                relevant_to=("planner",)),
     MetricSpec("planning_time_s", "planning time", "ms", 1e3, Better.LOWER, decimals=None, lines=True,
@@ -1014,6 +1025,111 @@ def _strips(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSp
 # ------------------------------------------------------------------------------------------ analysis
 
 
+# ------------------------------------------------------------------------------------------ trends
+
+#: Fewest runs a trend is tested on.
+MIN_TREND_RUNS = 6
+
+
+class Direction(Enum):
+    """How a metric moves as a swept value grows."""
+
+    RISES = "rises"
+    """Significant positive rank correlation."""
+    FALLS = "falls"
+    """Significant negative rank correlation."""
+    NO_SIGNIFICANT_TREND = "no significant trend"
+    """Tested, not significant."""
+    CONSTANT = "constant"
+    """The same value in every run (within each block)."""
+    TOO_FEW_RUNS = "too few runs"
+    """Fewer than :data:`MIN_TREND_RUNS` runs with a value: not tested."""
+
+
+@dataclass(frozen=True, slots=True)
+class Trend:
+    """One metric of one category against one swept numeric key.
+
+    Attributes:
+        key: the swept key.
+        metric: the metric key.
+        category: the compared thing.
+        x: the key's values, ascending.
+        means: the metric's mean at each value over the runs there (SI; NaN: none).
+        n: runs with a value.
+        rho: Spearman's rank correlation of the value and the block-centred metric (NaN: not tested).
+        p_value: its two-sided p-value.
+        p_adjusted: Holm-adjusted over every trend of the study.
+        direction: what it says at :data:`ALPHA`.
+    """
+
+    key: str
+    metric: str
+    category: str
+    x: tuple[float, ...]
+    means: tuple[float, ...]
+    n: int
+    rho: float
+    p_value: float
+    p_adjusted: float
+    direction: Direction
+
+
+def _trend(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
+           ) -> tuple[tuple[float, ...], tuple[float, ...], int, float, float, bool]:
+    """(x values, means, n, rho, p, constant) of ``metric`` against ``key`` for ``category``'s runs."""
+    others = [k for k in design.numeric_keys if k != key]
+    xs, ys, blocks = [], [], []
+    for r in runs:
+        v = r.value(metric)
+        if design.category(r) == category and math.isfinite(v):
+            xs.append(float(r.params[key]))
+            ys.append(v)
+            blocks.append((design.panel(r), *(float(r.params[k]) for k in others)))
+    values = design.values[key]
+    means = tuple(float(np.mean([y for x, y in zip(xs, ys) if x == xv])) if xv in xs else math.nan
+                  for xv in values)
+    x = np.asarray(xs)
+    y = np.asarray(ys)
+    centred = y.copy()
+    for b in set(blocks):
+        sel = np.array([bb == b for bb in blocks])
+        centred[sel] -= y[sel].mean()
+    if len(ys) < MIN_TREND_RUNS or np.ptp(x) == 0:
+        return values, means, len(ys), math.nan, math.nan, False
+    if np.ptp(centred) <= 1e-12 * max(1.0, float(np.abs(y).max())):
+        return values, means, len(ys), math.nan, math.nan, True
+    res = sps.spearmanr(x, centred)
+    return values, means, len(ys), float(res.statistic), float(res.pvalue), False
+
+
+def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec], alpha: float = ALPHA
+           ) -> tuple[Trend, ...]:
+    """Every :attr:`MetricSpec.trend` metric of ``metrics`` against every swept numeric key of
+    ``design``, per category, over ``runs``; significant at ``alpha`` after the Holm correction."""
+    raw = []
+    for key in design.numeric_keys:
+        for m in metrics:
+            if not m.trend:
+                continue
+            for cat in design.categories:
+                raw.append((key, m, cat, *_trend(runs, design, key, m, cat)))
+    adjusted = holm([r[7] for r in raw])
+    out = []
+    for (key, m, cat, x, means, n, rho, p, constant), pa in zip(raw, adjusted):
+        if constant:
+            d = Direction.CONSTANT
+        elif not math.isfinite(pa):
+            d = Direction.TOO_FEW_RUNS
+        elif pa < alpha:
+            d = Direction.RISES if rho > 0 else Direction.FALLS
+        else:
+            d = Direction.NO_SIGNIFICANT_TREND
+        out.append(Trend(key=key, metric=m.key, category=cat, x=x, means=means, n=n, rho=rho, p_value=p,
+                         p_adjusted=pa, direction=d))
+    return tuple(out)
+
+
 @dataclass(frozen=True, slots=True)
 class StudyAnalysis:
     """Everything ``quadopt study report`` says about a study, computed.
@@ -1027,6 +1143,7 @@ class StudyAnalysis:
         pooled: compared key -> statistics per value, pooled over worlds, swept values and repeats.
         by_panel: compared key -> statistics per world and value (empty without world panels).
         comparisons: compared key -> one comparison per metric relevant to it.
+        trends: each trend metric against each swept numeric key, per category.
         line_plots: one per swept numeric key with two or more values.
         heatmaps: one per metric and pair of swept numeric keys (none with fewer than two keys).
         pareto: the flight time vs max error scatter, or None without those metrics.
@@ -1044,6 +1161,7 @@ class StudyAnalysis:
     pooled: Mapping[str, tuple[GroupStats, ...]]
     by_panel: Mapping[str, tuple[GroupStats, ...]]
     comparisons: Mapping[str, tuple[Comparison, ...]]
+    trends: tuple[Trend, ...]
     line_plots: tuple[LinePlot, ...]
     heatmaps: tuple[Heatmap, ...]
     pareto: ParetoPlot | None
@@ -1088,6 +1206,7 @@ def analyse(runs: Sequence[Run], alpha: float = ALPHA) -> StudyAnalysis:
     return StudyAnalysis(
         design=design, metrics=present, n_runs=len(runs), statuses=dict(Counter(r.status for r in runs)),
         points=points, pooled=pooled, by_panel=by_panel, comparisons=comparisons,
+        trends=trends(runs, design, present, alpha),
         line_plots=_line_plots(runs, design, _figure_metrics(design, present, "lines")),
         heatmaps=_heatmaps(runs, design, _figure_metrics(design, present, "heatmap")),
         pareto=_pareto(points), safety=_safety(runs, design),

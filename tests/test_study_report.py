@@ -487,7 +487,8 @@ def test_report_of_a_synthetic_folder(tmp_path: Path) -> None:
     assert {"max 3-D position error [mm], mean ± SD", "max x/y position error [mm], mean ± SD",
             "min clearance [mm], mean ± SD", "min clearance [mm], lowest", "flight time [s], mean ± SD"} <= set(cols)
     # the x/y column holds the horizontal error, not the 3-D one
-    row_a = next(line for line in md.splitlines() if line.startswith("| a |"))
+    pooled = md.split("## Pooled by trajectory")[1]
+    row_a = next(line for line in pooled.splitlines() if line.startswith("| a |"))
     cells = dict(zip(cols, (c.strip() for c in row_a.strip("|").split("|"))))
     a3d = [r.metrics["max_position_error_m"] for r in recs if r.params["trajectory"] == "a"]
     axy = [r.metrics["max_horizontal_error_m"] for r in recs if r.params["trajectory"] == "a"]
@@ -556,3 +557,54 @@ def test_public_functions_document_their_arguments(modname: str) -> None:
                 if p not in obj.__doc__:
                     missing.append(f"{name}: argument {p!r} undocumented")
     assert not missing, "\n".join(missing)
+
+
+# ------------------------------------------------------------------------------------------ trends against swept values
+
+
+def _trend_recs(slope: float, noise: float, world_offset: float = 5.0, n_rep: int = 3) -> list[Rec]:
+    """max x/y error = world offset + slope * accel + noise; flight time constant per world."""
+    rng = np.random.default_rng(0)
+    offsets = {"w1": 0.0, "w2": world_offset, "w3": 2 * world_offset}
+
+    def fn(cat, world, point, rep, extra):
+        e = 0.05 + 0.01 * offsets[world] + slope * point["accel"] + noise * rng.standard_normal()
+        return {"max_horizontal_error_m": e, "flight_time_s": 10.0 + offsets[world]}
+
+    return synthetic(fn, cats=("a", "b"), sweep={"accel": (1.0, 2.0, 3.0, 4.0)}, repeats=n_rep)
+
+
+def test_a_trend_is_read_within_worlds_and_its_direction_follows_the_slope() -> None:
+    from quadopt.studies.report_stats import Direction, trends
+
+    for slope, want in ((0.01, Direction.RISES), (-0.01, Direction.FALLS), (0.0, Direction.NO_SIGNIFICANT_TREND)):
+        runs = runs_from_records(_trend_recs(slope, noise=0.002))
+        t = {x.metric: x for x in trends(runs, study_design(runs), list(METRIC_BY_KEY.values())) if x.category == "a"}
+        assert t["max_horizontal_error_m"].direction is want, (slope, t["max_horizontal_error_m"])
+        assert t["flight_time_s"].direction is Direction.CONSTANT  # differs between worlds only
+    # the world offsets (0.05 m between worlds) dwarf the slope; pooled without centring, the
+    # correlation would be weak; centred per world it is scipy's on the centred values
+    runs = runs_from_records(_trend_recs(0.01, noise=0.002))
+    t = next(t for t in trends(runs, study_design(runs), list(METRIC_BY_KEY.values()))
+             if t.metric == "max_horizontal_error_m" and t.category == "a")
+    runs = [r for r in runs if r.params["trajectory"] == "a"]
+    x = np.array([r.params["accel"] for r in runs])
+    y = np.array([r.metrics["max_horizontal_error_m"] for r in runs])
+    w = [r.params["world"] for r in runs]
+    yc = y - np.array([y[[ww == v for ww in w]].mean() for v in w])
+    assert t.rho == pytest.approx(sps.spearmanr(x, yc).statistic)
+    assert t.rho > 0.9 > sps.spearmanr(x, y).statistic
+    assert t.means == pytest.approx(tuple(float(np.mean(y[x == a])) for a in (1.0, 2.0, 3.0, 4.0)))
+
+
+def test_too_few_runs_are_not_tested_and_the_summary_says_which_way_it_moves(tmp_path: Path) -> None:
+    from quadopt.studies.report import trend_section
+    from quadopt.studies.report_stats import Direction
+
+    few = runs_from_records(_trend_recs(0.01, 0.002, n_rep=1)[:5])
+    assert all(t.direction in (Direction.TOO_FEW_RUNS, Direction.CONSTANT) for t in analyse(few).trends)
+    text = "\n".join(trend_section(analyse(runs_from_records(_trend_recs(0.01, 0.002)))))
+    assert "| a | max x/y position error [mm] |" in text and "**rises**" in text
+    assert "- `a`: max x/y position error rises with accel (mean" in text
+    text = "\n".join(trend_section(analyse(runs_from_records(_trend_recs(-0.01, 0.002)))))
+    assert "**falls**" in text and "falls with accel" in text and "rises" not in text
