@@ -1,8 +1,9 @@
 """Vehicle parameters: the Crazyflie 2.0, the plant that is simulated and the model the controller believes.
 
 The nominal parameters live in ``quadopt/data/crazyflie2.toml`` with their sources. A run
-may give the *plant* other values than the *model* (``--plant mass_scale=1.11``), which is
-how the lab report's altitude offset from a mis-estimated mass is reproduced.
+may give the *plant* other values than the *model* (``--plant mass_scale=1.13``, the mass
+error of the studies' hardware-like plant), which is how the lab report's altitude offset
+from a mis-estimated mass is reproduced.
 """
 
 from __future__ import annotations

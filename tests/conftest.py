@@ -21,7 +21,7 @@ def _find_peer_worlds() -> Path:
         candidate = parent / "shared" / "peer-worlds"
         if candidate.is_dir():
             return candidate
-    return Path("/work/shared/peer-worlds")  # the workplace's shared folder
+    return REPO.parent / "shared" / "peer-worlds"  # absent: the tests that need it skip
 
 
 PEER_WORLDS = _find_peer_worlds()

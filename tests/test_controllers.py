@@ -51,7 +51,7 @@ def test_se3_flies_as_before_the_plugin_redesign():
 
 
 def test_se3_with_feedforward_flies_as_the_flag_did():
-    """feedforward=true of se3 flies today's --feedforward: the recorded trajectory flown again
+    """feedforward=true of se3 flies what the former --feedforward flag flew: the recorded trajectory flown again
     gives the recorded flight to 1e-9 m."""
     from quadopt.trajectory import Trajectory
     from quadopt.world import load_world

@@ -1,7 +1,9 @@
 """Trajectory generators: the plugins of the entry-point group ``quadopt.trajectories``.
 
 Built-in: ``bangbang`` (:mod:`quadopt.trajectories.bangbang`, the report's baseline), ``minsnap`` and
-``minjerk`` (:mod:`quadopt.trajectories.min_snap_qp`). ``quadopt trajectories`` lists what is installed.
+``minjerk`` (:mod:`quadopt.trajectories.min_snap_qp`), ``timeopt`` (:mod:`quadopt.trajectories.timeopt`,
+CasADi/IPOPT time-optimal inside minimum snap's corridors). ``quadopt trajectories`` lists what is
+installed.
 
 The generator contract (:class:`quadopt.generation.TrajectoryGenerator`)
 -------------------------------------------------------------------------
@@ -19,8 +21,9 @@ A generator is a class registered in ``pyproject.toml``::
    incompatible options there. ``quadopt.plugin.create(TRAJECTORIES, name, **params)``
    validates against the spec first. Every generator accepts:
 
-   - ``accel``: m/s^2, default 1.5 (the report's): the nominal acceleration (bang-bang) or
-     the acceleration limit of the time allocation (minimum snap and jerk);
+   - ``accel``: m/s^2: the nominal acceleration (bang-bang; default 1.5, the report's), the
+     acceleration limit of the time allocation (minimum snap and jerk; default 1.5) or an
+     optional extra bound besides the flatness limits (timeopt; default none);
    - ``times``: ``"heuristic"`` or ``"optimised"``, the time allocation (a generator with a
      fixed timing declares only the choices it supports).
 

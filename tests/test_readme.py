@@ -1,0 +1,54 @@
+"""The README states what the code does: its Python example runs and prints what it says, its
+tables list every JSON metric key, exit code and command there is."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+from quadopt import cli
+from quadopt.metrics import METRIC_KEYS
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+TEXT = README.read_text(encoding="utf-8")
+
+
+def _section(title: str) -> str:
+    return TEXT.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def test_the_python_example_runs_and_prints_what_the_readme_says(tmp_path: Path) -> None:
+    section = _section("Python API")
+    code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    claimed = re.search(r"prints `(.*?)` and `(.*?)`", section.replace("\n", " ")).groups()
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.splitlines() == list(claimed)
+    assert (tmp_path / "positions.png").stat().st_size > 5_000
+
+
+def test_the_json_table_lists_every_metric_key_in_order() -> None:
+    rows = re.findall(r"^\| `(\w+)` \|", _section("Commands"), re.M)
+    assert tuple(rows) == METRIC_KEYS
+
+
+def test_the_exit_code_table_has_every_code_the_cli_returns() -> None:
+    codes = {int(c) for c in re.findall(r"^\| (\d+) \|", _section("Commands"), re.M)}
+    assert codes == {cli.EXIT_OK, cli.EXIT_INTERNAL, cli.EXIT_BAD_INPUT, cli.EXIT_NO_PATH, cli.EXIT_FAILED, 130}
+
+
+def test_every_command_in_the_table_exists() -> None:
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    named = set(re.findall(r"^\| `quadopt (\w+)", _section("Commands"), re.M))
+    assert named and named <= set(sub.choices)
+    assert {"planners", "trajectories", "controllers"} <= set(sub.choices)
+
+
+def test_every_shipped_study_has_its_readme_entry() -> None:
+    from quadopt.studies.spec import shipped_specs
+
+    entries = re.findall(r"^\| `(\w+)` \(\d+", _section("Shipped studies"), re.M)
+    assert sorted(entries) == sorted(shipped_specs())
