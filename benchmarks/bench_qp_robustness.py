@@ -39,24 +39,13 @@ from quadopt import plugin
 from quadopt.trajectories._common import with_yaw
 from quadopt.trajectories._corridor_qp import solve_qp
 from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
-from quadopt.trajectories.synthetic import random_walk
+from quadopt.trajectories.synthetic import shrunk_walk
 from quadopt.trajectories.time_allocation import heuristic_durations
 from quadopt.trajectory import Trajectory
 
 #: The settings of the equality-only QP before issue 8: infeasibility tolerances at OSQP's defaults.
 LEGACY_SETTINGS = {"eps_prim_inf": 1e-4, "eps_dual_inf": 1e-4}
 MODES = ("legacy", "raw", "verified", "generator")
-
-
-def case(seed: int, short_m: float) -> np.ndarray:
-    """Waypoints of case ``seed``: a random walk with three segments shrunk to ``short_m``, m."""
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(10, 51))
-    w = random_walk(n, 1.0, seed=seed)
-    for i in rng.choice(n, 3, replace=False):
-        d = w[i + 1] - w[i]
-        w[i + 1:] += w[i] + short_m * d / np.linalg.norm(d) - w[i + 1]
-    return w
 
 
 def max_deviation(a: Trajectory, b: Trajectory, per_piece: int = 64) -> float:
@@ -73,7 +62,7 @@ def _traj(system, free: np.ndarray, durations: np.ndarray) -> Trajectory:
 
 def run_case(seed: int, short_m: float, qp_gen, exact_gen) -> list[dict]:
     """The four solves of one case; one record each."""
-    w = case(seed, short_m)
+    w = shrunk_walk(seed, short_m)
     t = heuristic_durations(w, 1.5, 10.0)
     system = build_system(w, t, 4)
     exact = _traj(system, solve_exact(system), t)

@@ -1,13 +1,28 @@
-"""Random small worlds and queries for the planning tests (fixed seeds)."""
+"""Random small worlds and queries for the planning tests (fixed seeds), and the report's mazes planned."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from quadopt import plugin
 from quadopt.errors import PlanningError
 from quadopt.planners._voxel_graph import connectors
 from quadopt.planning import PlanningProblem
-from quadopt.world import World
+from quadopt.world import World, load_world
+
+MAZES = ("maze1", "maze2", "maze3")
+
+
+def planned_mazes() -> dict[str, tuple[PlanningProblem, np.ndarray]]:
+    """Each of the report's mazes: its problem (the world file's grid and margin) and the A*
+    waypoints (fewest pruning). Raises AssertionError if one is not solved."""
+    out = {}
+    for name in MAZES:
+        prob = PlanningProblem.from_world(load_world(name))
+        res = plugin.create(plugin.PLANNERS, "astar").solve(prob).pruned(prob.grid)
+        assert res.success and res.waypoints is not None, f"{name}: {res.message}"
+        out[name] = (prob, res.waypoints)
+    return out
 
 
 def random_world(rng: np.random.Generator, name: str = "random") -> World:

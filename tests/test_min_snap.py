@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+from _planning_worlds import planned_mazes
 from _trajectory_checks import end_derivative, jumps, start_derivative
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -21,7 +22,7 @@ from quadopt.trajectories._common import with_yaw
 from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
 from quadopt.trajectories.collision import chords_in_collision, default_step, sample_path
 from quadopt.trajectories.min_snap_qp import MinimumJerk, MinimumSnap, fixed_time_coefficients
-from quadopt.trajectories.synthetic import corner_world, random_walk
+from quadopt.trajectories.synthetic import corner_world, random_walk, shrunk_walk
 from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, segment_cost, trapezoid_time
 from quadopt.trajectory import Trajectory
 from quadopt.world import load_world
@@ -233,13 +234,7 @@ def exact_check(traj: Trajectory, grid, dt: float = 1e-3) -> bool:
 def maze_problems():
     if "astar" not in plugin.names(plugin.PLANNERS):
         pytest.skip("the astar planner is not installed")
-    out = {}
-    for name in ("maze1", "maze2", "maze3"):
-        prob = PlanningProblem.from_world(load_world(name))
-        res = plugin.create(plugin.PLANNERS, "astar").solve(prob).pruned(prob.grid)
-        assert res.success
-        out[name] = (prob, res.waypoints)
-    return out
+    return planned_mazes()
 
 
 def test_verification_samples_are_step_apart_and_chords_match_the_exact_test(maze_problems):
@@ -331,17 +326,6 @@ def test_qp_failure_is_infeasible_or_falls_back(monkeypatch):
 
 
 # ---------------------------------------------------------------------------- QP verification (issue 8)
-def shrunk_walk(seed: int, short_m: float) -> np.ndarray:
-    """Issue 8's cases: a random walk of 10-50 segments with three segments shrunk to ``short_m``."""
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(10, 51))
-    w = random_walk(n, 1.0, seed=seed)
-    for i in rng.choice(n, 3, replace=False):
-        d = w[i + 1] - w[i]
-        w[i + 1:] += w[i] + short_m * d / np.linalg.norm(d) - w[i + 1]
-    return w
-
-
 def dense_deviation(a: Trajectory, b: Trajectory, per_piece: int = 64) -> float:
     """Largest position distance between two trajectories with the same breaks, m."""
     s = np.linspace(0.0, 1.0, per_piece + 1)

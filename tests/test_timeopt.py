@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 import pytest
+from _planning_worlds import planned_mazes
 from _trajectory_checks import end_derivative, jumps, start_derivative
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -174,12 +175,8 @@ def maze_results():
     if "astar" not in plugin.names(plugin.PLANNERS):
         pytest.skip("the astar planner is not installed")
     out = {}
-    for name in ("maze1", "maze2", "maze3"):
-        prob = PlanningProblem.from_world(load_world(name))
-        res = plugin.create(plugin.PLANNERS, "astar").solve(prob).pruned(prob.grid)
-        assert res.success
-        gen = TimeOptimal().generate(res.waypoints, grid=prob.grid)
-        out[name] = (prob, res.waypoints, gen)
+    for name, (prob, waypoints) in planned_mazes().items():
+        out[name] = (prob, waypoints, TimeOptimal().generate(waypoints, grid=prob.grid))
     return out
 
 

@@ -1,15 +1,17 @@
-"""Helpers shared by the generators: input checks, yaw column, feasibility."""
+"""Helpers shared by the generators: input checks, yaw column, failures, feasibility."""
 
 from __future__ import annotations
 
 import logging
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
 
 from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.flatness import FeasibilityLimits, check_feasibility, feasibility_time_scale
+from quadopt.generation import GenerationResult, GenerationStatus
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams, crazyflie2
 
@@ -25,6 +27,15 @@ def check_yaw(yaw: float, owner: str) -> float:
     if not math.isfinite(y):
         raise TrajectoryError(f"{owner}: yaw must be finite, got {yaw!r}")
     return y
+
+
+def failed(name: str, t_start: float, status: GenerationStatus, message: str, iterations: int = 0,
+           repairs: int = 0) -> GenerationResult:
+    """The logged result of generator ``name`` failing with ``status`` and ``message``; ``t_start`` is
+    the ``time.perf_counter()`` at which it began (s), ``iterations`` and ``repairs`` its work so far."""
+    logger.info("%s: %s", name, message)
+    return GenerationResult(status, message, name, None, time.perf_counter() - t_start, iterations=iterations,
+                            n_repairs=repairs)
 
 
 def with_yaw(coeffs: np.ndarray, yaw: float) -> np.ndarray:

@@ -23,8 +23,8 @@ from quadopt.flatness import FeasibilityLimits
 from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
-from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility
-from quadopt.trajectories.collision import polyline_collisions, warm_up
+from quadopt.trajectories._common import check_vehicle_args, check_yaw, failed, finish_feasibility
+from quadopt.trajectories.collision import polyline_collision_message, warm_up
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams
 
@@ -107,14 +107,9 @@ class BangBang:
         p = self.params
         w = check_waypoints(waypoints)
         yaw = check_yaw(yaw, "bangbang")
-        if grid is not None:
-            bad = polyline_collisions(grid, w)
-            if bad.size:
-                i = int(bad[0])
-                msg = (f"straight segment {i} ({w[i].tolist()} -> {w[i + 1].tolist()}) touches an inflated "
-                       f"obstacle or leaves the bounds ({bad.size} segments do)")
-                logger.info("bangbang: %s", msg)
-                return GenerationResult(GenerationStatus.COLLISION, msg, "bangbang", None, time.perf_counter() - t0)
+        bad = None if grid is None else polyline_collision_message(grid, w)
+        if bad is not None:  # bang-bang flies the polyline itself
+            return failed("bangbang", t0, GenerationStatus.COLLISION, bad)
         durations, coeffs = bangbang_coefficients(w, p.accel, yaw)
         traj = Trajectory.from_local_coefficients(durations, coeffs, waypoints=w, name="bangbang")
         done = finish_feasibility(traj, "bangbang", p.check_feasibility, p.enforce_feasibility,

@@ -23,7 +23,8 @@ from quadopt.occupancy import OccupancyGrid
 from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 
-__all__ = ["warm_up", "default_step", "sample_path", "chords_in_collision", "colliding_pieces", "polyline_collisions"]
+__all__ = ["warm_up", "default_step", "sample_path", "chords_in_collision", "colliding_pieces", "polyline_collisions",
+           "polyline_collision_message"]
 
 _COARSE = 16
 _MIN_SAMPLES = 8
@@ -147,3 +148,15 @@ def polyline_collisions(grid: OccupancyGrid, waypoints: np.ndarray) -> np.ndarra
     """Indices of the straight segments ``waypoints[i] -> waypoints[i+1]`` in collision on ``grid`` (exact)."""
     w = np.asarray(waypoints, dtype=float)
     return np.flatnonzero(grid.segments_in_collision(w[:-1], w[1:]))
+
+
+def polyline_collision_message(grid: OccupancyGrid, waypoints: np.ndarray) -> str | None:
+    """Why the straight segments through ``waypoints`` (n, 3), m, are not collision-free on ``grid``:
+    the first that touches an inflated obstacle or leaves the bounds, and how many do (None: none)."""
+    w = np.asarray(waypoints, dtype=float)
+    bad = polyline_collisions(grid, w)
+    if not bad.size:
+        return None
+    i = int(bad[0])
+    return (f"straight segment {i} ({w[i].tolist()} -> {w[i + 1].tolist()}) touches an inflated obstacle or leaves "
+            f"the bounds ({bad.size} of {w.shape[0] - 1} segments do)")

@@ -54,10 +54,10 @@ from quadopt.flatness import FeasibilityLimits
 from quadopt.generation import REPORT_ACCEL_M_S2, GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
-from quadopt.trajectories._common import check_vehicle_args, check_yaw, finish_feasibility, with_yaw
+from quadopt.trajectories._common import check_vehicle_args, check_yaw, failed, finish_feasibility, with_yaw
 from quadopt.trajectories._corridor_qp import POSITION_TOL_M, solve_qp
 from quadopt.trajectories._spline_kernel import build_system, coefficients, knot_values, solve_exact
-from quadopt.trajectories.collision import colliding_pieces, default_step, polyline_collisions, warm_up
+from quadopt.trajectories.collision import colliding_pieces, default_step, polyline_collision_message, warm_up
 from quadopt.trajectories.corridor import safe_corridors
 from quadopt.trajectories.time_allocation import heuristic_durations, optimise_durations, trapezoid_time
 from quadopt.trajectory import Trajectory
@@ -145,18 +145,11 @@ class MinimumDerivative:
         yaw = check_yaw(yaw, name)
 
         def fail(status: GenerationStatus, message: str, iterations: int = 0, repairs: int = 0) -> GenerationResult:
-            logger.info("%s: %s", name, message)
-            return GenerationResult(status, message, name, None, time.perf_counter() - t_start,
-                                    iterations=iterations, n_repairs=repairs)
+            return failed(name, t_start, status, message, iterations, repairs)
 
-        if grid is not None:
-            bad = polyline_collisions(grid, w)
-            if bad.size:
-                i = int(bad[0])
-                return fail(GenerationStatus.COLLISION,
-                            f"straight segment {i} ({w[i].tolist()} -> {w[i + 1].tolist()}) itself touches an "
-                            f"inflated obstacle or leaves the bounds; waypoints must be joined by "
-                            f"collision-free segments ({bad.size} are not)")
+        bad = None if grid is None else polyline_collision_message(grid, w)
+        if bad is not None:
+            return fail(GenerationStatus.COLLISION, f"{bad}: waypoints must be joined by collision-free segments")
         durations = heuristic_durations(w, self.params.accel, self.params.max_speed)
         candidates = [durations]
         iterations = 0

@@ -1,6 +1,8 @@
 """Synthetic waypoint paths and worlds for benchmarks, tests and studies (seeded, reproducible).
 
 - :func:`random_walk`: Gaussian-step waypoints in empty space.
+- :func:`shrunk_walk`: a random walk with three segments shrunk to a given length (issue 8's
+  ill-conditioned QP cases: duration ratios near 20 at 1 cm, 60 at 1 mm).
 - :func:`corner_world`: an axis-aligned random walk that turns at every waypoint, with a box
   just inside every corner, where a smooth trajectory cuts the corner. The straight
   segments are collision-free by construction (boxes that would touch any segment are
@@ -16,7 +18,7 @@ import numpy as np
 from quadopt.occupancy import OccupancyGrid
 from quadopt.world import World
 
-__all__ = ["random_walk", "corner_world"]
+__all__ = ["random_walk", "shrunk_walk", "corner_world"]
 
 
 def random_walk(n_segments: int, step_m: float = 1.0, seed: int = 0) -> np.ndarray:
@@ -25,6 +27,18 @@ def random_walk(n_segments: int, step_m: float = 1.0, seed: int = 0) -> np.ndarr
     rng = np.random.default_rng(seed)
     steps = rng.normal(0.0, step_m, size=(n_segments, 3))
     return np.vstack([np.zeros(3), np.cumsum(steps, axis=0)]) + np.array([0.0, 0.0, 1.0])
+
+
+def shrunk_walk(seed: int, short_m: float) -> np.ndarray:
+    """Waypoints, m: a :func:`random_walk` of 10-50 segments of 1 m steps (the count drawn from
+    ``seed``) whose three segments drawn from ``seed`` are shrunk to ``short_m`` m."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(10, 51))
+    w = random_walk(n, 1.0, seed=seed)
+    for i in rng.choice(n, 3, replace=False):
+        d = w[i + 1] - w[i]
+        w[i + 1:] += w[i] + short_m * d / np.linalg.norm(d) - w[i + 1]
+    return w
 
 
 def corner_world(n_segments: int, seed: int = 0, margin: float = 0.1, clearance: float = 0.05,

@@ -59,8 +59,8 @@ from quadopt.generation import GenerationResult, GenerationStatus, TimeAllocatio
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
 from quadopt.trajectories import _timeopt_nlp as nlp
-from quadopt.trajectories._common import check_vehicle_args, check_yaw, with_yaw
-from quadopt.trajectories.collision import colliding_pieces, polyline_collisions, warm_up
+from quadopt.trajectories._common import check_vehicle_args, check_yaw, failed, with_yaw
+from quadopt.trajectories.collision import colliding_pieces, polyline_collision_message, warm_up
 from quadopt.trajectories.corridor import safe_corridors
 from quadopt.trajectories.min_snap_qp import CollisionHandling, MinimumSnap
 from quadopt.trajectory import Trajectory
@@ -380,18 +380,11 @@ class TimeOptimal:
         limits = self.limits or FeasibilityLimits()
 
         def fail(status: GenerationStatus, message: str, iterations: int = 0, repairs: int = 0) -> GenerationResult:
-            logger.info("%s: %s", name, message)
-            return GenerationResult(status, message, name, None, time.perf_counter() - t_start,
-                                    iterations=iterations, n_repairs=repairs)
+            return failed(name, t_start, status, message, iterations, repairs)
 
-        if grid is not None:
-            bad = polyline_collisions(grid, w)
-            if bad.size:
-                i = int(bad[0])
-                return fail(GenerationStatus.COLLISION,
-                            f"straight segment {i} ({w[i].tolist()} -> {w[i + 1].tolist()}) itself touches an "
-                            f"inflated obstacle or leaves the bounds, so it has no safe corridor ({bad.size} "
-                            f"segments do)")
+        bad = None if grid is None else polyline_collision_message(grid, w)
+        if bad is not None:
+            return fail(GenerationStatus.COLLISION, f"{bad}: such a segment has no safe corridor")
         if vehicle.weight >= limits.thrust_fraction * vehicle.max_thrust:
             return fail(GenerationStatus.INFEASIBLE,
                         f"limits too tight: hover needs {vehicle.weight:.4f} N, more than the thrust limit "
