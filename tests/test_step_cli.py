@@ -25,10 +25,10 @@ def test_step_json_fields(tmp_path) -> None:
 
 
 def test_heavier_plant_offset_through_cli() -> None:
-    r = run("step", "--axis", "z", "--size", "0.5", "--duration", "10", "--plant", "mass_scale=1.11", "--json")
+    r = run("step", "--axis", "z", "--size", "0.5", "--duration", "10", "--plant", "mass_scale=1.13", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["steady_state_error_m"] == pytest.approx(9.81 * 0.11 / 11, rel=0.05)
+    assert out["steady_state_error_m"] == pytest.approx(9.81 * 0.13 / 11, rel=0.05)
 
 
 def test_failed_flight_reports_no_step_metrics() -> None:
@@ -58,3 +58,31 @@ def test_bad_input_is_one_line(args: list[str], needle: str) -> None:
     assert len(lines) == 1, r.stderr
     assert needle in lines[0]
     assert "Traceback" not in r.stderr
+
+
+def test_a_step_too_short_to_settle_is_not_a_success() -> None:
+    """2 s is shorter than the y loop's 2.77 s settling time: status not_settled, exit 4, and no settling time."""
+    r = run("step", "--axis", "y", "--size", "1", "--duration", "2", "--json")
+    out = json.loads(r.stdout)
+    assert r.returncode == 4 and out["status"] == "not_settled" and out["settling_time_s"] is None
+    ok = json.loads(run("step", "--axis", "y", "--size", "1", "--duration", "4", "--json").stdout)
+    assert ok["status"] == "settled" and 2.0 < ok["settling_time_s"] < 3.0
+
+
+def test_a_flight_that_ends_off_the_goal_is_missed_goal_exit_4() -> None:
+    """50 % heavier than the model: the altitude offset g * 0.5 / Kp_z = 0.446 m exceeds the 0.15 m goal tolerance."""
+    r = run("fly", "--plant", "mass_scale=1.5", "--json")
+    out = json.loads(r.stdout)
+    assert r.returncode == 4 and out["status"] == "missed_goal" and not out["reached_goal"] and not out["collided"]
+    assert out["goal_error_m"] == pytest.approx(9.81 * 0.5 / 11, rel=0.02)
+    r = run("fly", "--plant", "mass_scale=1.05", "--json")  # 0.045 m: inside the tolerance
+    assert r.returncode == 0 and json.loads(r.stdout)["status"] == "success"
+
+
+def test_the_memory_limit_refuses_work_before_it_starts() -> None:
+    r = run("--memory-limit", "0.001", "fly")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "0.001 GB limit" in r.stderr
+    r = run("plan", "--resolution", "0.002")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "voxels (limit" in r.stderr
+    r = run("--memory-limit", "-1", "fly")
+    assert r.returncode == 2 and "--memory-limit must be a positive number" in r.stderr
