@@ -72,9 +72,9 @@ def _jobs(worlds: list[str], generators: list[str]) -> list[tuple[str, str, floa
 
 def _run(args: tuple[str, str, float | None, dict[str, Any]]) -> dict:
     world, gen, accel, params = args
-    params = dict(params)
-    times = params.pop("times", None)  # a FlyConfig field, like accel
-    s = fly(replace(GENERATORS[gen], world=world, accel=accel, times=times, trajectory_params=params)).summary()
+    gen_params = dict(params)
+    times = gen_params.pop("times", None)  # a FlyConfig field, like accel
+    s = fly(replace(GENERATORS[gen], world=world, accel=accel, times=times, trajectory_params=gen_params)).summary()
     keep = ("status", "flight_time_s", "peak_acceleration_m_s2", "max_position_error_m", "position_rmse_m",
             "min_clearance_m", "reached_goal", "collided", "trajectory_time_s", "feasibility_violations")
     return {"world": world, "generator": gen, "accel": accel, "params": params, **{k: s[k] for k in keep}}

@@ -159,13 +159,16 @@ class LabReportOptions:
             raise StudyError(f"report: latencies must be numbers >= 0 (s), got {list(self.latencies)}")
         if not (math.isfinite(self.max_shift_s) and self.max_shift_s > 0):
             raise StudyError(f"report: max_shift_s must be a number of seconds > 0, got {self.max_shift_s!r}")
-        if len(set(self.generators)) != len(self.generators):
-            raise StudyError(f"report: generators must be distinct names, got {list(self.generators)}")
+        if len(set(self.generators)) != len(self.generators) or len(self.generators) == 1:
+            raise StudyError(f"report: generators must be distinct names, a baseline and at least one to compare "
+                             f"with it (or none: no extension), got {list(self.generators)}")
         for name in self.generators:
             try:
-                plugin.load(plugin.TRAJECTORIES, name)
+                gen = plugin.load(plugin.TRAJECTORIES, name)
             except PluginError as exc:
                 raise StudyError(f"report: generators: {exc}") from None
+            if not gen.spec.has_param("accel"):
+                raise StudyError(f"report: generators: {name!r} has no 'accel' parameter for the extension to sweep")
         if self.generators and (not self.extension_accels or not all(
                 math.isfinite(a) and a > 0 for a in self.extension_accels)):
             raise StudyError(f"report: extension_accels must be numbers > 0 (m/s^2), got {list(self.extension_accels)}")

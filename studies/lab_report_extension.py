@@ -22,7 +22,7 @@ from typing import Any
 from quadopt.studies.lab_report_findings import FigureRef, Verdict
 
 __all__ = ["GeneratorRun", "GeneratorSetting", "ExtensionFindings", "GeneratorAnswer", "ExtensionConclusion",
-           "conclude_extension"]
+           "conclude_extension", "TIME_TIE_S"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,8 +66,8 @@ class GeneratorSetting:
         n_success: mazes that ended ``success`` with a trajectory inside the flatness limits.
         total_flight_time_s: sum of the flight times over the mazes, s (NaN if one has none).
         max_xy_error_m: largest x/y error over the mazes, m.
-        tracked: every maze succeeded (inside the flatness limits) and the largest x/y error is
-            at most the threshold.
+        tracked: every maze succeeded (inside the flatness limits) with a flight time, and the
+            largest x/y error is at most the threshold.
     """
 
     generator: str
@@ -124,7 +124,7 @@ class ExtensionFindings:
         errs = [r.max_xy_error_m for r in runs if math.isfinite(r.max_xy_error_m)]
         worst = max(errs) if len(errs) == len(self.mazes) else math.nan
         tracked = (len(ok) == len(self.mazes) and len(runs) == len(self.mazes) and math.isfinite(worst)
-                   and worst <= self.threshold_m)
+                   and worst <= self.threshold_m and math.isfinite(total))
         return GeneratorSetting(generator=generator, accel_m_s2=accel_m_s2, n_mazes=len(runs), n_success=len(ok),
                                 total_flight_time_s=total, max_xy_error_m=worst, tracked=tracked)
 
@@ -138,6 +138,11 @@ class ExtensionFindings:
         return min(tracked, key=lambda s: (s.total_flight_time_s, s.accel_m_s2)) if tracked else None
 
 
+#: Two total flight times within this many seconds of each other are a tie (neither is sooner):
+#: the flight-time tolerance of the study report.
+TIME_TIE_S = 0.05
+
+
 @dataclass(frozen=True, slots=True)
 class GeneratorAnswer:
     """One generator against the baseline.
@@ -145,19 +150,25 @@ class GeneratorAnswer:
     Attributes:
         generator: registered name.
         fastest: its fastest tracked setting (None: none).
-        at_report_accel: its setting at the report's acceleration.
-        sooner_pct: how much sooner its fastest tracked flights are than the baseline's, % of the
-            baseline's total (NaN when either has none).
-        sooner_at_report_accel_pct: the same at the report's acceleration, tracked or not (NaN: a
-            total is missing).
-        faster: HOLDS when its fastest tracked flights are sooner than the baseline's (or the
-            baseline has none and it has), DOES_NOT_HOLD when not, NOT_TESTED when it has none.
+        at_report_accel: its setting at the report's acceleration (tracked or not).
+        sooner_s: how much sooner its fastest tracked flights are than the baseline's, s
+            (negative: later; NaN when either has none).
+        sooner_pct: the same in % of the baseline's total.
+        sooner_at_report_accel_s: the same at the report's acceleration, tracked or not, s
+            (NaN: a total is missing).
+        sooner_at_report_accel_pct: that in % of the baseline's total there.
+        faster: HOLDS when its fastest tracked flights are sooner than the baseline's by more
+            than :data:`TIME_TIE_S`, or it has a tracked setting and the baseline none;
+            DOES_NOT_HOLD when they are not sooner, or when it has no tracked setting and the
+            baseline has; NOT_TESTED when neither has one.
     """
 
     generator: str
     fastest: GeneratorSetting | None
     at_report_accel: GeneratorSetting
+    sooner_s: float
     sooner_pct: float
+    sooner_at_report_accel_s: float
     sooner_at_report_accel_pct: float
     faster: Verdict
 
@@ -172,10 +183,12 @@ class ExtensionConclusion:
         baseline_at_report_accel: its setting at the report's acceleration.
         answers: one per other generator, in the order flown.
         fastest_generator: the generator (baseline included) whose fastest tracked flights are the
-            soonest ("" when no setting is tracked).
+            soonest ("" when no setting is tracked; the first flown among ties).
         claim: "a generator with continuous movement between waypoints flies the mazes sooner than
-            bang-bang": HOLDS when every compared generator's ``faster`` holds, PARTLY when some,
-            DOES_NOT_HOLD when none does, NOT_TESTED when none is tracked or none was compared.
+            bang-bang, tracking within the report's bound", over the answers that are tested:
+            HOLDS when each holds, PARTLY when some do, DOES_NOT_HOLD when none does,
+            NOT_TESTED when no answer is tested (no tracked setting on either side) or there is
+            nothing to compare.
     """
 
     baseline: str
@@ -190,10 +203,11 @@ class ExtensionConclusion:
         return next(a for a in self.answers if a.generator == generator)
 
 
-def _sooner_pct(time_s: float, baseline_s: float) -> float:
+def _sooner(time_s: float, baseline_s: float) -> tuple[float, float]:
+    """(seconds, % of the baseline) by which ``time_s`` is sooner than ``baseline_s`` (NaN: one is missing)."""
     if not (math.isfinite(time_s) and math.isfinite(baseline_s)) or baseline_s <= 0:
-        return math.nan
-    return 100.0 * (1.0 - time_s / baseline_s)
+        return math.nan, math.nan
+    return baseline_s - time_s, 100.0 * (1.0 - time_s / baseline_s)
 
 
 def conclude_extension(f: ExtensionFindings) -> ExtensionConclusion:
@@ -204,24 +218,24 @@ def conclude_extension(f: ExtensionFindings) -> ExtensionConclusion:
     for g in f.generators[1:]:
         fast = f.fastest(g)
         at = f.setting(g, f.report_accel_m_s2)
+        s_s, s_pct = _sooner(fast.total_flight_time_s, base.total_flight_time_s) if (
+            fast is not None and base is not None) else (math.nan, math.nan)
         if fast is None:
-            faster = Verdict.NOT_TESTED
-        elif base is None or fast.total_flight_time_s < base.total_flight_time_s:
+            faster = Verdict.NOT_TESTED if base is None else Verdict.DOES_NOT_HOLD
+        elif base is None or s_s > TIME_TIE_S:
             faster = Verdict.HOLDS
         else:
             faster = Verdict.DOES_NOT_HOLD
-        answers.append(GeneratorAnswer(
-            generator=g, fastest=fast, at_report_accel=at,
-            sooner_pct=_sooner_pct(fast.total_flight_time_s, base.total_flight_time_s)
-            if fast is not None and base is not None else math.nan,
-            sooner_at_report_accel_pct=_sooner_pct(at.total_flight_time_s, base_report.total_flight_time_s),
-            faster=faster))
+        r_s, r_pct = _sooner(at.total_flight_time_s, base_report.total_flight_time_s)
+        answers.append(GeneratorAnswer(generator=g, fastest=fast, at_report_accel=at, sooner_s=s_s, sooner_pct=s_pct,
+                                       sooner_at_report_accel_s=r_s, sooner_at_report_accel_pct=r_pct,
+                                       faster=faster))
     candidates = [s for s in (base, *(a.fastest for a in answers)) if s is not None]
     fastest = min(candidates, key=lambda s: s.total_flight_time_s).generator if candidates else ""
     tested = [a.faster for a in answers if a.faster is not Verdict.NOT_TESTED]
     if not tested:
         claim = Verdict.NOT_TESTED
-    elif all(v is Verdict.HOLDS for v in tested) and len(tested) == len(answers):
+    elif all(v is Verdict.HOLDS for v in tested):
         claim = Verdict.HOLDS
     elif any(v is Verdict.HOLDS for v in tested):
         claim = Verdict.PARTLY

@@ -10,8 +10,14 @@ can feed them synthetic conclusions.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
+from quadopt.studies.lab_report_extension import (
+    TIME_TIE_S,
+    ExtensionConclusion,
+    ExtensionFindings,
+    GeneratorAnswer,
+    GeneratorSetting,
+)
 from quadopt.studies.lab_report_findings import (
     ERROR_TIE_M,
     MISALIGNMENT_AGREE_S,
@@ -42,9 +48,6 @@ from quadopt.studies.lab_report_findings import (
     XYExplanationConclusion,
     XYLimit,
 )
-
-if TYPE_CHECKING:
-    from quadopt.studies.lab_report_extension import ExtensionConclusion, ExtensionFindings, GeneratorSetting
 
 __all__ = ["render_markdown", "render_table1", "reading_text", "gains_sentence", "plant_sentence",
            "step_sentences", "z_step_sentence", "offset_sentence", "table1_sentences", "xy_explanation_sentences",
@@ -541,56 +544,90 @@ def _setting_text(s: GeneratorSetting, top_m_s2: float) -> str:
     return f"{s.total_flight_time_s:.1f} s at {s.accel_m_s2:g} m/s² (largest x/y error {_m(s.max_xy_error_m)}{top})"
 
 
-def _sooner_text(pct: float, baseline: str) -> str:
-    if not math.isfinite(pct):
+def _sooner_text(sooner_s: float, sooner_pct: float, baseline: str) -> str:
+    if not math.isfinite(sooner_s):
         return "n/a"
-    return f"{abs(pct):.0f} % {'sooner' if pct > 0 else 'later'} than `{baseline}`" if round(abs(pct)) else \
-        f"as soon as `{baseline}`"
+    if abs(sooner_s) <= TIME_TIE_S:
+        return f"as soon as `{baseline}`, within {TIME_TIE_S:g} s"
+    pct = abs(sooner_pct)
+    amount = f"{pct:.0f} %" if pct >= 1 else f"{pct:.1f} %"
+    return f"{amount} {'sooner' if sooner_s > 0 else 'later'} than `{baseline}`"
+
+
+def _why_untracked(f: ExtensionFindings, generator: str) -> str:
+    """Why no setting of ``generator`` is tracked, from its flights."""
+    settings = f.settings(generator)
+    failing = [s for s in settings if s.n_success < s.n_mazes]
+    over = [s for s in settings if s.n_success == s.n_mazes and not s.tracked]
+    reasons: dict[str, int] = {}
+    for r in f.runs:
+        if r.generator == generator and (r.status != "success" or not r.feasible):
+            why = r.status if r.status != "success" else "outside the flatness limits"
+            reasons[why] = reasons.get(why, 0) + 1
+    parts = []
+    if failing:
+        parts.append(f"at {len(failing)} of {len(settings)} bounds a maze did not succeed ("
+                     + ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) + ")")
+    if over:
+        best = min(over, key=lambda s: s.max_xy_error_m)
+        parts.append(f"at {len(over)} of {len(settings)} bounds the largest x/y error exceeded "
+                     f"{f.threshold_m:.2f} m (smallest: {_m(best.max_xy_error_m)} at {best.accel_m_s2:g} m/s²)")
+    return "; ".join(parts) if parts else "no flights"
+
+
+def _at_report_text(f: ExtensionFindings, a: GeneratorAnswer, base_at: GeneratorSetting, baseline: str) -> str:
+    at = a.at_report_accel
+    head = f"at the report's {f.report_accel_m_s2:g} m/s² "
+    if math.isfinite(a.sooner_at_report_accel_s):
+        def total(s: GeneratorSetting) -> str:
+            return f"{s.total_flight_time_s:.1f} s" + ("" if s.tracked else " (not tracked)")
+
+        return (head + f"it takes {total(at)} against {total(base_at)} "
+                f"({_sooner_text(a.sooner_at_report_accel_s, a.sooner_at_report_accel_pct, baseline)})")
+    missing = [f"`{g}`" for g, s in ((a.generator, at), (baseline, base_at))
+               if not math.isfinite(s.total_flight_time_s)]
+    return head + f"{_join(missing)} has no trajectory on every maze"
 
 
 def extension_sentences(f: ExtensionFindings, c: ExtensionConclusion) -> list[str]:
     """The extension's findings: the fastest generator, each against the baseline, and the claim's verdict."""
     n = len(f.mazes)
     top = max(f.accels_m_s2)
-    lead = (f"A setting counts when every maze ({n}) reached the goal without collision inside the flatness limits "
-            f"with the largest x/y error at most {f.threshold_m:.2f} m (the report's bound).")
-    out = [lead]
+    thr = f"{f.threshold_m:.2f} m"
+    out = [f"A setting is *tracked* when every maze ({n}) reached the goal without collision, inside the flatness "
+           f"limits, with the largest x/y error at most {thr} (the report's bound)."]
     base = c.baseline_fastest
     if c.fastest_generator:
         best = base if c.fastest_generator == c.baseline else c.answer(c.fastest_generator).fastest
-        assert best is not None
+        assert best is not None  # the fastest generator has a tracked setting by construction
         out.append(f"The fastest is `{c.fastest_generator}`: {_setting_text(best, top)} over the mazes.")
     else:
-        out.append(f"No generator kept every maze within {f.threshold_m:.2f} m at any acceleration flown "
-                   f"({_join([f'{a:g}' for a in f.accels_m_s2])} m/s²).")
+        out.append(f"No generator was tracked at any acceleration flown ({_join([f'{a:g}' for a in f.accels_m_s2])} "
+                   "m/s²).")
     out.append(f"`{c.baseline}` (the baseline): " + (
         f"{_setting_text(base, top)}." if base is not None else
-        f"no acceleration flown kept every maze within {f.threshold_m:.2f} m."))
+        f"no acceleration flown was tracked: {_why_untracked(f, c.baseline)}."))
     for a in c.answers:
-        at, b_at = a.at_report_accel, c.baseline_at_report_accel
-        at_text = (f"at the report's {f.report_accel_m_s2:g} m/s² it takes {at.total_flight_time_s:.1f} s against "
-                   f"{b_at.total_flight_time_s:.1f} s ({_sooner_text(a.sooner_at_report_accel_pct, c.baseline)})"
-                   if math.isfinite(a.sooner_at_report_accel_pct) else
-                   f"at the report's {f.report_accel_m_s2:g} m/s² a maze has no trajectory "
-                   f"({at.n_success}/{at.n_mazes} succeeded)")
+        at_text = _at_report_text(f, a, c.baseline_at_report_accel, c.baseline)
         if a.fastest is None:
-            out.append(f"`{a.generator}`: no acceleration flown kept every maze within {f.threshold_m:.2f} m; "
+            out.append(f"`{a.generator}`: no acceleration flown was tracked: {_why_untracked(f, a.generator)}; "
                        f"{at_text}.")
         elif base is None:
-            out.append(f"`{a.generator}`: {_setting_text(a.fastest, top)}, where `{c.baseline}` has no such setting; "
+            out.append(f"`{a.generator}`: {_setting_text(a.fastest, top)}, tracked where `{c.baseline}` never is; "
                        f"{at_text}.")
         else:
             out.append(f"`{a.generator}`: {_setting_text(a.fastest, top)}, "
-                       f"{_sooner_text(a.sooner_pct, c.baseline)}; {at_text}.")
+                       f"{_sooner_text(a.sooner_s, a.sooner_pct, c.baseline)}; {at_text}.")
     holds = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.HOLDS]
-    fails = [f"`{a.generator}`" for a in c.answers if a.faster is not Verdict.HOLDS]
-    claim = (f"So the report's proposal, a generator with continuous movement between waypoints flies the mazes sooner "
-             f"than `{c.baseline}`, {_VERDICT_CLAIM[c.claim]}")
+    fails = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.DOES_NOT_HOLD]
+    untested = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.NOT_TESTED]
+    claim = (f"So the report's proposal, that a generator with continuous movement between waypoints flies the mazes "
+             f"sooner than `{c.baseline}` while tracking within {thr}, {_VERDICT_CLAIM[c.claim]}")
     if c.claim is Verdict.PARTLY:
-        claim += f": for {_join(holds)}, not for {_join(fails)}."
-    else:
-        claim += "."
-    out.append(claim)
+        claim += f": for {_join(holds)}, not for {_join(fails)}"
+    if untested and c.claim is not Verdict.NOT_TESTED:
+        claim += f" (not tested for {_join(untested)}: neither it nor `{c.baseline}` was tracked)"
+    out.append(claim + ".")
     return out
 
 
@@ -798,10 +835,11 @@ def render_markdown(f: LabReportFindings, c: Conclusions) -> str:
                "method, such as minimum jerk or snap, that would enable continuous movement between waypoints.", "",
                f"Each generator ({_join([f'`{g}`' for g in e.generators])}) through the same A* waypoints of "
                f"{_join(list(e.mazes))} at each acceleration bound on the hardware-like plant, flown by "
-               f"`{e.controller}` ({params}); the bound is bang-bang's nominal acceleration, the polynomial "
-               "generators' acceleration limit and timeopt's extra bound besides the flatness limits (records: "
-               f"{_study_link(f, 'extension_study')}). Total flight time over the mazes and largest x/y error; "
-               "bold where every maze reached the goal without collision within the x/y bound:", ""]
+               f"`{e.controller}` ({params}); the bound is each generator's `accel` (for the built-in ones: "
+               "bang-bang's nominal acceleration, minimum jerk's and snap's acceleration limit, timeopt's extra bound "
+               f"besides the flatness limits; records: {_study_link(f, 'extension_study')}). Total flight time over "
+               "the mazes and largest x/y error; bold where tracked (every maze at the goal, no collision, inside the "
+               "flatness limits, x/y within the report's bound):", ""]
         md += extension_table(e) + [""]
         md += [line for ref in e.figures for line in _figure(ref)]
         md += [" ".join(extension_sentences(e, c.extension)), ""]

@@ -25,8 +25,9 @@ from quadopt.studies.report_figures import study_figures
 from quadopt.studies.report_stats import (
     METRIC_BY_KEY,
     MIN_PAIRS,
-    MIN_TREND_RUNS,
+    MIN_TREND_CELLS,
     SUCCESS_RATE,
+    TREND_PERMUTATIONS,
     Better,
     Comparison,
     Direction,
@@ -144,8 +145,6 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 def _p(p: float) -> str:
     if not math.isfinite(p):
         return "–"
-    if p == 0.0:  # underflow: smaller than any double
-        return "< 1e-300"
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
@@ -243,39 +242,56 @@ def _comparison_sentence(c: Comparison) -> str:
 
 def trend_cell(t: Trend) -> str:
     """The trend column of ``t``'s row: its direction, with the numbers it was read from."""
+    m = METRIC_BY_KEY[t.metric]
     if t.direction is Direction.CONSTANT:
-        return "the same in every run of a block"
-    if t.direction is Direction.TOO_FEW_RUNS:
-        return f"not tested ({t.n} runs; needs {MIN_TREND_RUNS})"
-    numbers = f"ρ = {t.rho:+.2f}, Holm-adjusted p = {_p(t.p_adjusted)}, {t.n} runs"
+        return "the same in every cell of a block"
+    if t.direction is Direction.ONE_VALUE:
+        return f"flown at one {t.key} only"
+    if t.direction is Direction.TOO_FEW_CELLS:
+        return f"not tested ({t.n_cells} cells; needs {MIN_TREND_CELLS})"
+    numbers = (f"ρ = {t.rho:+.2f}, Holm-adjusted p = {_p(t.p_adjusted)}, {t.n_cells} cells of {t.n_runs} runs; "
+               f"rises in {t.n_rising}, falls in {t.n_falling} of {t.n_blocks} blocks")
     if t.direction is Direction.NO_SIGNIFICANT_TREND:
         return f"no significant trend ({numbers})"
-    return f"**{t.direction.value}** ({numbers})"
+    if t.direction is Direction.BELOW_TOLERANCE:
+        return (f"significant but within the metric's {_value(m.tolerance or 0.0, m)} tolerance (changes by "
+                f"{_value(t.change, m)}; {numbers})")
+    return f"**{t.direction.value}** by {_value(t.change, m)} ({numbers})"
 
 
 def trend_sentence(t: Trend) -> str:
     """One sentence on ``t``: how its metric moves from the lowest to the highest swept value."""
     m = METRIC_BY_KEY[t.metric]
     ends = [(x, v) for x, v in zip(t.x, t.means) if math.isfinite(v)]
-    span = (f" (mean {_value(ends[0][1], m)} at {t.key} = {ends[0][0]:g}, {_value(ends[-1][1], m)} at "
+    span = (f" ({_value(ends[0][1], m)} at {t.key} = {ends[0][0]:g}, {_value(ends[-1][1], m)} at "
             f"{ends[-1][0]:g})") if len(ends) >= 2 else ""
     who = f"`{t.category}`: " if t.category != "all runs" else ""
     if t.direction in (Direction.RISES, Direction.FALLS):
         return f"{who}{m.label} {t.direction.value} with {t.key}{span}."
+    if t.direction is Direction.BELOW_TOLERANCE:
+        return f"{who}{m.label} changes with {t.key} by no more than its tolerance{span}."
     if t.direction is Direction.NO_SIGNIFICANT_TREND:
         return f"{who}{m.label} shows no significant trend with {t.key}{span}."
     if t.direction is Direction.CONSTANT:
         return f"{who}{m.label} does not change with {t.key}{span}."
-    return f"{who}{m.label} against {t.key}: too few runs to test."
+    return f"{who}{m.label} against {t.key}: not tested ({trend_cell(t)})."
 
 
 def trend_section(a: StudyAnalysis) -> list[str]:
     """summary.md's "against the swept values" section: a table per swept key, then its moving metrics."""
+    tested = sum(math.isfinite(t.p_value) for t in a.trends)
     lines = ["## Against the swept values", "",
-             "Per compared category: the metric's mean at each swept value (over worlds, the other swept values and "
-             "repeats), and Spearman's rank correlation ρ between the value and the metric, each block (one world "
-             "and one value of every other swept key) centred on its mean, so that differences between worlds are "
-             f"not read as scatter; p-values Holm-corrected over the {len(a.trends)} trends, at α = {a.alpha:g}. "
+             "Per compared category: the metric's mean at each swept value, adjusted for the blocks (a block: one "
+             "world and one value of every other swept key; the adjusted mean is the plain mean over worlds, the "
+             "other swept values and repeats when every block has every value). The trend is Spearman's rank "
+             "correlation ρ between the value and the metric, over cells (a block at one value, its repeats "
+             "averaged) each block centred on its mean, tested by permuting the values within each block "
+             f"({TREND_PERMUTATIONS} permutations, so p ≥ {1 / (TREND_PERMUTATIONS + 1):.0e}; with few blocks "
+             "and values the smallest possible p is larger: three values in three blocks give 2/216 at best); "
+             f"p-values Holm-corrected over the categories of each key and metric ({tested} trends tested), at "
+             f"α = {a.alpha:g}. A metric rises or falls when the trend is significant and its adjusted means "
+             "change by more than the metric's tolerance; the blocks in which it rises and falls are counted "
+             "beside. "
              + _which_runs(a), ""]
     for key in a.design.numeric_keys:
         rows = [t for t in a.trends if t.key == key]
@@ -290,7 +306,7 @@ def trend_section(a: StudyAnalysis) -> list[str]:
         moving = [t for t in rows if t.direction in (Direction.RISES, Direction.FALLS)]
         lines += [""] + [f"- {trend_sentence(t)}" for t in moving] + ([""] if moving else [])
         if not moving:
-            lines += [f"No metric moves significantly with {key}.", ""]
+            lines += [f"No metric moves significantly with {key} by more than its tolerance.", ""]
     return lines
 
 

@@ -27,15 +27,19 @@ size is the matched-pairs rank-biserial correlation, oriented so that +1 means t
 better in every pair, and the median paired difference.
 
 Trends (:func:`trends`): for each swept numeric key, each category and each
-:attr:`MetricSpec.trend` metric, Spearman's rank correlation between the key's value and the
-metric over the runs, after subtracting each block's mean (a block: one world and one value of
-every other swept key), so that the difference between worlds is not read as scatter; the
-p-values Holm-corrected over all the trends of the study. A significant correlation rises or
-falls; the means at each value are pooled over the blocks.
+:attr:`MetricSpec.trend` metric, the runs are averaged into cells (one block, i.e. one world and
+one value of every other swept key, at one value of the key), each block is centred on its mean
+(the difference between worlds is not read as scatter), and Spearman's rank correlation
+between the key's value and the centred cells is tested by permuting the values within each
+block (the repeats of a cell are not counted as independent evidence); the p-values
+Holm-corrected over the categories of each key and metric (the comparisons, too, are corrected
+within a metric). A significant correlation whose block-adjusted means change by more than the
+metric's tolerance rises or falls.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections import Counter
@@ -55,7 +59,7 @@ __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
            "ParetoPoint", "ParetoPlot", "pareto_front", "SafetyCurve", "SafetyPlot", "StripPlot", "StudyAnalysis",
-           "analyse", "Direction", "Trend", "trends", "MIN_TREND_RUNS",
+           "analyse", "Direction", "Trend", "trends", "MIN_TREND_CELLS", "TREND_PERMUTATIONS",
            "MAX_HELD_LINES", "limits_with_floor", "decimals_for", "format_number", "format_mean_spread"]
 
 
@@ -1027,23 +1031,30 @@ def _strips(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSp
 
 # ------------------------------------------------------------------------------------------ trends
 
-#: Fewest runs a trend is tested on.
-MIN_TREND_RUNS = 6
+#: Fewest cells (a block at one swept value, its repeats averaged) a trend is tested on.
+MIN_TREND_CELLS = 4
+#: Permutations of the trend test (its smallest p-value is 1 / (TREND_PERMUTATIONS + 1)).
+TREND_PERMUTATIONS = 9999
+_TREND_CHUNK = 500
 
 
 class Direction(Enum):
     """How a metric moves as a swept value grows."""
 
     RISES = "rises"
-    """Significant positive rank correlation."""
+    """Significant positive rank correlation, and a change larger than the metric's tolerance."""
     FALLS = "falls"
-    """Significant negative rank correlation."""
+    """Significant negative rank correlation, and a change larger than the metric's tolerance."""
+    BELOW_TOLERANCE = "below tolerance"
+    """Significant, but the adjusted means change by no more than the metric's tolerance."""
     NO_SIGNIFICANT_TREND = "no significant trend"
     """Tested, not significant."""
     CONSTANT = "constant"
-    """The same value in every run (within each block)."""
-    TOO_FEW_RUNS = "too few runs"
-    """Fewer than :data:`MIN_TREND_RUNS` runs with a value: not tested."""
+    """The same value in every cell of a block."""
+    ONE_VALUE = "one value"
+    """The category was flown at one value of the key only."""
+    TOO_FEW_CELLS = "too few cells"
+    """Fewer than :data:`MIN_TREND_CELLS` cells with a value: not tested."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -1055,12 +1066,19 @@ class Trend:
         metric: the metric key.
         category: the compared thing.
         x: the key's values, ascending.
-        means: the metric's mean at each value over the runs there (SI; NaN: none).
-        n: runs with a value.
-        rho: Spearman's rank correlation of the value and the block-centred metric (NaN: not tested).
-        p_value: its two-sided p-value.
-        p_adjusted: Holm-adjusted over every trend of the study.
-        direction: what it says at :data:`ALPHA`.
+        means: the metric's mean at each value, adjusted for the blocks (least-squares means of
+            the additive fit block + value over the cells: the plain mean when every block has every
+            value), SI; NaN where no run has a value.
+        n_runs: runs with a value.
+        n_cells: cells (one block at one value, its repeats averaged) the test used.
+        rho: Spearman's rank correlation of the value and the block-centred cell means (NaN: not tested).
+        p_value: two-sided, from :data:`TREND_PERMUTATIONS` permutations of the values within
+            each block (seeded, so reproducible).
+        p_adjusted: Holm-adjusted over the tested trends of this key and metric (one per category).
+        direction: what it says at :data:`ALPHA` and the metric's tolerance.
+        n_blocks: blocks with two or more values of the key.
+        n_rising: of those, blocks in which the metric rises with the key (Spearman > 0).
+        n_falling: blocks in which it falls.
     """
 
     key: str
@@ -1068,65 +1086,146 @@ class Trend:
     category: str
     x: tuple[float, ...]
     means: tuple[float, ...]
-    n: int
+    n_runs: int
+    n_cells: int
     rho: float
     p_value: float
     p_adjusted: float
     direction: Direction
+    n_blocks: int = 0
+    n_rising: int = 0
+    n_falling: int = 0
+
+    @property
+    def change(self) -> float:
+        """Largest minus smallest adjusted mean, SI (NaN with fewer than two)."""
+        v = [m for m in self.means if math.isfinite(m)]
+        return max(v) - min(v) if len(v) >= 2 else math.nan
 
 
-def _trend(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
-           ) -> tuple[tuple[float, ...], tuple[float, ...], int, float, float, bool]:
-    """(x values, means, n, rho, p, constant) of ``metric`` against ``key`` for ``category``'s runs."""
+def _permutation_rho_test(xr: np.ndarray, yr: np.ndarray, blocks: np.ndarray) -> tuple[float, float]:
+    """Spearman's rho of the ranks ``xr``, ``yr`` and its two-sided p-value by permuting ``xr`` within ``blocks``."""
+    def rho(x: np.ndarray) -> np.ndarray:
+        xc = x - x.mean(axis=-1, keepdims=True)
+        yc = yr - yr.mean()
+        return (xc @ yc) / np.sqrt((xc * xc).sum(axis=-1) * (yc * yc).sum())
+
+    observed = float(rho(xr))
+    rng = np.random.default_rng(0)
+    order = np.argsort(blocks, kind="stable")
+    offset = blocks.astype(float) * 2.0
+    hits = 0
+    done = 0
+    while done < TREND_PERMUTATIONS:
+        m = min(_TREND_CHUNK, TREND_PERMUTATIONS - done)
+        perm = np.argsort(rng.random((m, xr.size)) + offset, axis=1)  # grouped by block, shuffled within
+        xp = np.empty((m, xr.size))
+        xp[:, order] = xr[perm]
+        hits += int(np.count_nonzero(np.abs(rho(xp)) >= abs(observed) - 1e-12))
+        done += m
+    return observed, (hits + 1) / (TREND_PERMUTATIONS + 1)
+
+
+def _least_squares_means(blocks: np.ndarray, x: np.ndarray, y: np.ndarray, values: tuple[float, ...]
+                         ) -> tuple[float, ...]:
+    """Each value's mean under the additive fit y = block effect + value effect (least squares), averaged
+    over the blocks: the plain mean when every block has every value, unbiased by a block missing some."""
+    present = [v for v in values if np.any(x == v)]
+    n_blocks = int(blocks.max()) + 1
+    a = np.zeros((y.size, n_blocks + len(present) - 1))
+    a[np.arange(y.size), blocks] = 1.0
+    for j, v in enumerate(present[1:]):
+        a[x == v, n_blocks + j] = 1.0
+    coef, *_ = np.linalg.lstsq(a, y, rcond=None)
+    base = float(coef[:n_blocks].mean())
+    effect = dict(zip(present, [0.0, *map(float, coef[n_blocks:])]))
+    return tuple(base + effect[v] if v in effect else math.nan for v in values)
+
+
+def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
+                   ) -> tuple[tuple[float, ...], int, int, float, float, Direction | None]:
+    """(adjusted means, runs, cells, rho, p, a direction decided without a test or None)."""
     others = [k for k in design.numeric_keys if k != key]
-    xs, ys, blocks = [], [], []
+    cells: dict[tuple, list[float]] = {}
     for r in runs:
         v = r.value(metric)
         if design.category(r) == category and math.isfinite(v):
-            xs.append(float(r.params[key]))
-            ys.append(v)
-            blocks.append((design.panel(r), *(float(r.params[k]) for k in others)))
+            block = (design.panel(r), *(float(r.params[k]) for k in others))
+            cells.setdefault((block, float(r.params[key])), []).append(v)
     values = design.values[key]
-    means = tuple(float(np.mean([y for x, y in zip(xs, ys) if x == xv])) if xv in xs else math.nan
-                  for xv in values)
-    x = np.asarray(xs)
-    y = np.asarray(ys)
+    n_runs = sum(len(v) for v in cells.values())
+    if not cells:
+        return tuple(math.nan for _ in values), 0, 0, math.nan, math.nan, Direction.TOO_FEW_CELLS
+    keys = list(cells)
+    block_ids = {b: i for i, b in enumerate(dict.fromkeys(b for b, _ in keys))}
+    blocks = np.array([block_ids[b] for b, _ in keys])
+    x = np.array([xv for _, xv in keys])
+    y = np.array([float(np.mean(cells[k])) for k in keys])
     centred = y.copy()
-    for b in set(blocks):
-        sel = np.array([bb == b for bb in blocks])
-        centred[sel] -= y[sel].mean()
-    if len(ys) < MIN_TREND_RUNS or np.ptp(x) == 0:
-        return values, means, len(ys), math.nan, math.nan, False
+    for b in range(len(block_ids)):
+        centred[blocks == b] -= y[blocks == b].mean()
+    means = _least_squares_means(blocks, x, y, values)
+    if np.ptp(x) == 0:
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.ONE_VALUE
+    if len(keys) < MIN_TREND_CELLS:
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.TOO_FEW_CELLS
     if np.ptp(centred) <= 1e-12 * max(1.0, float(np.abs(y).max())):
-        return values, means, len(ys), math.nan, math.nan, True
-    res = sps.spearmanr(x, centred)
-    return values, means, len(ys), float(res.statistic), float(res.pvalue), False
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.CONSTANT
+    rho, p = _permutation_rho_test(sps.rankdata(x), sps.rankdata(centred), blocks)
+    return means, n_runs, len(keys), rho, p, None
+
+
+def _block_directions(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
+                      ) -> tuple[int, int, int]:
+    """(blocks with two or more values of ``key``, those where the metric rises, those where it falls)."""
+    others = [k for k in design.numeric_keys if k != key]
+    cells: dict[tuple, dict[float, list[float]]] = {}
+    for r in runs:
+        v = r.value(metric)
+        if design.category(r) == category and math.isfinite(v):
+            block = (design.panel(r), *(float(r.params[k]) for k in others))
+            cells.setdefault(block, {}).setdefault(float(r.params[key]), []).append(v)
+    n = up = down = 0
+    for by_x in cells.values():
+        if len(by_x) < 2:
+            continue
+        n += 1
+        xs = sorted(by_x)
+        ys = [float(np.mean(by_x[xv])) for xv in xs]
+        if np.ptp(ys) == 0:
+            continue
+        rho = float(sps.spearmanr(xs, ys).statistic) if len(xs) > 2 else float(np.sign(ys[1] - ys[0]))
+        up += rho > 0
+        down += rho < 0
+    return n, up, down
 
 
 def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec], alpha: float = ALPHA
            ) -> tuple[Trend, ...]:
     """Every :attr:`MetricSpec.trend` metric of ``metrics`` against every swept numeric key of
-    ``design``, per category, over ``runs``; significant at ``alpha`` after the Holm correction."""
+    ``design``, per category, over ``runs``; significant at ``alpha`` after the Holm correction,
+    moving when its adjusted means also change by more than the metric's tolerance."""
     raw = []
     for key in design.numeric_keys:
         for m in metrics:
-            if not m.trend:
-                continue
-            for cat in design.categories:
-                raw.append((key, m, cat, *_trend(runs, design, key, m, cat)))
-    adjusted = holm([r[7] for r in raw])
+            if m.trend:
+                family = [(key, m, cat, *_trend_numbers(runs, design, key, m, cat)) for cat in design.categories]
+                raw += [(*r, pa) for r, pa in zip(family, holm([r[7] for r in family]))]
     out = []
-    for (key, m, cat, x, means, n, rho, p, constant), pa in zip(raw, adjusted):
-        if constant:
-            d = Direction.CONSTANT
-        elif not math.isfinite(pa):
-            d = Direction.TOO_FEW_RUNS
-        elif pa < alpha:
-            d = Direction.RISES if rho > 0 else Direction.FALLS
-        else:
+    for key, m, cat, means, n_runs, n_cells, rho, p, decided, pa in raw:
+        nb, up, down = _block_directions(runs, design, key, m, cat)
+        t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
+                  n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
+                  n_blocks=nb, n_rising=up, n_falling=down)
+        if decided is not None:
+            d = decided
+        elif pa >= alpha:
             d = Direction.NO_SIGNIFICANT_TREND
-        out.append(Trend(key=key, metric=m.key, category=cat, x=x, means=means, n=n, rho=rho, p_value=p,
-                         p_adjusted=pa, direction=d))
+        elif m.tolerance is not None and not t.change > m.tolerance:
+            d = Direction.BELOW_TOLERANCE
+        else:
+            d = Direction.RISES if rho > 0 else Direction.FALLS
+        out.append(dataclasses.replace(t, direction=d))
     return tuple(out)
 
 

@@ -514,6 +514,7 @@ def test_a_reused_folder_reports_only_the_runs_asked_for(tmp_path: Path) -> None
     (dict(latencies=(-0.01,)), "latencies"),
     (dict(generators=("bangbang", "no-such-generator")), "unknown trajectory"),
     (dict(generators=("minsnap", "minsnap")), "distinct"),
+    (dict(generators=("bangbang",)), "at least one to compare"),
     (dict(extension_accels=(0.0,)), "extension_accels"),
     (dict(extension_controller_params=(("no_such_gain", 1.0),)), "extension_controller_params"),
 ])

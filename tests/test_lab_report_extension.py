@@ -89,20 +89,54 @@ def test_nothing_tracked_is_not_tested_and_a_missing_trajectory_has_no_total() -
     f = _findings(BASE_T, high)
     c = conclude_extension(f)
     assert c.claim is Verdict.NOT_TESTED and c.fastest_generator == ""
-    assert "No generator kept every maze within 0.10 m" in " ".join(render.extension_sentences(f, c))
+    text = " ".join(render.extension_sentences(f, c))
+    assert "No generator was tracked at any acceleration flown" in text
+    assert "at 3 of 3 bounds the largest x/y error exceeded 0.10 m (smallest: 0.200 m at 1 m/s²)" in text
     gone = _findings(BASE_T, BASE_E, (_run("minsnap", "maze1", 1.5, math.nan, math.nan, status="infeasible"),))
     assert math.isnan(gone.setting("minsnap", 1.5).total_flight_time_s)
     c = conclude_extension(gone)
     assert math.isnan(c.answer("minsnap").sooner_at_report_accel_pct)
-    assert "a maze has no trajectory (1/2 succeeded)" in " ".join(render.extension_sentences(gone, c))
+    assert "`minsnap` has no trajectory on every maze" in " ".join(render.extension_sentences(gone, c))
 
 
-def test_a_baseline_never_tracked_makes_any_tracked_generator_faster() -> None:
+def test_a_baseline_never_tracked_makes_any_tracked_generator_faster_within_the_bound() -> None:
+    """Bang-bang is quicker at 3 m/s^2 but never within 0.10 m: the claim is about tracked flights, and
+    the report-acceleration comparison says which side is not tracked."""
     f = _findings(BASE_T, {**BASE_E, "bangbang": (0.2, 0.3, 0.4)})
     c = conclude_extension(f)
     assert c.baseline_fastest is None and c.claim is Verdict.HOLDS
     assert all(math.isnan(a.sooner_pct) for a in c.answers)
-    assert "where `bangbang` has no such setting" in " ".join(render.extension_sentences(f, c))
+    text = " ".join(render.extension_sentences(f, c))
+    assert "tracked where `bangbang` never is" in text and "while tracking within 0.10 m, holds." in text
+    assert "it takes 34.0 s against 30.0 s (not tracked)" in text  # minsnap at 1.5 m/s^2 is tracked, bang-bang not
+
+
+def test_a_generator_that_fails_everywhere_does_not_hold_and_says_why() -> None:
+    """minsnap collides in maze2 at every bound while bang-bang is tracked: not faster, and the reason is named."""
+    crash = tuple(_run("minsnap", "maze2", a, t, 0.03, status="collision") for a, t in zip(ACCELS, (9.0, 7.0, 5.0)))
+    f = _findings(BASE_T, BASE_E, crash)
+    c = conclude_extension(f)
+    assert c.answer("minsnap").faster is Verdict.DOES_NOT_HOLD and c.claim is Verdict.PARTLY
+    text = " ".join(render.extension_sentences(f, c))
+    assert "`minsnap`: no acceleration flown was tracked: at 3 of 3 bounds a maze did not succeed (collision 3)" in text
+    assert "(not tracked) against" in text  # its report-acceleration total is not a tracked one
+    assert "for `timeopt`, not for `minsnap`." in text
+
+
+def test_a_tie_is_neither_sooner_nor_later() -> None:
+    """Within TIME_TIE_S of the baseline's total the verdict is 'no sooner' and the text says 'as soon as'."""
+    from quadopt.studies.lab_report_extension import TIME_TIE_S
+
+    for delta, verdict in ((-0.02, Verdict.DOES_NOT_HOLD), (0.02, Verdict.DOES_NOT_HOLD),
+                           (-0.5, Verdict.HOLDS), (0.5, Verdict.DOES_NOT_HOLD)):
+        per_maze = 18.0 + delta / len(MAZES)  # bang-bang's tracked setting: 18 s a maze at 1 m/s^2
+        times = {"bangbang": BASE_T["bangbang"], "minsnap": (per_maze, 100.0, 100.0)}
+        errs = {"bangbang": BASE_E["bangbang"], "minsnap": (0.03, 0.2, 0.2)}
+        f = _findings(times, errs)
+        c = conclude_extension(f)
+        assert c.answer("minsnap").faster is verdict, delta
+        text = " ".join(render.extension_sentences(f, c))
+        assert (f"as soon as `bangbang`, within {TIME_TIE_S:g} s" in text) is (abs(delta) <= TIME_TIE_S)
 
 
 def test_the_table_bolds_exactly_the_tracked_settings() -> None:

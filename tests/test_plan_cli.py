@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from conftest import PEER_WORLDS
 
+import quadopt
 from quadopt.cli import main
 from quadopt.planners._voxel_graph import build_graph
 from quadopt.planners.grid_astar import search
@@ -194,3 +195,22 @@ def test_an_internal_error_is_one_line_and_exit_1(capsys, monkeypatch):
     assert code == 1 and out == ""
     assert _own_lines(err) == ["quadopt plan: internal error: ZeroDivisionError: injected (a bug in quadopt or a "
                                "plugin; -vv prints the traceback)"]
+
+
+@pytest.mark.parametrize("exc, code", [
+    (OSError(28, "No space left on device"), 2),
+    (PermissionError(13, "Permission denied", "/somewhere/out.json"), 2),
+    (FileNotFoundError(2, "No such file or directory", "/no/such/user/file.json"), 2),
+    (TimeoutError("a pool timed out"), 1),  # an OSError subclass without a file: a bug
+    (FileNotFoundError(2, "No such file", str(Path(quadopt.__file__).parent / "data" / "gone.toml")), 1),
+])
+def test_an_os_error_is_bad_input_only_when_it_is_the_machines_or_a_users_path(capsys, monkeypatch, exc, code):
+    import quadopt.pipeline
+
+    def broken(*args, **kwargs):
+        raise exc
+
+    monkeypatch.setattr(quadopt.pipeline, "plan", broken)
+    got, out, err = _run(capsys)
+    assert got == code and out == "" and len(_own_lines(err)) == 1
+    assert ("internal error" in err) is (code == 1)

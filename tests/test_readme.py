@@ -3,6 +3,7 @@ tables list every JSON metric key, exit code and command there is."""
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -23,7 +24,9 @@ def test_the_python_example_runs_and_prints_what_the_readme_says(tmp_path: Path)
     section = _section("Python API")
     code = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     claimed = re.search(r"prints `(.*?)` and `(.*?)`", section.replace("\n", " ")).groups()
-    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}  # IPOPT's linear algebra, pinned
+    r = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                       env=env)
     assert r.returncode == 0, r.stderr
     assert r.stdout.splitlines() == list(claimed)
     assert (tmp_path / "positions.png").stat().st_size > 5_000
@@ -39,12 +42,12 @@ def test_the_exit_code_table_has_every_code_the_cli_returns() -> None:
     assert codes == {cli.EXIT_OK, cli.EXIT_INTERNAL, cli.EXIT_BAD_INPUT, cli.EXIT_NO_PATH, cli.EXIT_FAILED, 130}
 
 
-def test_every_command_in_the_table_exists() -> None:
+def test_the_command_table_names_every_command_and_only_those() -> None:
     parser = cli.build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    named = set(re.findall(r"^\| `quadopt (\w+)", _section("Commands"), re.M))
-    assert named and named <= set(sub.choices)
-    assert {"planners", "trajectories", "controllers"} <= set(sub.choices)
+    table = _section("Commands").split("**Exit codes**")[0]
+    named = set(re.findall(r"`quadopt (\w+)", table)) | set(re.findall(r" / `(\w+)`", table))
+    assert named == set(sub.choices)
 
 
 def test_every_shipped_study_has_its_readme_entry() -> None:

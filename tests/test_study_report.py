@@ -8,6 +8,7 @@ import importlib
 import inspect
 import json
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import product
@@ -582,29 +583,76 @@ def test_a_trend_is_read_within_worlds_and_its_direction_follows_the_slope() -> 
         t = {x.metric: x for x in trends(runs, study_design(runs), list(METRIC_BY_KEY.values())) if x.category == "a"}
         assert t["max_horizontal_error_m"].direction is want, (slope, t["max_horizontal_error_m"])
         assert t["flight_time_s"].direction is Direction.CONSTANT  # differs between worlds only
-    # the world offsets (0.05 m between worlds) dwarf the slope; pooled without centring, the
-    # correlation would be weak; centred per world it is scipy's on the centred values
+    # the world offsets (0.05 m between worlds) dwarf the slope; over cells (repeats averaged),
+    # centred per world, rho is scipy's Spearman of the centred cell means
     runs = runs_from_records(_trend_recs(0.01, noise=0.002))
     t = next(t for t in trends(runs, study_design(runs), list(METRIC_BY_KEY.values()))
              if t.metric == "max_horizontal_error_m" and t.category == "a")
     runs = [r for r in runs if r.params["trajectory"] == "a"]
-    x = np.array([r.params["accel"] for r in runs])
-    y = np.array([r.metrics["max_horizontal_error_m"] for r in runs])
-    w = [r.params["world"] for r in runs]
-    yc = y - np.array([y[[ww == v for ww in w]].mean() for v in w])
+    cells: dict = {}
+    for r in runs:
+        cells.setdefault((r.params["world"], r.params["accel"]), []).append(r.metrics["max_horizontal_error_m"])
+    keys = sorted(cells)
+    x = np.array([a for _, a in keys])
+    y = np.array([np.mean(cells[k]) for k in keys])
+    w = np.array([wd for wd, _ in keys])
+    yc = y - np.array([y[w == v].mean() for v in w])
+    assert t.n_cells == 12 and t.n_runs == 36
     assert t.rho == pytest.approx(sps.spearmanr(x, yc).statistic)
     assert t.rho > 0.9 > sps.spearmanr(x, y).statistic
     assert t.means == pytest.approx(tuple(float(np.mean(y[x == a])) for a in (1.0, 2.0, 3.0, 4.0)))
 
 
-def test_too_few_runs_are_not_tested_and_the_summary_says_which_way_it_moves(tmp_path: Path) -> None:
-    from quadopt.studies.report import trend_section
-    from quadopt.studies.report_stats import Direction
+def test_repeats_are_not_independent_evidence() -> None:
+    """One world, four values, three identical repeats: rho = 1, but the within-block permutation p of
+    4 ordered values is 2/4! = 0.083 (not significant), not the asymptotic p of 12 'independent' runs."""
+    from quadopt.studies.report_stats import Direction, trends
 
-    few = runs_from_records(_trend_recs(0.01, 0.002, n_rep=1)[:5])
-    assert all(t.direction in (Direction.TOO_FEW_RUNS, Direction.CONSTANT) for t in analyse(few).trends)
+    recs = synthetic(lambda cat, world, point, rep, extra: {"max_horizontal_error_m": 0.01 * point["accel"]},
+                     worlds=("w1",), sweep={"accel": (1.0, 2.0, 3.0, 4.0)}, repeats=3)
+    runs = runs_from_records(recs)
+    t = next(t for t in trends(runs, study_design(runs), [METRIC_BY_KEY["max_horizontal_error_m"]]))
+    assert t.rho == pytest.approx(1.0) and t.n_cells == 4
+    assert t.p_value == pytest.approx(2 / 24, abs=0.01) and t.direction is Direction.NO_SIGNIFICANT_TREND
+
+
+def test_unbalanced_blocks_show_the_within_block_direction() -> None:
+    """w1 sits 0.5 m above w2 and is flown only at the low values: raw means would fall with accel,
+    the within-world trend (and the adjusted means shown) rise."""
+    from quadopt.studies.report_stats import Direction, trends
+
+    def fn(cat, world, point, rep, extra):
+        return {"max_horizontal_error_m": (0.5 if world == "w1" else 0.0) + 0.01 * point["accel"] + 1e-4 * rep}
+
+    recs = [r for r in synthetic(fn, worlds=("w1", "w2", "w3"), sweep={"accel": (1.0, 2.0, 3.0, 4.0)}, repeats=2)
+            if not (r.params["world"] == "w1" and r.params["accel"] > 2.0)]
+    runs = runs_from_records(recs)
+    t = next(t for t in trends(runs, study_design(runs), [METRIC_BY_KEY["max_horizontal_error_m"]])
+             if t.category == "a")
+    raw = [np.mean([r.metrics["max_horizontal_error_m"] for r in recs if r.params["trajectory"] == "a"
+                    and r.params["accel"] == a]) for a in (1.0, 4.0)]
+    assert raw[0] > raw[1]  # pooled means fall: worlds, not accel
+    assert t.direction is Direction.RISES and t.means[-1] > t.means[0]
+    assert t.means[-1] - t.means[0] == pytest.approx(0.03, abs=1e-3)
+
+
+def test_small_changes_one_value_and_too_few_cells_are_not_called_trends(tmp_path: Path) -> None:
+    from quadopt.studies.report import trend_cell, trend_section
+    from quadopt.studies.report_stats import Direction, trends
+
+    tiny = runs_from_records(_trend_recs(1e-5, noise=0.0))  # significant, 30 um over the sweep: under 1 mm
+    t = next(t for t in trends(tiny, study_design(tiny), [METRIC_BY_KEY["max_horizontal_error_m"]]))
+    assert t.direction is Direction.BELOW_TOLERANCE and "within the metric's 1.0 mm tolerance" in trend_cell(t)
+    few = runs_from_records(_trend_recs(0.01, 0.002, n_rep=1)[:3])
+    assert all(t.direction in (Direction.TOO_FEW_CELLS, Direction.CONSTANT, Direction.ONE_VALUE)
+               for t in analyse(few).trends)
+    one = [r for r in _trend_recs(0.01, 0.002) if r.params["trajectory"] == "a" or r.params["accel"] == 1.0]
+    runs = runs_from_records(one)
+    t = next(t for t in trends(runs, study_design(runs), [METRIC_BY_KEY["max_horizontal_error_m"]])
+             if t.category == "b")
+    assert t.direction is Direction.ONE_VALUE and trend_cell(t) == "flown at one accel only"
     text = "\n".join(trend_section(analyse(runs_from_records(_trend_recs(0.01, 0.002)))))
-    assert "| a | max x/y position error [mm] |" in text and "**rises**" in text
-    assert "- `a`: max x/y position error rises with accel (mean" in text
+    assert "| a | max x/y position error [mm] |" in text and re.search(r"\*\*rises\*\* by (29|30)\.\d mm", text)
+    assert "- `a`: max x/y position error rises with accel (" in text
     text = "\n".join(trend_section(analyse(runs_from_records(_trend_recs(-0.01, 0.002)))))
-    assert "**falls**" in text and "falls with accel" in text and "rises" not in text
+    assert "**falls**" in text and "falls with accel" in text and "**rises**" not in text

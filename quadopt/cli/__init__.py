@@ -13,12 +13,14 @@ on stderr, the traceback with ``-vv``), 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import logging
 import os
 import pkgutil
 import sys
 from importlib.metadata import entry_points
+from pathlib import Path
 
 from quadopt.errors import QuadoptError
 from quadopt.native_output import reserved_stdout
@@ -91,11 +93,30 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"quadopt {args.command}: interrupted\n")
         return 130
-    except OSError as exc:  # the machine's, not ours: a file, a disk, a permission
-        sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
-        return EXIT_BAD_INPUT
-    except Exception as exc:  # a bug: one line, and the traceback when asked for (-vv)
-        logging.getLogger(__name__).debug("traceback of the internal error", exc_info=True)
+    except Exception as exc:
+        logging.getLogger(__name__).debug("traceback", exc_info=True)
+        if isinstance(exc, OSError) and _machine_error(exc):  # a full disk, a permission, a user's path
+            sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
+            return EXIT_BAD_INPUT
         sys.stderr.write(f"quadopt {args.command}: internal error: {type(exc).__name__}: {exc} (a bug in quadopt "
                          "or a plugin; -vv prints the traceback)\n")
         return EXIT_INTERNAL
+
+
+#: errno values that say something about the machine (space, permissions, limits), not about quadopt.
+_MACHINE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EMFILE, errno.ENFILE,
+                   errno.EIO, errno.ENAMETOOLONG}
+
+
+def _machine_error(exc: OSError) -> bool:
+    """Whether ``exc`` is the machine's or the user's (bad input) rather than a bug: a full disk, a
+    permission or a limit, or a file named outside quadopt's own package (a user's path)."""
+    if exc.errno in _MACHINE_ERRNOS:
+        return True
+    if exc.filename is None:
+        return False
+    package = Path(__file__).resolve().parents[1]
+    try:
+        return not Path(str(exc.filename)).resolve().is_relative_to(package)
+    except (OSError, ValueError):
+        return True
