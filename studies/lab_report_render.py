@@ -582,8 +582,8 @@ def _at_report_text(f: ExtensionFindings, a: GeneratorAnswer, base_at: Generator
         def total(s: GeneratorSetting) -> str:
             return f"{s.total_flight_time_s:.1f} s" + ("" if s.tracked else " (not tracked)")
 
-        return (head + f"it takes {total(at)} against {total(base_at)} "
-                f"({_sooner_text(a.sooner_at_report_accel_s, a.sooner_at_report_accel_pct, baseline)})")
+        return (head + f"it takes {total(at)} against {total(base_at)}, "
+                f"{_sooner_text(a.sooner_at_report_accel_s, a.sooner_at_report_accel_pct, baseline)}")
     missing = [f"`{g}`" for g, s in ((a.generator, at), (baseline, base_at))
                if not math.isfinite(s.total_flight_time_s)]
     return head + f"{_join(missing)} has no trajectory on every maze"
