@@ -249,8 +249,9 @@ class BITstar(OMPLPlanner):
     """OMPL BIT*: batches of informed samples searched in order of estimated cost."""
 
     spec = _spec("ompl-bitstar", "OMPL BIT* (batch informed trees, asymptotically optimal, anytime)",
-                 (ParamSpec("samples_per_batch", 100, low=1, high=1_000_000,
-                            description="samples per batch"), _REWIRE),
+                 (ParamSpec("samples_per_batch", 100, low=1, high=100_000,
+                            description="samples per batch (a batch is drawn whole before the time limit is "
+                                        "checked: 1,000,000 overran a 1 s limit by 6 s)"), _REWIRE),
                  {"asymptotically-optimal", "anytime"})
     _algorithm = "BITstar"
     _setters = {"samples_per_batch": "setSamplesPerBatch", "rewire_factor": "setRewireFactor"}
@@ -272,7 +273,10 @@ class FMTstar(OMPLPlanner):
     """OMPL FMT*: one batch of samples explored by a lazy dynamic-programming wavefront."""
 
     spec = _spec("ompl-fmtstar", "OMPL FMT* (fast marching tree over one batch of samples)",
-                 (ParamSpec("num_samples", 1000, low=10, high=10_000_000, description="samples in the batch"),
+                 (ParamSpec("num_samples", 1000, low=10, high=50_000,
+                            description="samples in the batch (FMT* draws and connects all of them before it checks "
+                                        "the time limit, which it cannot stop: 50,000 take about 3 s on maze1, "
+                                        "200,000 minutes)"),
                   ParamSpec("radius_multiplier", 1.1, low=0.1, high=100.0,
                             description="multiple of the connection radius")),
                  {"asymptotically-optimal"})

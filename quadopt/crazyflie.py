@@ -64,7 +64,7 @@ def crazyflie_rows(traj: Trajectory) -> np.ndarray:
     """The CSV rows of ``traj``: shape (n_pieces, 33), duration then 4 x 8 coefficients.
 
     Raises:
-        TrajectoryError: a degree above 7.
+        TrajectoryError: a degree above 7, or a value the firmware's float32 cannot hold.
     """
     if traj.degree > 7:
         raise TrajectoryError(f"crazyflie export: pieces of degree {traj.degree} cannot be exported; "
@@ -72,7 +72,15 @@ def crazyflie_rows(traj: Trajectory) -> np.ndarray:
     c = traj.local_coefficients()  # (n, k+1, 4)
     padded = np.zeros((c.shape[0], 8, 4))
     padded[:, : c.shape[1], :] = c
-    return np.hstack([traj.durations[:, None], padded.transpose(0, 2, 1).reshape(c.shape[0], 32)])
+    rows = np.hstack([traj.durations[:, None], padded.transpose(0, 2, 1).reshape(c.shape[0], 32)])
+    with np.errstate(over="ignore"):
+        fits = np.isfinite(rows.astype(np.float32))
+    if not fits.all():
+        piece, col = np.argwhere(~fits)[0]
+        what = "duration" if col == 0 else f"{'xyzw'[(col - 1) // 8]} coefficient {(col - 1) % 8}".replace("w ", "yaw ")
+        raise TrajectoryError(f"crazyflie export: piece {piece}'s {what} ({rows[piece, col]:.3g}) overflows the "
+                              "firmware's 32-bit floats")
+    return rows
 
 
 def _too_many(n: int, max_pieces: int) -> str:

@@ -56,14 +56,14 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] |
     Returns:
         ``path`` as a Path.
     Raises:
-        OutputError: ``path`` is empty or a folder, its folder is missing or not writable, the
-            file exists and is read-only, or its suffix is not admissible (a name without a
+        OutputError: ``path`` is empty, a folder, a device, FIFO or socket, its folder is missing
+            or not writable, the file exists and is read-only, or its suffix is not admissible (a name without a
             suffix would otherwise be written as ``NAME.png`` without a word).
     """
-    p = Path(path)
     what = f"{option} {path}"
-    if str(path) == "" or p.name in ("", ".", ".."):
+    if str(path) == "" or Path(path).name in ("", ".", ".."):
         raise OutputError(f"{option} {str(path)!r}: not a file name")
+    p = _target(Path(path), what)
     if p.is_dir():
         raise OutputError(f"{what}: is a folder; name a file in it, e.g. {p / ('output.' + (suffixes or ('csv',))[0])}")
     if suffixes is not None:
@@ -100,6 +100,15 @@ def check_output_dir(path: str | Path, option: str, create: bool = True) -> Path
     return p
 
 
+def _target(path: Path, what: str) -> Path:
+    """The file a write to ``path`` replaces: a symbolic link's target (the link stays a link), and
+    never a device, FIFO or socket (os.replace would put a regular file in its place)."""
+    p = path.resolve() if path.is_symlink() else path
+    if p.exists() and not p.is_file() and not p.is_dir():
+        raise OutputError(f"{what}: is not a regular file (a device, FIFO or socket); name a regular file")
+    return p
+
+
 def _file_mode(path: Path) -> int:
     """Mode for a new file at ``path``: the existing file's, else 0o666 less the umask."""
     try:
@@ -115,15 +124,16 @@ def atomic_write(path: str | Path, mode: str = "w", check: Callable[[Path], None
     """Open a temporary file beside ``path`` for writing; on success it replaces ``path`` atomically.
 
     Args:
-        path: the final file (an existing one keeps its permissions).
+        path: the final file (an existing one keeps its permissions; through a symbolic link, the
+            link's target is replaced and the link kept).
         mode: ``"w"`` (text, UTF-8, newlines as written) or ``"wb"``.
         check: called with the temporary file's path once it is written and flushed; raising
             abandons it (``path`` is left as it was).
     Raises:
-        OutputError: the write, the flush or the rename failed (full disk, permissions); the
-            temporary file is removed and ``path`` is left as it was.
+        OutputError: ``path`` is a device, FIFO or socket, or the write, the flush or the rename
+            failed (full disk, permissions); the temporary file is removed and ``path`` is left as it was.
     """
-    p = Path(path)
+    p = _target(Path(path), str(path))
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
     except OSError as exc:

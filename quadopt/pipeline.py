@@ -21,7 +21,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -112,6 +112,20 @@ class FlyConfig:
     goal_tolerance_m: float = 0.15
 
     def __post_init__(self) -> None:
+        if not isinstance(self.world, (str, Path, World)):
+            raise ParameterError(f"world must be a shipped world's name, a JSON file path or a World, got "
+                                 f"{self.world!r}")
+        for name in ("plant", "planner_params", "trajectory_params", "controller_params"):
+            value = getattr(self, name)
+            if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+                raise ParameterError(f"{name} must be a mapping of parameter names to values, got {value!r}")
+        for name in ("planner", "trajectory", "controller"):
+            if not isinstance(getattr(self, name), str):
+                raise ParameterError(f"{name} must be a registered name (a string), got {getattr(self, name)!r}")
+        for name in ("margin", "time_limit_s", "settle_time_s", "preroll_s", "goal_tolerance_m"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float, np.floating))):
+                raise ParameterError(f"{name} must be a number, got {value!r}")
         if self.accel is not None and not (isinstance(self.accel, (int, float)) and not isinstance(self.accel, bool)
                                            and math.isfinite(self.accel) and self.accel > 0):
             raise ParameterError(f"accel must be a positive number of m/s^2, got {self.accel!r}")
@@ -138,6 +152,9 @@ class FlyConfig:
             raise ParameterError(f"goal_tolerance_m must be positive, got {self.goal_tolerance_m!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ParameterError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if "seed" in self.planner_params:
+            raise ParameterError("planner_params ['seed']: give the seed as the FlyConfig field (--seed), not as a "
+                                 "planner parameter: one parameter, one route (it seeds the planner and the noise)")
         twice = sorted(set(_GENERATOR_FIELDS) & set(self.trajectory_params))
         if twice:
             raise ParameterError(f"trajectory_params {twice}: give {', '.join(twice)} as the FlyConfig field(s) "
@@ -253,6 +270,8 @@ class FlyResult:
             "resolution": self.problem.grid.resolution.tolist(),
             "times": self.generator_params.get("times"),
             "feedforward": bool(self.controller_params.get("feedforward", False)),
+            "planner_params": dict(self.planner_params),
+            "trajectory_params": {k: v for k, v in self.generator_params.items() if k not in _GENERATOR_FIELDS},
             "controller_params": dict(self.controller_params),
             "pruning": c.pruning.value,
             "preroll_s": c.preroll_s,

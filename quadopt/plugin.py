@@ -58,7 +58,8 @@ class ParamSpec:
         if self.choices:
             if value not in self.choices:
                 shown = [c.value if isinstance(c, enum.Enum) else c for c in self.choices]
-                raise ParameterError(f"{owner}: {self.name} must be one of {shown}, got {value!r}")
+                got = value.value if isinstance(value, enum.Enum) else value
+                raise ParameterError(f"{owner}: {self.name} must be one of {shown}, got {got!r}")
             return type(self.default)(value) if isinstance(self.default, enum.Enum) else value
         if value is None and self.default is None:  # "not set" (e.g. no extra bound), where declared
             return None

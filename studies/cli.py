@@ -81,6 +81,8 @@ def _run(args: argparse.Namespace) -> int:
     from quadopt.studies.runner import run_study
     from quadopt.studies.spec import load_spec
 
+    if args.max_runs is not None and args.max_runs < 1:
+        raise StudyError(f"--max-runs must be a whole number of runs >= 1, got {args.max_runs}")
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
     if not args.dry_run:
@@ -94,8 +96,13 @@ def _run(args: argparse.Namespace) -> int:
         return EXIT_OK
     summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
                         retry_errors=args.retry_errors)
+    written = []
+    if args.report:
+        from quadopt.studies.report import write_study_report
+
+        written = [str(p) for p in write_study_report(out)]
     if args.json:
-        sys.stdout.write(json.dumps(summary.to_dict()) + "\n")
+        sys.stdout.write(json.dumps({**summary.to_dict(), "report_files": written}) + "\n")
     else:
         s = summary
         counts = ", ".join(f"{v} {k}" for k, v in sorted(s.status_counts.items())) or "nothing new"
@@ -107,11 +114,11 @@ def _run(args: argparse.Namespace) -> int:
                 f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} flights/s overall; "
                 f"warm: {s.steady_flights_per_s_per_worker:.1f} flights/s per worker, "
                 f"{s.compute_flights_per_s:.1f} flights/s of worker time\n")
-    if args.report:
-        from quadopt.studies.report import write_study_report
-
-        for path in write_study_report(out):
+        for path in written:
             sys.stdout.write(f"wrote {path}\n")
+    if summary.n_skipped_errors:
+        sys.stderr.write(f"quadopt study run: {summary.n_skipped_errors} runs recorded earlier with status error were "
+                         "not run again (--retry-errors runs them again)\n")
     errors = summary.status_counts.get("error", 0)
     if summary.n_recorded and errors == summary.n_recorded:
         sys.stderr.write(f"quadopt study run: every one of the {errors} runs raised an error; the first messages: "

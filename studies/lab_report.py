@@ -69,7 +69,7 @@ from quadopt.studies.lab_report_findings import (
 from quadopt.studies.lab_report_render import render_markdown, render_table1
 from quadopt.studies.records import RunRecord, read_records
 from quadopt.studies.runner import run_study
-from quadopt.studies.spec import StudySpec, spec_from_mapping
+from quadopt.studies.spec import DEFAULT_MAX_RUNS, StudySpec, spec_from_mapping
 from quadopt.vehicle import crazyflie2, make_plant
 
 __all__ = ["LabReportOptions", "LabReport", "MazeFlights", "write_lab_report", "compute_lab_report",
@@ -142,6 +142,11 @@ class LabReportOptions:
             raise StudyError(f"report: margins must be distinct numbers >= 0 (m), got {list(self.margins)}")
         if isinstance(self.repeats, bool) or not isinstance(self.repeats, int) or self.repeats < 1:
             raise StudyError(f"report: repeats must be an integer >= 1, got {self.repeats!r}")
+        n_margin = len(self.mazes) * len(self.margins) * self.repeats * max(1, len(self.controllers))
+        if n_margin > DEFAULT_MAX_RUNS:
+            raise StudyError(f"report: {len(self.mazes)} mazes x {len(self.margins)} margins x {self.repeats} repeats "
+                             f"x {len(self.controllers)} controllers = {n_margin:.3g} runs of the margin study, more "
+                             f"than {DEFAULT_MAX_RUNS:,}; ask for fewer repeats")
         if self.workers is not None and self.workers < 0:
             raise StudyError(f"report: workers must be >= 0 (0: in this process), got {self.workers}")
         if not self.controllers or len(set(self.controllers)) != len(self.controllers):

@@ -128,6 +128,8 @@ class RecordStore:
         self.path = Path(out_dir) / RUNS_DB
         try:
             self._db = sqlite3.connect(self.path, timeout=30.0)
+            # a damaged row reads as text that is not JSON (skipped and run again), not as a crash
+            self._db.text_factory = lambda b: b.decode("utf-8", errors="replace")
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.execute("CREATE TABLE IF NOT EXISTS runs (run_id TEXT PRIMARY KEY, status TEXT, record TEXT)")
@@ -166,7 +168,8 @@ class RecordStore:
         try:
             rows = self._db.execute("SELECT run_id, record FROM runs").fetchall()
         except sqlite3.Error as exc:
-            raise StudyError(f"{self.path}: cannot read the run records: {exc}") from None
+            raise StudyError(f"{self.path}: cannot read the run records: {exc} (a damaged database: move it away to "
+                             "run the study again from scratch)") from None
         for rid, text in rows:
             try:
                 d = json.loads(text)
@@ -191,19 +194,19 @@ class RecordStore:
         out: dict[str, str] = {}
         bad = 0
         try:
-            cursor = self._db.execute("SELECT run_id, record FROM runs")
+            for rid, text in self._db.execute("SELECT run_id, record FROM runs"):
+                try:
+                    rec = RunRecord.from_dict(json.loads(text))
+                except (ValueError, TypeError, RecursionError):
+                    bad += 1
+                    continue
+                if rec.run_id == rid:
+                    out[rid] = rec.status
+                else:
+                    bad += 1
         except sqlite3.Error as exc:
-            raise StudyError(f"{self.path}: cannot read the run records: {exc}") from None
-        for rid, text in cursor:
-            try:
-                rec = RunRecord.from_dict(json.loads(text))
-            except (ValueError, TypeError, RecursionError):
-                bad += 1
-                continue
-            if rec.run_id == rid:
-                out[rid] = rec.status
-            else:
-                bad += 1
+            raise StudyError(f"{self.path}: cannot read the run records: {exc} (a damaged database: move it away to "
+                             "run the study again from scratch)") from None
         if bad:
             logger.warning("studies: %s: skipping %d unreadable records; their runs will be run again", self.path, bad)
         return out

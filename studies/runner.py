@@ -28,6 +28,7 @@ import logging
 import multiprocessing
 import os
 import platform
+import signal
 import socket
 import sys
 import threading
@@ -193,7 +194,10 @@ def _watch_parent(parent_pid: int, interval_s: float = 0.5) -> None:
 
 
 def _init_worker(parent_pid: int, trajectories: tuple[str, ...]) -> None:
-    """Process-pool initializer: watch the parent, then warm up the compiled kernels."""
+    """Process-pool initializer: leave Ctrl-C to the parent (which stops the pool and keeps every
+    finished run; a terminal sends SIGINT to the whole group), watch the parent, then warm up the
+    compiled kernels."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _watch_parent(parent_pid)
     warm_up(trajectories)
 
@@ -226,6 +230,8 @@ class SweepSummary:
         workers: parallel workers used: pool processes, Dask worker threads, 1 inline.
         n_runs: runs in the spec.
         n_skipped: runs whose record already existed (resumed).
+        n_skipped_errors: of those, runs recorded with status ``"error"`` and not retried
+            (``retry_errors`` off).
         n_recorded: runs run and recorded by this call.
         n_lost: runs whose worker failed (not recorded; a re-run does them).
         status_counts: statuses of the runs recorded by this call.
@@ -245,6 +251,7 @@ class SweepSummary:
     n_lost: int
     status_counts: dict[str, int] = field(default_factory=dict)
     error_messages: tuple[tuple[str, int], ...] = ()
+    n_skipped_errors: int = 0
     wall_time_s: float = 0.0
     steady_time_s: float = 0.0
     compute_time_s: float = 0.0
@@ -466,6 +473,8 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     finished = {rid for rid, status in done.items() if not (retry_errors and status == "error")}
     pending = [r for r in runs if r.run_id not in finished]
     n_skipped = len(runs) - len(pending)
+    ids = {r.run_id for r in runs}
+    n_skipped_errors = 0 if retry_errors else sum(st == "error" and rid in ids for rid, st in done.items())
     if n_skipped:
         logger.info("studies: %s: %d of %d runs already recorded in %s; resuming", spec.name, n_skipped,
                     len(runs), out)
@@ -556,6 +565,6 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     return SweepSummary(study=spec.name, out_dir=str(out), executor=label, workers=max(n_workers, 1),
                         n_runs=len(runs), n_skipped=n_skipped, n_recorded=sum(counts.values()), n_lost=n_lost,
                         status_counts=dict(counts), error_messages=tuple(errors.most_common()),
-                        wall_time_s=time.perf_counter() - t_start,
+                        n_skipped_errors=n_skipped_errors, wall_time_s=time.perf_counter() - t_start,
                         steady_time_s=(t_last - t_first) if t_first is not None else 0.0,
                         compute_time_s=compute)

@@ -50,10 +50,11 @@ from pathlib import Path
 from typing import Any
 
 from quadopt import plugin
-from quadopt.errors import QuadoptError, StudyError
+from quadopt.errors import QuadoptError, ResourceLimitError, StudyError
 from quadopt.generation import TimeAllocation
 from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
 from quadopt.pruning import PruningMethod
+from quadopt.resources import check_memory
 from quadopt.studies.hardware import PLANT_PRESETS
 from quadopt.vehicle import PLANT_KEYS, make_plant
 from quadopt.world import load_world, shipped_worlds, world_digest
@@ -473,6 +474,11 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                      f"{spec.n_runs:.3g} runs ({spec.n_points:.3g} points x {repeats} repeats) exceed the limit of "
                      f"{max_runs:,} (about {spec.n_runs * BYTES_PER_RUN / 1e9:.3g} GB to hold them); sweep fewer "
                      "values, or raise the limit with --max-runs")
+    try:  # the runs (and, before them, the points) are built in memory
+        check_memory(f"the {spec.n_runs:.3g} runs of study {name!r}", spec.n_runs * BYTES_PER_RUN,
+                     "sweep fewer values or fewer repeats")
+    except ResourceLimitError as exc:
+        raise c.fail("sweep" if spec.sweep else "study", None, str(exc)) from None
     _check_points(spec, c, check_problems)
     return spec
 

@@ -11,6 +11,7 @@ import resource
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -271,3 +272,25 @@ def test_cli_refuses_then_refits(tmp_path, capsys):
     assert read_csv(csv).n_segments == out["export_crazyflie_pieces"]
     assert main(["trajectory", "--waypoints", str(w), "--export-crazyflie-refit", "0.03"]) == 2
     assert "needs --export-crazyflie" in capsys.readouterr().err
+
+
+def test_a_device_or_fifo_is_refused_and_a_symlink_written_through(tmp_path, capsys, walk_traj):
+    """os.replace would put a regular file where /dev/full or a FIFO was: refused; a link keeps being a link."""
+    from quadopt.cli import main
+    from quadopt.outputs import write_text
+
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    for target in (fifo, Path("/dev/full"), Path("/dev/null")):
+        if not target.exists():
+            continue
+        assert main(["fly", "--export-crazyflie", str(target)]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "not a regular file" in err, err
+        assert not target.is_file()  # still the device or the FIFO
+    real = tmp_path / "real.csv"
+    real.write_text("old")
+    link = tmp_path / "link.csv"
+    link.symlink_to(real)
+    write_text(link, "new")
+    assert link.is_symlink() and real.read_text() == "new"

@@ -119,3 +119,27 @@ def test_reserved_stdout_routes_descriptor_1_to_stderr(capfd):
     with reserved_stdout(enabled=False):
         os.write(1, b"plain\n")
     assert capfd.readouterr().out == "plain\n"
+
+
+@pytest.mark.parametrize("argv, code", [
+    (["fly", "--accel", "-1", "--json"], 2),                                    # bad input
+    (["plan", "--world", "no-such-world.json", "--json"], 2),                   # a missing file
+    (["step", "--axis", "y", "--size", "1", "--duration", "1", "--json"], 2),   # a bad duration
+])
+def test_a_failed_json_command_still_prints_one_json_object(argv, code):
+    r = subprocess.run([sys.executable, "-m", "quadopt", *argv], capture_output=True, text=True, timeout=120)
+    assert r.returncode == code and r.stderr.count("\n") == 1
+    d = json.loads(r.stdout)
+    assert d == {"status": "error", "exit_code": code, "message": r.stderr.split(": ", 1)[1].rstrip("\n")}
+
+
+def test_study_run_json_with_report_is_one_object(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[study]\nname = "s"\nworlds = ["maze1"]\ntrajectories = ["bangbang"]\n'
+                    '[sweep]\naccel = [1.0, 2.0]\n')
+    r = subprocess.run([sys.executable, "-m", "quadopt", "study", "run", str(spec), "--out", str(tmp_path / "o"),
+                        "--workers", "0", "--no-progress", "--report", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["n_recorded"] == 2 and any(p.endswith("summary.md") for p in d["report_files"])

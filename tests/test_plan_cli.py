@@ -214,3 +214,11 @@ def test_an_os_error_is_bad_input_only_when_it_is_the_machines_or_a_users_path(c
     got, out, err = _run(capsys)
     assert got == code and out == "" and len(_own_lines(err)) == 1
     assert ("internal error" in err) is (code == 1)
+
+
+@pytest.mark.parametrize("param, option", [("seed=3", "--seed"), ("pruning=none", "--pruning"),
+                                           ("time_limit_s=2", "--time-limit")])
+def test_a_routed_parameter_given_as_a_planner_parameter_is_refused(capsys, param, option):
+    code, out, err = _run(capsys, "--param", param)
+    assert code == 2 and _own_lines(err) == [f"quadopt plan: error: --param {param.split('=')[0]}: give {option} "
+                                             "instead (one parameter, one route)"]

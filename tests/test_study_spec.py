@@ -176,3 +176,14 @@ def test_mapping_api_and_label() -> None:
     assert spec.n_runs == 1 and spec.runs()[0].config().world == "maze2"
     with pytest.raises(StudyError, match=r"<mapping>: \[sweep\] margin"):
         spec_from_mapping({"study": {"name": "m"}, "sweep": {"margin": [True]}}, source="<mapping>")
+
+
+def test_a_study_too_large_for_memory_is_refused_before_its_runs_are_built(tmp_path) -> None:
+    """Raising --max-runs does not lift the memory guard: 10^8 runs would need ~100 GB to hold."""
+    spec = tmp_path / "huge.toml"
+    sweep = "\n".join(f"{k} = [{', '.join(str(v + i / 100) for i in range(10))}]"
+                      for k, v in (("accel", 1.0), ("margin", 0.1), ("preroll_s", 0.0), ("goal_tolerance_m", 0.1),
+                                   ("settle_time_s", 1.0)))
+    spec.write_text(f'[study]\nname = "huge"\nrepeats = 1000\n[sweep]\n{sweep}\n')
+    with pytest.raises(StudyError, match=r"would need about 100 GB, more than the 2 GB limit"):
+        load_spec(spec, max_runs=10**13)

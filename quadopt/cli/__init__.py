@@ -5,7 +5,8 @@ Each built-in subcommand lives in its own public module of this package and expo
 with :mod:`pkgutil`, in alphabetical order. Other distributions
 add subcommands through the entry-point group ``quadopt.commands`` (a callable taking the
 subparsers object). Exit codes: 0 success, 2 bad input or an output that cannot be written
-(one line on stderr), 3 no path, 4 a flight, step or generation that failed (collision,
+(one line on stderr; under ``--json`` also ``{"status": "error", "exit_code", "message"}`` on
+stdout), 3 no path, 4 a flight, step or generation that failed (collision,
 divergence, missed goal, controller failure, infeasible), 1 an internal error (a bug: one line
 on stderr, the traceback with ``-vv``), 130 interrupted.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import errno
 import importlib
+import json
 import logging
 import os
 import pkgutil
@@ -84,23 +86,27 @@ def main(argv: list[str] | None = None) -> int:
         with reserved_stdout(bool(getattr(args, "json", False))):
             return int(args.func(args) or 0)
     except QuadoptError as exc:
-        sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
-        return EXIT_BAD_INPUT
+        return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")
     except MemoryError:  # a grid or a flight too large for this machine: bad input, not a crash
-        sys.stderr.write(f"quadopt {args.command}: error: out of memory; choose a coarser resolution, "
-                         "a smaller world or a shorter duration\n")
-        return EXIT_BAD_INPUT
+        return _failed(args, EXIT_BAD_INPUT, "error: out of memory; choose a coarser resolution, a smaller world or "
+                       "a shorter duration")
     except KeyboardInterrupt:
-        sys.stderr.write(f"quadopt {args.command}: interrupted\n")
-        return 130
+        return _failed(args, 130, "interrupted")
     except Exception as exc:
         logging.getLogger(__name__).debug("traceback", exc_info=True)
         if isinstance(exc, OSError) and _machine_error(exc):  # a full disk, a permission, a user's path
-            sys.stderr.write(f"quadopt {args.command}: error: {exc}\n")
-            return EXIT_BAD_INPUT
-        sys.stderr.write(f"quadopt {args.command}: internal error: {type(exc).__name__}: {exc} (a bug in quadopt "
-                         "or a plugin; -vv prints the traceback)\n")
-        return EXIT_INTERNAL
+            return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")
+        return _failed(args, EXIT_INTERNAL, f"internal error: {type(exc).__name__}: {exc} (a bug in quadopt or a "
+                       "plugin; -vv prints the traceback)")
+
+
+def _failed(args: argparse.Namespace, code: int, message: str) -> int:
+    """Report a failed command: one line on stderr and, under ``--json``, the one JSON object on stdout."""
+    sys.stderr.write(f"quadopt {args.command}: {message}\n")
+    if getattr(args, "json", False):
+        sys.stdout.write(json.dumps({"status": "error" if code != 130 else "interrupted", "exit_code": code,
+                                     "message": message}) + "\n")
+    return code
 
 
 #: errno values that say something about the machine (space, permissions, limits), not about quadopt.

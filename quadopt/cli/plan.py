@@ -55,9 +55,15 @@ def _plan(args: argparse.Namespace) -> int:
         ignored.append(f"--seed {args.seed} has no effect: planner {args.planner!r} takes no seed")
     problem = PlanningProblem.from_world(world, start=args.start, goal=args.goal,
                                          resolution=resolution_arg(args.resolution), margin=args.margin)
+    params = parse_params(args.param)
+    routed = {"seed": "--seed", "time_limit_s": "--time-limit", "pruning": "--pruning"}
+    twice = sorted(set(routed) & set(params))
+    if twice:
+        raise ParameterError(f"--param {', '.join(twice)}: give {', '.join(routed[k] for k in twice)} instead "
+                             "(one parameter, one route)")
     with busy(f"quadopt plan ({args.planner})"):
         result = plan(problem, args.planner, time_limit_s=args.time_limit, seed=args.seed, pruning=args.pruning,
-                      **parse_params(args.param))
+                      **params)
     if args.plot:
         from quadopt.outputs import save_figure
         from quadopt.plots import plot_plan

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
@@ -67,10 +68,12 @@ def run(args: argparse.Namespace) -> int:
         sys.stdout.write(
             f"step {r.size_m:g} m in {r.axis}: rise {i.rise_time_s:.3f} s, settling {i.settling_time_s:.3f} s, "
             f"overshoot {i.overshoot_pct:.2f} %, steady-state error {i.steady_state_error_m:+.4f} m "
-            f"({i.steady_state_error_pct:+.2f} %)\n"
-            f"ideal s^2+Kd s+Kp: rise {r.ideal.rise_time_s:.3f} s, settling {r.ideal.settling_time_s:.3f} s; "
-            f"linearised with attitude loop: rise {r.linear.rise_time_s:.3f} s, settling "
-            f"{r.linear.settling_time_s:.3f} s\n")
+            f"({i.steady_state_error_pct:+.2f} %)\n")
+        if math.isfinite(r.ideal.rise_time_s):  # the PD models exist for controllers with se3's gains
+            sys.stdout.write(
+                f"ideal s^2+Kd s+Kp: rise {r.ideal.rise_time_s:.3f} s, settling {r.ideal.settling_time_s:.3f} s; "
+                f"linearised with attitude loop: rise {r.linear.rise_time_s:.3f} s, settling "
+                f"{r.linear.settling_time_s:.3f} s\n")
     else:
         sys.stdout.write(f"step {r.size_m:g} m in {r.axis}: {r.status.value}\n")
     if args.plot and not args.json:
