@@ -1035,7 +1035,8 @@ def _strips(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSp
 MIN_TREND_CELLS = 4
 #: Permutations of the trend test (its smallest p-value is 1 / (TREND_PERMUTATIONS + 1)).
 TREND_PERMUTATIONS = 9999
-_TREND_CHUNK = 500
+#: Permuted ranks held at once (elements), so that a study of many cells stays small in memory.
+_TREND_CHUNK_ELEMENTS = 1_000_000
 
 
 class Direction(Enum):
@@ -1116,8 +1117,9 @@ def _permutation_rho_test(xr: np.ndarray, yr: np.ndarray, blocks: np.ndarray) ->
     offset = blocks.astype(float) * 2.0
     hits = 0
     done = 0
+    chunk = max(1, _TREND_CHUNK_ELEMENTS // xr.size)
     while done < TREND_PERMUTATIONS:
-        m = min(_TREND_CHUNK, TREND_PERMUTATIONS - done)
+        m = min(chunk, TREND_PERMUTATIONS - done)
         perm = np.argsort(rng.random((m, xr.size)) + offset, axis=1)  # grouped by block, shuffled within
         xp = np.empty((m, xr.size))
         xp[:, order] = xr[perm]
