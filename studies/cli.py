@@ -120,10 +120,13 @@ def _run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"quadopt study run: {summary.n_skipped_errors} runs recorded earlier with status error were "
                          "not run again (--retry-errors runs them again)\n")
     errors = summary.status_counts.get("error", 0)
-    if summary.n_recorded and errors == summary.n_recorded:
-        sys.stderr.write(f"quadopt study run: every one of the {errors} runs raised an error; the first messages: "
-                         + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
-        return EXIT_FAILED
+    if errors:
+        every = errors == summary.n_recorded
+        share = f"every one of the {errors}" if every else f"{errors} of the {summary.n_recorded}"
+        sys.stderr.write(f"quadopt study run: {share} runs raised an error (recorded with status error); the first "
+                         "messages: " + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
+        if every:
+            return EXIT_FAILED
     return EXIT_FAILED if summary.n_lost else EXIT_OK
 
 

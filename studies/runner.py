@@ -80,7 +80,7 @@ def _record(run: RunSpec, status: str, message: str, config: dict[str, Any], met
 
 def _error(run: RunSpec, exc: BaseException, config: dict[str, Any], wall_s: float, started: str) -> RunRecord:
     message = f"{type(exc).__name__}: {exc}"
-    logger.warning("studies: run %s (%s) raised %s", run.run_id, run.params, message)
+    logger.info("studies: run %s (%s) raised %s", run.run_id, run.params, message)  # the CLI sums them up
     tb = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__, limit=20))
     return _record(run, "error", message, config, {}, tb, wall_s, started)
 
@@ -169,7 +169,7 @@ def warm_up(trajectories: tuple[str, ...] = ("bangbang",)) -> float:
         try:
             fly(FlyConfig(world="maze1", planner="astar", trajectory=name))
         except Exception as exc:  # noqa: BLE001 - warm-up is best effort
-            logger.warning("studies: warm-up with %s failed: %s", name, exc)
+            logger.info("studies: warm-up with %s failed: %s", name, exc)  # the runs record why
         _WARM.add(name)
     return time.perf_counter() - t0
 

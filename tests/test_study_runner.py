@@ -402,3 +402,23 @@ def test_an_output_path_that_is_a_file_is_a_clear_error(tmp_path: Path) -> None:
     (tmp_path / "taken").write_text("not a folder")
     with pytest.raises(StudyError, match="taken: is a file, not a folder"):
         run_study(small_spec(), tmp_path / "taken", workers=0, progress=False)
+
+
+def test_a_sweep_whose_every_run_fails_exits_4_with_one_summary_line_and_resumes_with_retry(tmp_path) -> None:
+    import os
+    import subprocess
+    import sys
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[study]\nname = "s"\nworlds = ["maze1"]\ntrajectories = ["bangbang"]\n'
+                    '[sweep]\naccel = [1.0, 2.0]\n')
+    cmd = [sys.executable, "-m", "quadopt", "study", "run", str(spec), "--out", str(tmp_path / "o"), "--workers", "0",
+           "--no-progress"]
+    env = {**os.environ, "QUADOPT_MEMORY_LIMIT_GB": "0.001"}
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 4 and r.stderr.count("\n") == 1
+    assert r.stderr.startswith("quadopt study run: every one of the 2 runs raised an error") and "GB limit" in r.stderr
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # the limit lifted: nothing new without
+    assert r.returncode == 0 and "2 runs recorded earlier with status error were not run again" in r.stderr
+    r = subprocess.run(cmd + ["--retry-errors"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "2 run now (2 success)" in r.stdout
