@@ -23,7 +23,8 @@ from quadopt.errors import ParameterError
 from quadopt.resources import check_memory
 from quadopt.world import World
 
-__all__ = ["OccupancyGrid", "as_resolution", "segment_hits_boxes", "box_index", "segment_hits_indexed"]
+__all__ = ["OccupancyGrid", "as_resolution", "segment_hits_boxes", "box_index", "segment_hits_indexed",
+           "box_near_indexed"]
 
 logger = logging.getLogger(__name__)
 
@@ -330,6 +331,14 @@ def _fill_index(i0, i1, ids, dims):  # pragma: no cover - compiled
     return count, out
 
 
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _cell_range(u0, u1, origin, size, top):  # pragma: no cover - compiled
+    """The index cells ``[c0, c1]`` (clamped to ``0 .. top``) that the interval ``[u0, u1]`` (m) touches."""
+    c0 = min(max(np.int64(np.floor((u0 - origin) / size)), 0), top)
+    c1 = min(max(np.int64(np.floor((u1 - origin) / size)), 0), top)
+    return c0, c1
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def segment_hits_indexed(ax, ay, az, bx, by, bz, lo, hi, cells, geom):  # pragma: no cover - compiled
     """Compiled kernel: :func:`segment_hits_boxes` through the index of :func:`box_index`
@@ -340,22 +349,43 @@ def segment_hits_indexed(ax, ay, az, bx, by, bz, lo, hi, cells, geom):  # pragma
             return True
     base = 4 + nbig
     ids = base + nx * ny * nz + 1
-    dmax = (nx - 1, ny - 1, nz - 1)
-    a = (ax, ay, az)
-    b = (bx, by, bz)
-    r0 = np.empty(3, dtype=np.int64)
-    r1 = np.empty(3, dtype=np.int64)
-    for i in range(3):
-        u = (min(a[i], b[i]) - geom[i]) / geom[3 + i]
-        v = (max(a[i], b[i]) - geom[i]) / geom[3 + i]
-        r0[i] = min(max(np.int64(np.floor(u)), 0), dmax[i])
-        r1[i] = min(max(np.int64(np.floor(v)), 0), dmax[i])
-    for x in range(r0[0], r1[0] + 1):
-        for y in range(r0[1], r1[1] + 1):
-            for z in range(r0[2], r1[2] + 1):
+    x0, x1 = _cell_range(min(ax, bx), max(ax, bx), geom[0], geom[3], nx - 1)
+    y0, y1 = _cell_range(min(ay, by), max(ay, by), geom[1], geom[4], ny - 1)
+    z0, z1 = _cell_range(min(az, bz), max(az, bz), geom[2], geom[5], nz - 1)
+    for x in range(x0, x1 + 1):
+        for y in range(y0, y1 + 1):
+            for z in range(z0, z1 + 1):
                 c = (x * ny + y) * nz + z
                 for e in range(cells[base + c], cells[base + c + 1]):
                     if _segment_hits_box(ax, ay, az, bx, by, bz, lo, hi, cells[ids + e]):
+                        return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def box_near_indexed(lo3, hi3, lo, hi, cells, geom):  # pragma: no cover - compiled
+    """Compiled kernel: True if any closed box ``[lo[k], hi[k]]`` of the index (:func:`box_index`)
+    meets the closed axis-aligned box ``[lo3, hi3]`` (m, (3,)). Every segment inside ``[lo3, hi3]``
+    that :func:`segment_hits_indexed` finds touching a box makes this True (a broad phase)."""
+    nx, ny, nz, nbig = cells[0], cells[1], cells[2], cells[3]
+    for j in range(nbig):
+        k = cells[4 + j]
+        if (lo[k, 0] <= hi3[0] and hi[k, 0] >= lo3[0] and lo[k, 1] <= hi3[1] and hi[k, 1] >= lo3[1]
+                and lo[k, 2] <= hi3[2] and hi[k, 2] >= lo3[2]):
+            return True
+    base = 4 + nbig
+    ids = base + nx * ny * nz + 1
+    x0, x1 = _cell_range(lo3[0], hi3[0], geom[0], geom[3], nx - 1)
+    y0, y1 = _cell_range(lo3[1], hi3[1], geom[1], geom[4], ny - 1)
+    z0, z1 = _cell_range(lo3[2], hi3[2], geom[2], geom[5], nz - 1)
+    for x in range(x0, x1 + 1):
+        for y in range(y0, y1 + 1):
+            for z in range(z0, z1 + 1):
+                c = (x * ny + y) * nz + z
+                for e in range(cells[base + c], cells[base + c + 1]):
+                    k = cells[ids + e]
+                    if (lo[k, 0] <= hi3[0] and hi[k, 0] >= lo3[0] and lo[k, 1] <= hi3[1] and hi[k, 1] >= lo3[1]
+                            and lo[k, 2] <= hi3[2] and hi[k, 2] >= lo3[2]):
                         return True
     return False
 

@@ -52,7 +52,7 @@ from quadopt.control import (
 from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hover_state, pack_plant
 from quadopt.errors import ControllerError, ParameterError
 from quadopt.flatness import FeasibilityLimits
-from quadopt.occupancy import box_index, segment_hits_indexed
+from quadopt.occupancy import box_index, box_near_indexed, segment_hits_indexed
 from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import Plant, VehicleParams, crazyflie2
@@ -214,6 +214,11 @@ class Flight:
 
 # ---------------------------------------------------------------- compiled pieces
 
+#: The broad phase of the collision check pads the box a period's path spans by this, m (far
+#: above the rounding of the slab test, far below any obstacle).
+_BROAD_PAD_M = 1e-9
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _in_collision(px, py, pz, p, blo, bhi, bcells, bgeom, wlo, whi):  # pragma: no cover - compiled
     """The step from (px, py, pz) to ``p``: outside the bounds, or touching a closed block (however
@@ -224,6 +229,36 @@ def _in_collision(px, py, pz, p, blo, bhi, bcells, bgeom, wlo, whi):  # pragma: 
     if segment_hits_indexed(px, py, pz, p[0], p[1], p[2], blo, bhi, bcells, bgeom):
         return _COLLISION
     return _OK
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _first_collision(path, n, blo, bhi, bcells, bgeom, wlo, whi, span):  # pragma: no cover - compiled
+    """The first of the steps ``path[i - 1] -> path[i]``, i = 1 .. n, that :func:`_in_collision`
+    finds: (i, status), or (0, ``_OK``). A broad phase first: when every point is inside the bounds
+    and no block meets the box the points span (padded), no step can collide. ``span`` is (2, 3) scratch."""
+    for a in range(3):
+        span[0, a] = path[0, a]
+        span[1, a] = path[0, a]
+    inside = True
+    for i in range(1, n + 1):
+        for a in range(3):
+            v = path[i, a]
+            span[0, a] = min(span[0, a], v)
+            span[1, a] = max(span[1, a], v)
+            if v < wlo[a] or v > whi[a]:
+                inside = False
+    if inside:
+        for a in range(3):
+            span[0, a] -= _BROAD_PAD_M
+            span[1, a] += _BROAD_PAD_M
+        if not box_near_indexed(span[0], span[1], blo, bhi, bcells, bgeom):
+            return 0, _OK
+    for i in range(1, n + 1):
+        status = _in_collision(path[i - 1, 0], path[i - 1, 1], path[i - 1, 2], path[i], blo, bhi, bcells, bgeom,
+                               wlo, whi)
+        if status != _OK:
+            return i, status
+    return 0, _OK
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -239,39 +274,55 @@ def _measure(hist, head, latency_steps, noise, meas):  # pragma: no cover - comp
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work, ncmd, rdes,
+def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work, ncmd, rdes, path,
              blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, counters):  # pragma: no cover - compiled
     """One offboard period under ``cmd``: ``n_att`` onboard ticks of ``n_phys`` RK4 steps each.
 
-    Updates ``x`` and the ring buffer; ``counters`` = [physics steps taken]. Returns
-    (status code, new ring-buffer head).
+    Updates ``x`` and the ring buffer; ``counters`` = [physics steps taken]; ``path`` is scratch of
+    shape (n_att n_phys + 3, 3) (the period's positions, then the broad phase's box). Divergence
+    is checked at every step; collision after the period, step by step up to the divergence (the
+    same first event as checking each step as it is taken). Returns (status code, ring-buffer head).
     """
     _command_matrix(cmd, rdes)
+    for a in range(3):
+        path[0, a] = x[a]
+    m = 0
+    status = _OK
     for _ in range(n_att):
         _attitude_control(x[6:10], x[10:13], cmd, rdes, model, onboard, ncmd)
         for i in range(4):
             ncmd[i] = min(max(ncmd[i], plant[P_WMIN]), plant[P_WMAX])
         for _ in range(n_phys):
-            px, py, pz = x[0], x[1], x[2]
             _rk4(x, ncmd, plant, dt, work)
-            counters[0] += 1
-            head = (head + 1) % (latency_steps + 1)
+            m += 1
+            head += 1
+            if head > latency_steps:
+                head = 0
             for a in range(_HIST):
                 hist[head, a] = x[a]
+            for a in range(3):
+                path[m, a] = x[a]
             sp = x[3] * x[3] + x[4] * x[4] + x[5] * x[5]
             wr = x[10] * x[10] + x[11] * x[11] + x[12] * x[12]
-            status = _OK
             if not (sp == sp and wr == wr):
                 status = _DIVERGED_NAN
             elif sp > vmax * vmax:
                 status = _DIVERGED_SPEED
             elif wr > wmax * wmax:
                 status = _DIVERGED_RATE
-            elif check_world:
-                status = _in_collision(px, py, pz, x, blo, bhi, bcells, bgeom, wlo, whi)
             if status != _OK:
-                return status, head
-    return _OK, head
+                break
+        if status != _OK:
+            break
+    if check_world:
+        last = path.shape[0] - 2
+        i, hit = _first_collision(path, m if status == _OK else m - 1, blo, bhi, bcells, bgeom, wlo, whi,
+                                  path[last:])
+        if hit != _OK:
+            counters[0] += i
+            return hit, head
+    counters[0] += m
+    return status, head
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -299,6 +350,7 @@ def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, late
     cmd = np.empty(CMD_SIZE)
     ncmd = np.empty(4)
     rdes = np.empty(9)
+    path = np.empty((n_att * n_phys + 3, 3))
     meas = np.empty(MEAS_SIZE)
     rk = np.empty(REF_SIZE)
     params = cparams.copy()
@@ -323,7 +375,8 @@ def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, late
         if not _command_ok(cmd):
             return _CONTROLLER, ticks, counters[0], counters[0] * dt
         status, head = _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, latency_steps, work,
-                                ncmd, rdes, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, counters)
+                                ncmd, rdes, path, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax,
+                                counters)
         if status != _OK:
             return status, ticks, counters[0], counters[0] * dt
     return status, ticks, counters[0], counters[0] * dt
@@ -624,6 +677,7 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
     work = np.empty((5, STATE_SIZE))
     ncmd = np.empty(4)
     rdes = np.empty(9)
+    path = np.empty((config.attitude_substeps * config.physics_substeps + 3, 3))
     meas = np.empty(MEAS_SIZE)
     counters = np.zeros(1, dtype=np.int64)
     code, ticks, message = _OK, 0, None
@@ -652,7 +706,7 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
             code = _CONTROLLER
             break
         code, head = _advance(x, cmd, p.plant, model, onboard, config.attitude_substeps, config.physics_substeps, dt,
-                              hist, head, lat, work, ncmd, rdes, blo, bhi, bcells, bgeom, wlo, whi, check,
+                              hist, head, lat, work, ncmd, rdes, path, blo, bhi, bcells, bgeom, wlo, whi, check,
                               config.max_speed, config.max_body_rate, counters)
         if code != _OK:
             break

@@ -23,6 +23,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numba
 import numpy as np
 
 from quadopt.errors import WorldError
@@ -34,12 +35,8 @@ __all__ = ["World", "load_world", "shipped_worlds", "world_digest"]
 logger = logging.getLogger(__name__)
 
 _WORLD_PACKAGE = "quadopt.worlds"
-# World.clearance: points per chunk, near blocks measured first, blocks per exact batch
-# (a batch is chunk x boxes x 3 floats: 256 x 2048 x 3 x 8 B = 12.6 MB).
-_CLEARANCE_CHUNK = 256
-_CLEARANCE_DIRECT = 1 << 19  # point-block pairs measured in one pass (12.6 MB of floats)
-_CLEARANCE_NEAR = 16
-_CLEARANCE_BOXES = 2048
+# World.clearance: points per chunk (the blocks are visited nearest the chunk's box first).
+_CLEARANCE_CHUNK = 64
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -213,31 +210,20 @@ class World:
         Positive in free space, zero on a surface, negative inside a block or outside
         the bounds (minus the penetration depth). Shape of ``points``: (..., 3).
 
-        Memory stays small whatever the number of blocks: points go in chunks, and for each
-        chunk only the blocks that can be nearest (their distance to the chunk's bounding box
-        is under the chunk's worst distance to a few near blocks) are measured exactly.
+        Compiled; memory stays small and time near-linear whatever the number of blocks: points
+        go in chunks, and each chunk visits the blocks nearest its bounding box first, stopping
+        where no block can be nearer (exact, not sampled). A NaN point gives NaN.
         """
         p = np.asarray(points, dtype=float)
-        q = p.reshape(-1, 3)
+        q = np.ascontiguousarray(p.reshape(-1, 3))
         out = np.minimum(q - self.bounds_lower, self.bounds_upper - q).min(axis=-1)
-        if self.n_blocks == 0 or q.shape[0] == 0:
-            return out.reshape(p.shape[:-1])
-        lo, hi = self.blocks_lower, self.blocks_upper
-        if q.shape[0] * self.n_blocks <= _CLEARANCE_DIRECT:  # few enough pairs: all at once
-            d = _box_signed_distance(q[:, None, :], lo, hi).min(axis=1)
-            return np.minimum(out, d).reshape(p.shape[:-1])
-        for start in range(0, q.shape[0], _CLEARANCE_CHUNK):
-            c = q[start:start + _CLEARANCE_CHUNK]
-            # lower bound of every block's distance to any point of the chunk
-            gap = np.maximum(np.maximum(lo - c.max(axis=0), c.min(axis=0) - hi), 0.0)
-            bound = np.sqrt((gap * gap).sum(axis=1))
-            near = np.argpartition(bound, min(_CLEARANCE_NEAR, bound.size - 1))[:_CLEARANCE_NEAR]
-            best = _box_signed_distance(c[:, None, :], lo[near], hi[near]).min(axis=1)
-            cand = np.flatnonzero(bound <= best.max())
-            for k in range(0, cand.size, _CLEARANCE_BOXES):
-                idx = cand[k:k + _CLEARANCE_BOXES]
-                best = np.minimum(best, _box_signed_distance(c[:, None, :], lo[idx], hi[idx]).min(axis=1))
-            out[start:start + c.shape[0]] = np.minimum(out[start:start + c.shape[0]], best)
+        finite = np.isfinite(q).all(axis=1)
+        if self.n_blocks and finite.any():
+            rows = q if finite.all() else np.ascontiguousarray(q[finite])
+            near = out if finite.all() else out[finite]
+            _clearance_to_blocks(rows, np.asarray(self.blocks_lower), np.asarray(self.blocks_upper), _CLEARANCE_CHUNK,
+                                 near)
+            out[finite] = near
         return out.reshape(p.shape[:-1])
 
     def in_collision(self, points: np.ndarray) -> np.ndarray:
@@ -245,12 +231,62 @@ class World:
         return self.clearance(points) < 0.0
 
 
-def _box_signed_distance(p: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Signed Euclidean distance from points ``p`` (..., 3) to boxes ``[lo, hi]`` (..., 3)."""
-    outside = np.maximum(np.maximum(lo - p, p - hi), 0.0)
-    dist_out = np.sqrt((outside**2).sum(axis=-1))
-    depth = np.minimum(p - lo, hi - p).min(axis=-1)  # > 0 inside
-    return np.where(depth > 0.0, -depth, dist_out)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _visit_block(q, s, e, lo, hi, k, out):  # pragma: no cover - compiled
+    """``out[i] = min(out[i], signed distance from q[i] to box k)`` for i in s .. e - 1; returns the
+    largest ``out[i]`` after. Outside a box the distance is Euclidean; inside it is minus the depth."""
+    worst = -np.inf
+    for i in range(s, e):
+        o0 = max(max(lo[k, 0] - q[i, 0], q[i, 0] - hi[k, 0]), 0.0)
+        o1 = max(max(lo[k, 1] - q[i, 1], q[i, 1] - hi[k, 1]), 0.0)
+        o2 = max(max(lo[k, 2] - q[i, 2], q[i, 2] - hi[k, 2]), 0.0)
+        depth = min(min(min(q[i, 0] - lo[k, 0], hi[k, 0] - q[i, 0]), min(q[i, 1] - lo[k, 1], hi[k, 1] - q[i, 1])),
+                    min(q[i, 2] - lo[k, 2], hi[k, 2] - q[i, 2]))
+        d = -depth if depth > 0.0 else math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+        if d < out[i]:
+            out[i] = d
+        worst = max(worst, out[i])
+    return worst
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _clearance_to_blocks(q, lo, hi, chunk, out):  # pragma: no cover - compiled
+    """``out[i] = min(out[i], signed distance from q[i] (m) to the nearest box [lo[k], hi[k]])``.
+
+    Per chunk of points: each box's distance to the chunk's bounding box is a lower bound of its
+    distance to every point of the chunk. The nearest box by that bound is measured first; then
+    only the boxes whose bound is under the largest distance found, nearest first, until the
+    bound passes it: exact.
+    """
+    nb = lo.shape[0]
+    gap = np.empty(nb)
+    cmin = np.empty(3)
+    cmax = np.empty(3)
+    for s in range(0, q.shape[0], chunk):
+        e = min(s + chunk, q.shape[0])
+        for a in range(3):
+            cmin[a] = q[s, a]
+            cmax[a] = q[s, a]
+        for i in range(s + 1, e):
+            for a in range(3):
+                cmin[a] = min(cmin[a], q[i, a])
+                cmax[a] = max(cmax[a], q[i, a])
+        first = 0
+        for k in range(nb):
+            d2 = 0.0
+            for a in range(3):
+                g = max(max(lo[k, a] - cmax[a], cmin[a] - hi[k, a]), 0.0)
+                d2 += g * g
+            gap[k] = math.sqrt(d2)
+            if gap[k] < gap[first]:
+                first = k
+        worst = _visit_block(q, s, e, lo, hi, first, out)
+        cand = np.flatnonzero(gap <= worst)
+        for k in cand[np.argsort(gap[cand])]:
+            if gap[k] > 0.0 and gap[k] >= worst:
+                break
+            if k != first:
+                worst = _visit_block(q, s, e, lo, hi, k, out)
 
 
 def _extents_list(lo: np.ndarray, hi: np.ndarray) -> list[float]:

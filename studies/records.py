@@ -20,7 +20,7 @@ import json
 import logging
 import sqlite3
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -89,8 +89,8 @@ class RunRecord:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON-able mapping stored."""
-        return to_jsonable(asdict(self))
+        """The JSON-able mapping stored (a fresh structure: nothing is shared with the record)."""
+        return to_jsonable({name: getattr(self, name) for name in self.__dataclass_fields__})
 
     @classmethod
     def from_dict(cls, d: Any) -> RunRecord:

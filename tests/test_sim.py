@@ -110,6 +110,76 @@ def test_a_zero_thickness_wall_is_not_skipped() -> None:
         assert f.position[-1, 0] <= 2.0
 
 
+def _slab_hit(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> bool:
+    """Independent slab test: does the segment a -> b touch the closed box [lo, hi]?"""
+    t0, t1 = 0.0, 1.0
+    for i in range(3):
+        d = b[i] - a[i]
+        if d == 0.0:
+            if not lo[i] <= a[i] <= hi[i]:
+                return False
+            continue
+        ta, tb = sorted(((lo[i] - a[i]) / d, (hi[i] - a[i]) / d))
+        t0, t1 = max(t0, ta), min(t1, tb)
+        if t0 > t1:
+            return False
+    return True
+
+
+def test_collision_is_the_first_physics_step_that_touches() -> None:
+    """The flight with a world is the flight without one up to the first RK4 step whose straight
+    segment touches a block or leaves the bounds (found by replaying the last offboard period
+    step by step with the public onboard loop and RK4 step, and testing every block)."""
+    from quadopt.control import Command, attitude_control
+    from quadopt.dynamics import rk4_step
+
+    rng = np.random.default_rng(7)
+    blocks = []
+    for _ in range(24):
+        c = rng.uniform([0.5, -1.5, 0.2], [4.5, 1.5, 2.5])
+        h = rng.uniform(0.0, 0.3, 3) * (rng.random(3) > 0.2)  # some blocks flat in an axis
+        blocks.append({"extents": [c[0] - h[0], c[0] + h[0], c[1] - h[1], c[1] + h[1], c[2] - h[2], c[2] + h[2]]})
+    w = World.from_dict({"bounds": {"extents": [-1, 5.2, -2, 2, 0, 3]}, "blocks": blocks})
+    cfg = SimConfig(settle_time_s=0.5)
+    dt = 1.0 / cfg.physics_rate_hz
+    seen = {"completed": 0, "obstacle": 0, "bounds": 0}
+    for _ in range(40):
+        a, b = rng.uniform([0, -1.8, 0.3], [0.3, 1.8, 2.7]), rng.uniform([3.5, -1.8, 0.3], [5.5, 1.8, 2.7])
+        traj = line(a, b, rng.uniform(2.0, 5.0))
+        free = simulate(traj, config=cfg)
+        hit = simulate(traj, config=cfg, world=w)
+        n = hit.t.size
+        np.testing.assert_array_equal(hit.position, free.position[:n])
+        if hit.status is FlightStatus.COMPLETED:
+            assert n == free.t.size
+            # no chord between logged positions crosses a block shrunk by 1 mm (the path between
+            # two ticks is within micrometres of the chord)
+            for lo, hi in zip(w.blocks_lower + 1e-3, w.blocks_upper - 1e-3):
+                if np.all(lo <= hi):
+                    assert not any(_slab_hit(p, q, lo, hi) for p, q in zip(hit.position[:-1], hit.position[1:]))
+            seen["completed"] += 1
+            continue
+        assert hit.status is FlightStatus.COLLISION
+        k = n - 1  # the period the collision is in
+        x = np.concatenate([free.position[k], free.velocity[k], free.attitude[k], free.body_rates[k],
+                            free.rotor_speeds[k]])
+        cmd = Command(thrust=free.thrust_cmd[k], attitude=free.attitude_cmd[k], body_rates=free.body_rate_cmd[k])
+        want = None
+        for j in range(cfg.attitude_substeps):
+            ncmd = attitude_control(x[6:10], x[10:13], cmd, CF)
+            for s in range(cfg.physics_substeps):
+                p0, x = x[0:3].copy(), rk4_step(x, ncmd, CF, dt)
+                out = bool(np.any(x[0:3] < w.bounds_lower) or np.any(x[0:3] > w.bounds_upper))
+                touch = any(_slab_hit(p0, x[0:3], lo, hi) for lo, hi in zip(w.blocks_lower, w.blocks_upper))
+                if want is None and (out or touch):
+                    want = (j * cfg.physics_substeps + s + 1, "bounds" if out else "obstacle")
+        assert want is not None, "the collision is in the last logged period"
+        assert hit.end_time_s == pytest.approx(hit.t[k] + want[0] * dt, abs=1e-12)
+        assert want[1] in hit.message
+        seen[want[1]] += 1
+    assert min(seen.values()) >= 4, seen
+
+
 def test_leaving_the_bounds_is_a_collision() -> None:
     w = World.empty([-1, 1, -1, 1, 0, 2])
     f = simulate(line([0, 0, 1], [3, 0, 1], 3.0), world=w)

@@ -133,19 +133,24 @@ def test_clearance_signed_distance() -> None:
 
 
 def test_clearance_equals_brute_force_whatever_the_number_of_blocks():
-    """The chunked, pruned clearance is the brute-force minimum over every block and bound face,
-    for points in free space, inside blocks and outside the bounds."""
-    from quadopt.world import _box_signed_distance
-
+    """The compiled, pruned clearance is the brute-force minimum over every block and bound face
+    (each block's nearest point by clipping; inside, minus the depth to the nearest face), for
+    scattered points and for a path's clustered ones, in free space, inside blocks and outside
+    the bounds."""
     rng = np.random.default_rng(1)
     for nb in (0, 1, 7, 300, 3000):
         lo = rng.uniform(0, 9, (nb, 3))
         hi = lo + rng.uniform(0.01, 1.5, (nb, 3))
         w = World.from_dict({"bounds": {"extents": [0, 10, 0, 10, 0, 10]},
                              "blocks": [{"extents": [a[0], b[0], a[1], b[1], a[2], b[2]]} for a, b in zip(lo, hi)]})
-        pts = rng.uniform(-0.5, 10.5, (1000, 3))
-        ref = np.minimum(pts, 10 - pts).min(axis=1)
-        if nb:
-            ref = np.minimum(ref, _box_signed_distance(pts[:, None, :], lo, hi).min(axis=1))
-        np.testing.assert_allclose(w.clearance(pts), ref, rtol=0, atol=1e-12)
+        walk = np.cumsum(rng.normal(0, 0.05, (1000, 3)), axis=0) + 5.0
+        for pts in (rng.uniform(-0.5, 10.5, (1000, 3)), walk):
+            ref = np.minimum(pts, 10 - pts).min(axis=1)
+            for a, b in zip(lo, hi):
+                outside = np.linalg.norm(pts - np.clip(pts, a, b), axis=1)
+                depth = np.minimum(pts - a, b - pts).min(axis=1)
+                ref = np.minimum(ref, np.where(depth > 0, -depth, outside))
+            np.testing.assert_allclose(w.clearance(pts), ref, rtol=0, atol=1e-12)
+        bad = w.clearance(np.array([[np.nan, 1.0, 1.0], [5.0, 5.0, 5.0]]))
+        assert np.isnan(bad[0]) and bad[1] == w.clearance(np.array([5.0, 5, 5]))
         assert w.clearance(pts.reshape(10, 100, 3)).shape == (10, 100)
