@@ -1,13 +1,16 @@
 """Study throughput and scale: the sweep runner against a plain loop of quadopt.fly, and 100,000 runs.
 
-    python benchmarks/bench_studies.py [--study margin_vs_accel] [--threads 1] [--scale-runs 100000]
-                                       [--section throughput|scale|all] [--json] [--out FILE]
+    python benchmarks/bench_studies.py [--study margin_vs_accel] [--threads 1] [--repeats 3]
+                                       [--scale-runs 100000] [--section throughput|scale|all]
+                                       [--json] [--out FILE]
 
 throughput: the study's runs flown (1) by a plain loop calling ``quadopt.fly`` for each run's
 config in one process, (2) by ``quadopt study run`` in this process (``--workers 0``: batches
 sharing plans, trajectories and batched simulator calls), (3) on a pool of one worker process.
 Each in a fresh subprocess, after a warm-up flight (compilation is cached on disk), with
-``NUMBA_NUM_THREADS=--threads`` so flights/s per core is flights/s / threads.
+``NUMBA_NUM_THREADS=--threads`` so flights/s per core is flights/s / threads; the best of
+``--repeats`` timings (the pool is started afresh in each, its start-up included; its
+workers' own flights/s, start-up excluded, is reported beside).
 
 scale: a synthetic study of ``--scale-runs`` runs (the records' metrics are those of a real run,
 scaled per run): its records written to the store, the study resumed (every run found done),
@@ -23,25 +26,31 @@ import subprocess
 import sys
 
 _THROUGHPUT = r"""
-import json, sys, time, tempfile
-mode, study = sys.argv[1], sys.argv[2]
+import json, statistics, sys, time, tempfile
+mode, study, repeats = sys.argv[1], sys.argv[2], int(sys.argv[3])
 import quadopt
 from quadopt.studies.spec import load_spec
 from quadopt.studies.runner import run_study, warm_up
 spec = load_spec(study)
 runs = spec.runs()
 warm_up(spec.trajectories)
-t0 = time.perf_counter()
-if mode == "fly":
-    for r in runs:
-        quadopt.fly(r.config())
-    n = len(runs)
-else:
-    with tempfile.TemporaryDirectory() as d:
-        s = run_study(spec, d, workers=0 if mode == "inline" else 1, progress=False)
-        n = s.n_recorded
-wall = time.perf_counter() - t0
-print(json.dumps({"mode": mode, "runs": n, "wall_s": wall, "flights_per_s": n / wall}))
+walls, steady = [], []
+for _ in range(repeats):
+    t0 = time.perf_counter()
+    if mode == "fly":
+        for r in runs:
+            quadopt.fly(r.config())
+        n = len(runs)
+    else:
+        with tempfile.TemporaryDirectory() as d:
+            s = run_study(spec, d, workers=0 if mode == "inline" else 1, progress=False)
+            n = s.n_recorded
+            steady.append(s.compute_flights_per_s)
+    walls.append(time.perf_counter() - t0)
+wall = min(walls)
+print(json.dumps({"mode": mode, "runs": n, "wall_s": wall, "median_wall_s": statistics.median(walls),
+                  "repeats": repeats, "flights_per_s": n / wall,
+                  "worker_flights_per_s": max(steady) if steady else n / wall}))
 """
 
 _SCALE = r"""
@@ -107,6 +116,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", default="margin_vs_accel", help="shipped study or TOML file (throughput)")
     ap.add_argument("--threads", type=int, default=1, help="numba threads of each child process")
+    ap.add_argument("--repeats", type=int, default=3, help="timings per mode (the best is reported)")
     ap.add_argument("--scale-runs", type=int, default=100_000, help="runs of the synthetic scale study")
     ap.add_argument("--section", choices=("throughput", "scale", "all"), default="all")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -114,7 +124,8 @@ def main() -> None:
     args = ap.parse_args()
     res: dict = {"study": args.study, "threads": args.threads}
     if args.section in ("throughput", "all"):
-        rows = {m: _child(_THROUGHPUT, [m, args.study], args.threads) for m in ("fly", "inline", "pool")}
+        rows = {m: _child(_THROUGHPUT, [m, args.study, str(args.repeats)], args.threads)
+                for m in ("fly", "inline", "pool")}
         res["throughput"] = rows
         res["ratio_inline_to_fly"] = rows["inline"]["flights_per_s"] / rows["fly"]["flights_per_s"]
         res["ratio_pool_to_fly"] = rows["pool"]["flights_per_s"] / rows["fly"]["flights_per_s"]
@@ -132,7 +143,9 @@ def main() -> None:
             for m, r in res["throughput"].items():
                 print(f"{labels[m]:34s} {r['runs']:6d} {r['wall_s']:8.2f} {r['flights_per_s']:10.1f}")
             print(f"batched / loop: {res['ratio_inline_to_fly']:.2f}x in process, {res['ratio_pool_to_fly']:.2f}x "
-                  f"on one pool worker; {res['inline_flights_per_s_per_core']:.1f} flights/s per core")
+                  f"on one pool worker; {res['inline_flights_per_s_per_core']:.1f} flights/s per core; the pool "
+                  f"worker's own rate (start-up excluded) {res['throughput']['pool']['worker_flights_per_s']:.1f} "
+                  f"flights/s")
         if "scale" in res:
             s = res["scale"]
             print(f"\nscale: {s['runs']} runs: write {s['write_s']:.1f} s, resume {s['resume_s']:.1f} s, "

@@ -348,15 +348,17 @@ def _command_matrix(cmd, rdes):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
-def _attitude_control(q, w, cmd, rdes, model, onboard, ncmd):  # pragma: no cover - compiled
-    """Onboard loop: moments from the attitude error (none in rates mode), then the mixer;
-    writes rotor speeds ``ncmd`` (4,). ``rdes`` is the command's rotation matrix (row-major)."""
-    ewx = w[0] - cmd[5]
-    ewy = w[1] - cmd[6]
-    ewz = w[2] - cmd[7]
+def _attitude_control(x, cmd, rdes, model, onboard, ncmd):  # pragma: no cover - compiled
+    """Onboard loop on the vehicle's state ``x`` (its attitude ``x[6:10]`` and body rates
+    ``x[10:13]``): moments from the attitude error (none in rates mode), then the mixer; writes
+    rotor speeds ``ncmd`` (4,). ``rdes`` is the command's rotation matrix (row-major)."""
+    w0, w1, w2 = x[10], x[11], x[12]
+    ewx = w0 - cmd[5]
+    ewy = w1 - cmd[6]
+    ewz = w2 - cmd[7]
     erx = ery = erz = 0.0
     if cmd[8] < 0.5:  # attitude mode
-        qx, qy, qz, qw = q[0], q[1], q[2], q[3]
+        qx, qy, qz, qw = x[6], x[7], x[8], x[9]
         a00 = 1.0 - 2.0 * (qy * qy + qz * qz)
         a01 = 2.0 * (qx * qy - qw * qz)
         a02 = 2.0 * (qx * qz + qw * qy)
@@ -380,16 +382,15 @@ def _attitude_control(q, w, cmd, rdes, model, onboard, ncmd):  # pragma: no cove
         ery = 0.5 * (m02 - m20)
         erz = 0.5 * (m10 - m01)
     ixx, iyy, izz = model[M_IXX], model[M_IYY], model[M_IZZ]
-    tx = ixx * (-onboard[0] * erx - onboard[3] * ewx) + (w[1] * izz * w[2] - w[2] * iyy * w[1])
-    ty = iyy * (-onboard[1] * ery - onboard[4] * ewy) + (w[2] * ixx * w[0] - w[0] * izz * w[2])
-    tz = izz * (-onboard[2] * erz - onboard[5] * ewz) + (w[0] * iyy * w[1] - w[1] * ixx * w[0])
-    u = (cmd[0], tx, ty, tz)
+    tx = ixx * (-onboard[0] * erx - onboard[3] * ewx) + (w1 * izz * w2 - w2 * iyy * w1)
+    ty = iyy * (-onboard[1] * ery - onboard[4] * ewy) + (w2 * ixx * w0 - w0 * izz * w2)
+    tz = izz * (-onboard[2] * erz - onboard[5] * ewz) + (w0 * iyy * w1 - w1 * ixx * w0)
+    u0 = cmd[0]
     wmin2 = model[M_WMIN] * model[M_WMIN]
     wmax2 = model[M_WMAX] * model[M_WMAX]
-    for i in range(4):
-        s = 0.0
-        for j in range(4):
-            s += model[M_AINV + 4 * i + j] * u[j]
+    for i in range(4):  # squared speeds = A^-1 (u1, tau), saturated
+        r = M_AINV + 4 * i
+        s = model[r] * u0 + model[r + 1] * tx + model[r + 2] * ty + model[r + 3] * tz
         s = min(max(s, wmin2), wmax2)
         ncmd[i] = math.sqrt(s)
 
@@ -411,6 +412,8 @@ def attitude_control(attitude: np.ndarray, body_rates: np.ndarray, command: Comm
     rdes = np.empty(9)
     _command_matrix(cmd, rdes)
     n = np.empty(4)
-    _attitude_control(np.asarray(attitude, float), np.asarray(body_rates, float), cmd, rdes, pack_model(model),
-                      pack_attitude_loop(loop or attitude_loop()), n)
+    x = np.zeros(13)
+    x[6:10] = np.asarray(attitude, float).reshape(4)
+    x[10:13] = np.asarray(body_rates, float).reshape(3)
+    _attitude_control(x, cmd, rdes, pack_model(model), pack_attitude_loop(loop or attitude_loop()), n)
     return n

@@ -13,7 +13,11 @@ Equations: ``p' = v``; ``m v' = R e3 T - D v - m g e3``; ``q' = q (x) (w, 0) / 2
 command saturated to ``[n_min, n_max]``. Thrust ``T = kf sum n_i^2``, moments from the
 X-configuration geometry (:meth:`VehicleParams.allocation_matrix`). Integration: fixed-step
 RK4 with the rotor command held over the step, quaternion renormalised after each step.
-The kernels are compiled with numba and take packed parameter arrays (:func:`pack_plant`).
+The kernels are compiled with numba and take packed parameter arrays (:func:`pack_plant`);
+the RK4 step may fuse multiply-adds and divide by reciprocals (numba's ``arcp`` and
+``contract``, not the flags that change NaN or infinity handling), which moves results by
+about 1e-15 relative against strict left-to-right evaluation and makes the step about a
+quarter faster.
 """
 
 from __future__ import annotations
@@ -96,19 +100,22 @@ def hover_state(position: np.ndarray, vehicle: VehicleParams, yaw: float = 0.0) 
     return x
 
 
-@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _derivative(x, ncmd, prm, dx):  # pragma: no cover - compiled
-    """dx = f(x, ncmd) for the packed plant ``prm``; writes into ``dx`` (17,)."""
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
+def _derivative(w, s, ncmd, prm, o):  # pragma: no cover - compiled
+    """Row ``o`` of ``w`` = f(row ``s`` of ``w``, ncmd) for the packed plant ``prm``; ``w`` is (rows, 17).
+
+    (Rows of one 2-D array rather than 1-D views: a view costs reference counting in the hot loop.)
+    """
     m = prm[P_MASS]
     kf = prm[P_KF]
     km = prm[P_KM]
     c = prm[P_ARM] * 0.7071067811865476
-    qx, qy, qz, qw = x[6], x[7], x[8], x[9]
-    wx, wy, wz = x[10], x[11], x[12]
-    s0 = x[13] * x[13]
-    s1 = x[14] * x[14]
-    s2 = x[15] * x[15]
-    s3 = x[16] * x[16]
+    qx, qy, qz, qw = w[s, 6], w[s, 7], w[s, 8], w[s, 9]
+    wx, wy, wz = w[s, 10], w[s, 11], w[s, 12]
+    s0 = w[s, 13] * w[s, 13]
+    s1 = w[s, 14] * w[s, 14]
+    s2 = w[s, 15] * w[s, 15]
+    s3 = w[s, 16] * w[s, 16]
     # rotors at (c, c), (-c, c), (-c, -c), (c, -c); reaction torque signs +, -, +, -
     thrust = kf * (s0 + s1 + s2 + s3)
     tx = kf * c * (s0 + s1 - s2 - s3)
@@ -118,43 +125,44 @@ def _derivative(x, ncmd, prm, dx):  # pragma: no cover - compiled
     r02 = 2.0 * (qx * qz + qw * qy)
     r12 = 2.0 * (qy * qz - qw * qx)
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    dx[0] = x[3]
-    dx[1] = x[4]
-    dx[2] = x[5]
-    dx[3] = (r02 * thrust - prm[P_DX] * x[3]) / m
-    dx[4] = (r12 * thrust - prm[P_DY] * x[4]) / m
-    dx[5] = (r22 * thrust - prm[P_DZ] * x[5]) / m - prm[P_G]
+    w[o, 0] = w[s, 3]
+    w[o, 1] = w[s, 4]
+    w[o, 2] = w[s, 5]
+    w[o, 3] = (r02 * thrust - prm[P_DX] * w[s, 3]) / m
+    w[o, 4] = (r12 * thrust - prm[P_DY] * w[s, 4]) / m
+    w[o, 5] = (r22 * thrust - prm[P_DZ] * w[s, 5]) / m - prm[P_G]
     # q' = 0.5 q (x) (w, 0), scalar last
-    dx[6] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    dx[7] = 0.5 * (qw * wy + qz * wx - qx * wz)
-    dx[8] = 0.5 * (qw * wz + qx * wy - qy * wx)
-    dx[9] = -0.5 * (qx * wx + qy * wy + qz * wz)
+    w[o, 6] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    w[o, 7] = 0.5 * (qw * wy + qz * wx - qx * wz)
+    w[o, 8] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    w[o, 9] = -0.5 * (qx * wx + qy * wy + qz * wz)
     ixx, iyy, izz = prm[P_IXX], prm[P_IYY], prm[P_IZZ]
-    dx[10] = (tx - (wy * izz * wz - wz * iyy * wy)) / ixx
-    dx[11] = (ty - (wz * ixx * wx - wx * izz * wz)) / iyy
-    dx[12] = (tz - (wx * iyy * wy - wy * ixx * wx)) / izz
+    w[o, 10] = (tx - (wy * izz * wz - wz * iyy * wy)) / ixx
+    w[o, 11] = (ty - (wz * ixx * wx - wx * izz * wz)) / iyy
+    w[o, 12] = (tz - (wx * iyy * wy - wy * ixx * wx)) / izz
     tau = prm[P_TAU]
     for i in range(4):
-        dx[13 + i] = (ncmd[i] - x[13 + i]) / tau
+        w[o, 13 + i] = (ncmd[i] - w[s, 13 + i]) / tau
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"arcp", "contract"})
 def _rk4(x, ncmd, prm, dt, work):  # pragma: no cover - compiled
-    """Advance ``x`` (17,) in place by ``dt`` with RK4; ``work`` is scratch of shape (5, 17)."""
-    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
-    n = x.shape[0]
-    _derivative(x, ncmd, prm, k1)
-    for i in range(n):
-        xt[i] = x[i] + 0.5 * dt * k1[i]
-    _derivative(xt, ncmd, prm, k2)
-    for i in range(n):
-        xt[i] = x[i] + 0.5 * dt * k2[i]
-    _derivative(xt, ncmd, prm, k3)
-    for i in range(n):
-        xt[i] = x[i] + dt * k3[i]
-    _derivative(xt, ncmd, prm, k4)
-    for i in range(n):
-        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    """Advance ``x`` (17,) in place by ``dt`` with RK4; ``work`` is scratch of shape (5, 17)
+    (rows: the four slopes, then the stage state)."""
+    for i in range(STATE_SIZE):
+        work[4, i] = x[i]
+    _derivative(work, 4, ncmd, prm, 0)
+    for i in range(STATE_SIZE):
+        work[4, i] = x[i] + 0.5 * dt * work[0, i]
+    _derivative(work, 4, ncmd, prm, 1)
+    for i in range(STATE_SIZE):
+        work[4, i] = x[i] + 0.5 * dt * work[1, i]
+    _derivative(work, 4, ncmd, prm, 2)
+    for i in range(STATE_SIZE):
+        work[4, i] = x[i] + dt * work[2, i]
+    _derivative(work, 4, ncmd, prm, 3)
+    for i in range(STATE_SIZE):
+        x[i] += dt / 6.0 * (work[0, i] + 2.0 * work[1, i] + 2.0 * work[2, i] + work[3, i])
     qn = np.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
     for i in range(6, 10):
         x[i] /= qn
@@ -163,10 +171,10 @@ def _rk4(x, ncmd, prm, dt, work):  # pragma: no cover - compiled
 def state_derivative(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
     """Time derivative of the state ``x`` (17,) of ``vehicle`` under ``rotor_speed_cmd`` (4,), rad/s
     (not saturated), shape (17,)."""
-    dx = np.empty(STATE_SIZE)
-    _derivative(np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(rotor_speed_cmd, dtype=float),
-                pack_plant(vehicle), dx)
-    return dx
+    w = np.empty((2, STATE_SIZE))
+    w[0] = np.asarray(x, dtype=float)
+    _derivative(w, 0, np.ascontiguousarray(rotor_speed_cmd, dtype=float), pack_plant(vehicle), 1)
+    return w[1].copy()
 
 
 def rk4_step(x: np.ndarray, rotor_speed_cmd: np.ndarray, vehicle: VehicleParams, dt: float) -> np.ndarray:

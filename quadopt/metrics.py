@@ -20,10 +20,11 @@ if TYPE_CHECKING:
     from quadopt.generation import GenerationResult
     from quadopt.planning import PlanResult
     from quadopt.sim import Flight
+    from quadopt.trajectory import Trajectory
     from quadopt.world import World
 
 __all__ = ["StepInfo", "step_info", "first_crossing", "TrackingErrors", "tracking_errors", "MissionMetrics",
-           "mission_metrics",
+           "mission_metrics", "trajectory_peaks",
            "METRIC_KEYS"]
 
 
@@ -261,8 +262,14 @@ class MissionMetrics:
 METRIC_KEYS: tuple[str, ...] = tuple(f.name for f in fields(MissionMetrics))
 
 
+def trajectory_peaks(traj: Trajectory) -> tuple[float, float]:
+    """Peak speed (m/s) and peak acceleration (m/s^2) of ``traj`` (:meth:`Trajectory.peak_norm`)."""
+    return traj.peak_norm(1), traj.peak_norm(2)
+
+
 def mission_metrics(plan: PlanResult, generation: GenerationResult | None, flight: Flight | None,
-                    world: World, goal: np.ndarray, goal_tolerance_m: float) -> MissionMetrics:
+                    world: World, goal: np.ndarray, goal_tolerance_m: float,
+                    peaks: tuple[float, float] | None = None) -> MissionMetrics:
     """The metrics of a mission from its stages' results.
 
     Args:
@@ -272,6 +279,8 @@ def mission_metrics(plan: PlanResult, generation: GenerationResult | None, fligh
         world: the world flown (clearance is measured to its un-inflated boxes and bounds).
         goal: the goal, m, (3,).
         goal_tolerance_m: the flight reaches the goal when it completes within this distance, m.
+        peaks: :func:`trajectory_peaks` of the generation's trajectory when already known
+            (missions flying one trajectory share them); computed when None.
     """
     from quadopt.sim import FlightStatus
 
@@ -284,8 +293,9 @@ def mission_metrics(plan: PlanResult, generation: GenerationResult | None, fligh
         base.update(trajectory_time_s=generation.generation_time_s, n_repairs=generation.n_repairs,
                     time_scale=generation.time_scale)
     if traj is not None:
-        base.update(flight_time_s=traj.duration, peak_acceleration_m_s2=traj.peak_norm(2),
-                    peak_speed_m_s=traj.peak_norm(1), n_segments=traj.n_segments)
+        speed, acceleration = peaks if peaks is not None else trajectory_peaks(traj)
+        base.update(flight_time_s=traj.duration, peak_acceleration_m_s2=acceleration, peak_speed_m_s=speed,
+                    n_segments=traj.n_segments)
     if flight is None or flight.t.size == 0:
         return MissionMetrics(**base)
     tr = tracking_errors(flight.position, flight.ref_position, flight.velocity, flight.ref_velocity)

@@ -33,7 +33,7 @@ from quadopt.control import Controller
 from quadopt.errors import ParameterError, QuadoptError
 from quadopt.generation import GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
-from quadopt.metrics import MissionMetrics, mission_metrics
+from quadopt.metrics import MissionMetrics, mission_metrics, trajectory_peaks
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem, PlanResult, seeded
 from quadopt.plugin import Params
@@ -469,18 +469,21 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
         logger.info("pipeline: flew %d missions in %.4f s wall time", len(members), time.perf_counter() - t0)
         for i, f in zip(members, done):
             flights[i] = f.since(trajectories[i].t_start) if c.preroll_s > 0 else f
+    peaks: dict[str, tuple[float, float]] = {}  # per trajectory, shared by the missions flying it
     for i, m in missions.items():
-        out[i] = _result(m, flights.get(i))
+        if i in trajectories and m.generation_key not in peaks:
+            peaks[m.generation_key] = trajectory_peaks(trajectories[i])
+        out[i] = _result(m, flights.get(i), peaks.get(m.generation_key))
     return out
 
 
-def _result(m: _Mission, flight: Flight | None) -> FlyResult:
-    """The FlyResult of one mission from its stages."""
+def _result(m: _Mission, flight: Flight | None, peaks: tuple[float, float] | None) -> FlyResult:
+    """The FlyResult of one mission from its stages (``peaks``: its trajectory's, if known)."""
     c, plan_result, gen = m.config, m.plan, m.generation
     meta: dict[str, Any] = dict(config=c, world=m.world, problem=m.problem, plan=plan_result,
                                 planner_params=m.planner.params, generator_params=m.generator.params,
                                 controller_params=m.controller.params, generation=gen, flight=flight)
-    metrics = mission_metrics(plan_result, gen, flight, m.world, m.problem.goal, c.goal_tolerance_m)
+    metrics = mission_metrics(plan_result, gen, flight, m.world, m.problem.goal, c.goal_tolerance_m, peaks)
     if not plan_result.success:
         return FlyResult(status=FlyStatus.NO_PATH, message=plan_result.message, metrics=metrics, **meta)
     assert gen is not None  # a planned mission is generated (or dropped with its exception)

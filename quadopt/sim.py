@@ -153,6 +153,8 @@ class Flight:
         controller_log_names: their names, with units, (L,).
         controller_step_time_s: wall time of each controller call, s, (N,) (Python path; None
             on the compiled path, where the call is inside the kernel).
+
+    Flights of one batch that fly the same trajectory share their ``ref_*`` arrays.
     """
 
     t: np.ndarray
@@ -289,7 +291,7 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
     m = 0
     status = _OK
     for _ in range(n_att):
-        _attitude_control(x[6:10], x[10:13], cmd, rdes, model, onboard, ncmd)
+        _attitude_control(x, cmd, rdes, model, onboard, ncmd)
         for i in range(4):
             ncmd[i] = min(max(ncmd[i], plant[P_WMIN]), plant[P_WMAX])
         for _ in range(n_phys):
@@ -448,7 +450,10 @@ def _as_x0(x0: FlightState | np.ndarray | None, ref0: np.ndarray, plant: Plant) 
 
 
 def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float | None,
-             x0: FlightState | np.ndarray | None, seed: int) -> _Prepared:
+             x0: FlightState | np.ndarray | None, seed: int,
+             tables: dict[tuple[int, int], np.ndarray] | None = None) -> _Prepared:
+    """A flight's inputs; ``tables`` holds the reference tables of the batch by (trajectory
+    object, ticks), so flights of one trajectory sample it once (and share the table)."""
     if duration is None:
         duration = traj.duration + config.settle_time_s
     if not (math.isfinite(duration) and duration > 0):
@@ -456,7 +461,10 @@ def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float 
     dt_pos = 1.0 / config.position_rate_hz
     n = int(math.floor(duration * config.position_rate_hz + 1e-9)) + 1
     t = traj.t_start + dt_pos * np.arange(n)
-    ref = _reference_table(traj, t)
+    tables = {} if tables is None else tables
+    ref = tables.get((id(traj), n))
+    if ref is None:
+        ref = tables[(id(traj), n)] = _reference_table(traj, t)
     rng = np.random.default_rng(seed)
     noise = np.zeros((n, 6))
     mc = plant.mocap
@@ -607,7 +615,8 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
                 for tr in trajs)
     check_memory(f"the log of {nf} flight(s) of {ticks / config.position_rate_hz:.3g} s in all", ticks * BYTES_PER_TICK,
                  "fly shorter (a shorter --duration, --preroll or settle time) or fewer flights at once")
-    preps = [_prepare(tr, pl, config, duration, None if x0s is None else x0s[i], seeds[i])
+    tables: dict[tuple[int, int], np.ndarray] = {}
+    preps = [_prepare(tr, pl, config, duration, None if x0s is None else x0s[i], seeds[i], tables)
              for i, (tr, pl) in enumerate(zip(trajs, plants))]
     setup = _setup(model, loop, config, limits)
     compiled = controller.compiled(setup)

@@ -45,7 +45,7 @@ from typing import Any
 import quadopt
 from quadopt.errors import StudyError
 from quadopt.jsonable import to_jsonable
-from quadopt.pipeline import FlyConfig, config_to_dict, fly, fly_batch
+from quadopt.pipeline import FlyConfig, config_to_dict, fly_batch
 from quadopt.studies.records import RecordStore, RunRecord, read_statuses, read_study_file, write_study_file
 from quadopt.studies.spec import RunSpec, StudySpec
 
@@ -157,8 +157,8 @@ def crash_record(run: RunSpec) -> RunRecord:
 
 
 def warm_up(trajectories: tuple[str, ...] = ("bangbang",)) -> float:
-    """Load the compiled kernels in this process by flying maze 1 once per generator of
-    ``trajectories``; returns the time taken, s.
+    """Load the compiled kernels in this process by flying maze 1 twice (one batched simulator
+    call) per generator of ``trajectories``; returns the time taken, s.
 
     Idempotent per process and generator. Failures are logged, not raised (the runs report them).
     """
@@ -167,7 +167,7 @@ def warm_up(trajectories: tuple[str, ...] = ("bangbang",)) -> float:
         if name in _WARM:
             continue
         try:
-            fly(FlyConfig(world="maze1", planner="astar", trajectory=name))
+            fly_batch([FlyConfig(world="maze1", planner="astar", trajectory=name, seed=s) for s in (0, 1)])
         except Exception as exc:  # noqa: BLE001 - warm-up is best effort
             logger.info("studies: warm-up with %s failed: %s", name, exc)  # the runs record why
         _WARM.add(name)
