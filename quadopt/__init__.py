@@ -28,6 +28,10 @@ try:
 except PackageNotFoundError:  # a source tree that is not installed
     __version__ = "0+unknown"
 
+# numba keys a cached kernel by its own file only; clear the cache when any source changed
+# (quadopt.kernel_cache), before any kernel loads.
+importlib.import_module("quadopt.kernel_cache").ensure_fresh()
+
 #: Public name -> the module that defines it.
 _API = {
     "fly": "pipeline", "FlyConfig": "pipeline", "FlyResult": "pipeline", "FlyStatus": "pipeline",
