@@ -10,7 +10,9 @@ sharing plans, trajectories and batched simulator calls), (3) on a pool of one w
 Each in a fresh subprocess, after a warm-up flight (compilation is cached on disk), with
 ``NUMBA_NUM_THREADS=--threads`` so flights/s per core is flights/s / threads; the best of
 ``--repeats`` timings (the pool is started afresh in each, its start-up included; its
-workers' own flights/s, start-up excluded, is reported beside).
+workers' own flights/s, start-up excluded, is reported beside). Both in-process modes also
+time their simulation and metrics (once per flight in both): the ratio the loop could reach
+if those cost nothing bounds what batching plans and trajectories can give.
 
 scale: a synthetic study of ``--scale-runs`` runs (the records' metrics are those of a real run,
 scaled per run): its records written to the store, the study resumed (every run found done),
@@ -29,13 +31,28 @@ _THROUGHPUT = r"""
 import json, statistics, sys, time, tempfile
 mode, study, repeats = sys.argv[1], sys.argv[2], int(sys.argv[3])
 import quadopt
+import quadopt.pipeline as pipeline
 from quadopt.studies.spec import load_spec
 from quadopt.studies.runner import run_study, warm_up
+shared = [0.0]  # seconds in the stages both modes run once per flight: simulation and metrics
+
+def timed(f):
+    def g(*a, **k):
+        t = time.perf_counter()
+        try:
+            return f(*a, **k)
+        finally:
+            shared[0] += time.perf_counter() - t
+    return g
+
+pipeline.simulate_batch = timed(pipeline.simulate_batch)
+pipeline.mission_metrics = timed(pipeline.mission_metrics)
 spec = load_spec(study)
 runs = spec.runs()
 warm_up(spec.trajectories)
-walls, steady = [], []
+walls, steady, shares = [], [], []
 for _ in range(repeats):
+    shared[0] = 0.0
     t0 = time.perf_counter()
     if mode == "fly":
         for r in runs:
@@ -47,10 +64,13 @@ for _ in range(repeats):
             n = s.n_recorded
             steady.append(s.compute_flights_per_s)
     walls.append(time.perf_counter() - t0)
-wall = min(walls)
+    shares.append(shared[0])
+best = min(range(repeats), key=walls.__getitem__)
+wall = walls[best]
 print(json.dumps({"mode": mode, "runs": n, "wall_s": wall, "median_wall_s": statistics.median(walls),
                   "repeats": repeats, "flights_per_s": n / wall,
-                  "worker_flights_per_s": max(steady) if steady else n / wall}))
+                  "worker_flights_per_s": max(steady) if steady else n / wall,
+                  "sim_and_metrics_s": shares[best] if mode != "pool" else None}))
 """
 
 _SCALE = r"""
@@ -130,6 +150,11 @@ def main() -> None:
         res["ratio_inline_to_fly"] = rows["inline"]["flights_per_s"] / rows["fly"]["flights_per_s"]
         res["ratio_pool_to_fly"] = rows["pool"]["flights_per_s"] / rows["fly"]["flights_per_s"]
         res["inline_flights_per_s_per_core"] = rows["inline"]["flights_per_s"] / args.threads
+        # what batching can save is planning and generation: with simulation and metrics (run once per
+        # flight in both modes) taking no time at all, the in-process ratio would be this
+        f, b = rows["fly"], rows["inline"]
+        res["ratio_ceiling_free_sim_and_metrics"] = (f["wall_s"] - f["sim_and_metrics_s"]) / \
+            (b["wall_s"] - b["sim_and_metrics_s"])
     if args.section in ("scale", "all"):
         res["scale"] = _child(_SCALE, [str(args.scale_runs)], args.threads)
     if args.json:
@@ -146,6 +171,10 @@ def main() -> None:
                   f"on one pool worker; {res['inline_flights_per_s_per_core']:.1f} flights/s per core; the pool "
                   f"worker's own rate (start-up excluded) {res['throughput']['pool']['worker_flights_per_s']:.1f} "
                   f"flights/s")
+            f, b = res["throughput"]["fly"], res["throughput"]["inline"]
+            print(f"simulation and metrics: {f['sim_and_metrics_s']:.2f} s of the loop, {b['sim_and_metrics_s']:.2f} s "
+                  f"batched; were they free, batched / loop would be at most "
+                  f"{res['ratio_ceiling_free_sim_and_metrics']:.2f}x")
         if "scale" in res:
             s = res["scale"]
             print(f"\nscale: {s['runs']} runs: write {s['write_s']:.1f} s, resume {s['resume_s']:.1f} s, "
