@@ -15,9 +15,9 @@ X-configuration geometry (:meth:`VehicleParams.allocation_matrix`). Integration:
 RK4 with the rotor command held over the step, quaternion renormalised after each step.
 The kernels are compiled with numba and take packed parameter arrays (:func:`pack_plant`);
 the RK4 step may fuse multiply-adds and divide by reciprocals (numba's ``arcp`` and
-``contract``, not the flags that change NaN or infinity handling), which moves results by
-about 1e-15 relative against strict left-to-right evaluation and makes the step about a
-quarter faster.
+``contract``, not the flags that change NaN or infinity handling): against strict
+left-to-right evaluation a derivative moves by up to about 1e-13 relative (where terms cancel),
+a step by about 1e-14 and a flight by about 1e-14 m, and the step is about a quarter faster.
 """
 
 from __future__ import annotations

@@ -525,7 +525,7 @@ def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall:
     msg = _MESSAGES[code] if message is None else message
     if code != _OK:
         pos = logs.x[ticks - 1, 0:3]
-        msg = f"{msg} at t = {p.t[0] + t_end:.3f} s near {np.round(pos, 3).tolist()}"
+        msg = f"{msg} at t = {p.t[0] + t_end:.3f} s near {(np.round(pos, 3) + 0.0).tolist()}"  # no -0.0
         if code in (_DIVERGED_SPEED, _DIVERGED_RATE):
             msg += f" (limits {config.max_speed} m/s, {config.max_body_rate} rad/s)"
     n = ticks

@@ -255,8 +255,9 @@ def _clearance_to_blocks(q, lo, hi, chunk, out):  # pragma: no cover - compiled
 
     Per chunk of points: each box's distance to the chunk's bounding box is a lower bound of its
     distance to every point of the chunk. The nearest box by that bound is measured first; then
-    only the boxes whose bound is under the largest distance found, nearest first, until the
-    bound passes it: exact.
+    the boxes that meet the chunk's box (bound 0: a point may lie deeper inside one) and those
+    whose bound is under the largest distance found, nearest first, until the bound passes it:
+    exact.
     """
     nb = lo.shape[0]
     gap = np.empty(nb)
@@ -281,7 +282,8 @@ def _clearance_to_blocks(q, lo, hi, chunk, out):  # pragma: no cover - compiled
             if gap[k] < gap[first]:
                 first = k
         worst = _visit_block(q, s, e, lo, hi, first, out)
-        cand = np.flatnonzero(gap <= worst)
+        # a block the chunk's box meets (gap 0) may hold a point deeper than any found so far
+        cand = np.flatnonzero(gap <= max(worst, 0.0))
         for k in cand[np.argsort(gap[cand])]:
             if gap[k] > 0.0 and gap[k] >= worst:
                 break
@@ -326,6 +328,9 @@ class _Validator:
             if a > b or (strict and a == b):
                 rel = ">=" if strict and a == b else ">"
                 self.fail(fieldname, f"has {'xyz'[axis]}min {rel} {'xyz'[axis]}max ({a} {rel} {b})")
+            with np.errstate(over="ignore"):
+                if not math.isfinite(b - a):
+                    self.fail(fieldname, f"spans more than the largest float along {'xyz'[axis]} ({a} to {b})")
         return lo, hi
 
     def color(self, fieldname: str, value: Any) -> tuple[float, float, float] | None:

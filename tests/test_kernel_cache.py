@@ -29,16 +29,17 @@ def _write(path: Path, text: str, bump_s: float = 0.0) -> None:
     os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns + int(bump_s * 1e9)))
 
 
-def _run(pkg: Path, guard: bool) -> str:
+def _run(pkg: Path, guard: bool, cache_dir: Path | None = None) -> str:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache_dir or ""), XDG_CACHE_HOME=str(pkg.parent / "xdg"))
     cp = subprocess.run([sys.executable, "-c", _RUN, str(pkg), "guard" if guard else "plain"], capture_output=True,
-                        text=True, timeout=300, env=dict(os.environ, NUMBA_CACHE_DIR=""))
+                        text=True, timeout=300, env=env)
     assert cp.returncode == 0, cp.stderr
     return cp.stdout.strip()
 
 
 def _package(tmp_path: Path) -> Path:
     pkg = tmp_path / "pkg"
-    pkg.mkdir()
+    pkg.mkdir(parents=True)
     _write(pkg / "caller.py", """
         import numba
         from callee import g
@@ -84,6 +85,23 @@ def test_the_guard_recompiles_after_an_edit_of_a_called_file(tmp_path: Path) -> 
     assert _run(pkg, guard=True) == "12"
 
 
+def test_the_guard_clears_the_cache_numba_keeps_elsewhere(tmp_path: Path) -> None:
+    """With NUMBA_CACHE_DIR, and with a package folder numba cannot cache in (a __pycache__ that is
+    a file), the kernels live in another folder: the guard finds it as numba does."""
+    pkg = _package(tmp_path)
+    cache = tmp_path / "numba-cache"
+    assert _run(pkg, guard=True, cache_dir=cache) == "11"
+    assert list(cache.rglob("*.nbi")) and not list((pkg / "__pycache__").glob("*.nbi"))  # cached elsewhere
+    _edit_callee(pkg)
+    assert _run(pkg, guard=True, cache_dir=cache) == "12"
+
+    other = _package(tmp_path / "b")
+    (other / "__pycache__").write_text("not a folder", encoding="utf-8")
+    assert _run(other, guard=True) == "11"
+    _edit_callee(other)
+    assert _run(other, guard=True) == "12"
+
+
 def test_the_guard_keeps_a_fresh_cache(tmp_path: Path, monkeypatch) -> None:
     from quadopt import kernel_cache
 
@@ -98,3 +116,20 @@ def test_the_guard_keeps_a_fresh_cache(tmp_path: Path, monkeypatch) -> None:
     (cache / "caller.f-5.py311.nbi").write_bytes(b"x")
     assert not kernel_cache.ensure_fresh()  # unchanged sources: kept
     assert (cache / "caller.f-5.py311.nbi").exists()
+
+
+def test_the_guard_survives_odd_files(tmp_path: Path, monkeypatch) -> None:
+    """A file name that is not UTF-8 and a dangling link neither stop the check nor the import."""
+    from quadopt import kernel_cache
+
+    pkg = _package(tmp_path)
+    (pkg / os.fsdecode(b"odd\xff.py")).write_text("x = 1\n", encoding="utf-8")
+    (pkg / "gone.py").symlink_to(pkg / "missing.py")
+    cache = pkg / "__pycache__"
+    cache.mkdir()
+    monkeypatch.setattr(kernel_cache, "package_dirs", lambda: [pkg])
+    kernel_cache.ensure_fresh()
+    (cache / "callee.g-4.py311.nbi").write_bytes(b"x")
+    assert not kernel_cache.ensure_fresh()
+    _edit_callee(pkg)
+    assert kernel_cache.ensure_fresh() and not (cache / "callee.g-4.py311.nbi").exists()

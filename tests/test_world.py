@@ -132,6 +132,14 @@ def test_clearance_signed_distance() -> None:
     assert w.in_collision(np.array([[4.5, 5, 5], [1, 1, 1]])).tolist() == [True, False]
 
 
+def test_clearance_inside_overlapping_blocks_is_the_deepest() -> None:
+    """A point inside two blocks is as deep as the block it is deepest in (not the first found)."""
+    w = World.from_dict({"bounds": {"extents": [0, 10, 0, 10, 0, 10]},
+                         "blocks": [{"extents": [4.9, 5.5, 4, 6, 4, 6]}, {"extents": [3, 7, 3, 7, 3, 7]}]})
+    assert w.clearance(np.array([5.0, 5.0, 5.0])) == pytest.approx(-2.0)
+    np.testing.assert_allclose(w.clearance(np.full((100, 3), 5.0)), -2.0)
+
+
 def test_clearance_equals_brute_force_whatever_the_number_of_blocks():
     """The compiled, pruned clearance is the brute-force minimum over every block and bound face
     (each block's nearest point by clipping; inside, minus the depth to the nearest face), for
@@ -151,6 +159,16 @@ def test_clearance_equals_brute_force_whatever_the_number_of_blocks():
                 depth = np.minimum(pts - a, b - pts).min(axis=1)
                 ref = np.minimum(ref, np.where(depth > 0, -depth, outside))
             np.testing.assert_allclose(w.clearance(pts), ref, rtol=0, atol=1e-12)
+        inside = rng.uniform(lo.min(axis=0, initial=5.0), hi.max(axis=0, initial=5.0), (64, 3)) if nb else pts[:64]
+        deep = inside[w.clearance(inside) < 0]  # points inside blocks (overlapping ones among them), alone
+        for p in deep[:20]:                      # and together: every point of the chunk already inside
+            ref_p = min(float(np.minimum(p, 10 - p).min()),
+                        min(float(-np.minimum(p - a, b - p).min()) if np.all((a < p) & (p < b))
+                            else float(np.linalg.norm(p - np.clip(p, a, b))) for a, b in zip(lo, hi)))
+            assert w.clearance(p) == pytest.approx(ref_p, abs=1e-12)
+        if deep.size:
+            ref_d = np.array([w.clearance(p) for p in deep])
+            np.testing.assert_allclose(w.clearance(deep), ref_d, rtol=0, atol=1e-12)
         bad = w.clearance(np.array([[np.nan, 1.0, 1.0], [5.0, 5.0, 5.0]]))
         assert np.isnan(bad[0]) and bad[1] == w.clearance(np.array([5.0, 5, 5]))
         assert w.clearance(pts.reshape(10, 100, 3)).shape == (10, 100)
