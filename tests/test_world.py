@@ -80,6 +80,7 @@ def test_unknown_world_lists_shipped() -> None:
     ('{"bounds": {"extents": [0, NaN, 0, 1, 0, 1]}}', "must be finite"),
     ('{"bounds": {"extents": [0, Infinity, 0, 1, 0, 1]}}', "must be finite"),
     ('{"bounds": {"extents": [0, 1' + '0' * 400 + ', 0, 1, 0, 1]}}', "must be finite, got a huge integer"),
+    ('{"bounds": {"extents": [-1e308, 1e308, 0, 1, 0, 1]}}', "spans more than the largest float along x"),
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [0, 1, 0, 1, 0]}]}', "'blocks[0].extents'"),
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"extents": [1, 0, 0, 1, 0, 1]}]}', "xmin > xmax"),
     ('{"bounds": {"extents": [0, 1, 0, 1, 0, 1]}, "blocks": [{"color": [1, 0, 0]}]}', "'blocks[0]'"),
