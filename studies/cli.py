@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.errors import StudyError
-from quadopt.studies.records import RUNS_DB
+from quadopt.studies.records import RUNS_DB, read_statuses
 
 __all__ = ["register"]
 
@@ -45,8 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--json", action="store_true", help="print the sweep summary as one JSON object")
     r.set_defaults(func=_run)
     rep = ss.add_parser("report", help="summarise a study folder: runs.csv, summary.md, figures",
-                        description="Write DIR/runs.csv (one row per run), DIR/summary.md (per parameter point: "
-                                    "mean and std of tracking error and flight time, success rate) and figures.")
+                        description="Write DIR/runs.csv (one row per run), DIR/summary.md (which compared value is "
+                                    "better on each metric, with paired tests; trends against each swept number; "
+                                    "tables pooled over worlds and per world) and the figures.")
     rep.add_argument("dir", metavar="DIR", help="a study output folder")
     rep.set_defaults(func=_report)
     ls = ss.add_parser("list", help="list the shipped study specs")
@@ -94,8 +96,16 @@ def _run(args: argparse.Namespace) -> int:
         sys.stdout.write(f"{spec.name} ({spec.source}): {spec.n_points} points x {spec.repeats} repeats = "
                          f"{spec.n_runs} runs; swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
         return EXIT_OK
-    summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
-                        retry_errors=args.retry_errors)
+    try:
+        summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
+                            retry_errors=args.retry_errors)
+    except KeyboardInterrupt:
+        try:
+            kept = len(set(read_statuses(out)) & {r.run_id for r in spec.runs()})
+        except Exception:  # noqa: BLE001 - the message is a courtesy; the interrupt is what matters
+            raise KeyboardInterrupt(f"every finished run is kept in {out}; the same command resumes") from None
+        raise KeyboardInterrupt(f"{kept} of the {spec.n_runs} runs are recorded in {out} and kept; the same command "
+                                "resumes") from None
     written = []
     if args.report:
         from quadopt.studies.report import write_study_report
@@ -110,10 +120,11 @@ def _run(args: argparse.Namespace) -> int:
             f"{s.study}: {s.n_runs} runs, {s.n_skipped} already recorded, {s.n_recorded} run now ({counts})"
             f"{f', {s.n_lost} lost (re-run to do them)' if s.n_lost else ''}; records in {Path(s.out_dir) / RUNS_DB}\n")
         if s.n_recorded:
+            warm = s.steady_flights_per_s_per_worker
             sys.stdout.write(
-                f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} flights/s overall; "
-                f"warm: {s.steady_flights_per_s_per_worker:.1f} flights/s per worker, "
-                f"{s.compute_flights_per_s:.1f} flights/s of worker time\n")
+                f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} runs/s overall; "
+                + (f"warm: {warm:.1f} runs/s per worker, " if math.isfinite(warm) else "")
+                + f"{s.compute_flights_per_s:.1f} runs/s of worker time\n")
         for path in written:
             sys.stdout.write(f"wrote {path}\n")
     if summary.n_skipped_errors:
@@ -127,6 +138,11 @@ def _run(args: argparse.Namespace) -> int:
                          "messages: " + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
         if every:
             return EXIT_FAILED
+    if summary.n_recorded and not summary.status_counts.get("success", 0):
+        counts = ", ".join(f"{v} {k}" for k, v in sorted(summary.status_counts.items()))
+        sys.stderr.write(f"quadopt study run: none of the {summary.n_recorded} runs succeeded ({counts}); the records "
+                         "are kept and reported like any others\n")
+        return EXIT_FAILED
     return EXIT_FAILED if summary.n_lost else EXIT_OK
 
 

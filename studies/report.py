@@ -23,6 +23,7 @@ from quadopt.outputs import atomic_write, check_output_dir, save_figure, write_t
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
 from quadopt.studies.report_figures import study_figures
 from quadopt.studies.report_stats import (
+    ALPHA,
     METRIC_BY_KEY,
     MIN_PAIRS,
     MIN_TREND_CELLS,
@@ -209,6 +210,11 @@ def _comparison_sentence(c: Comparison) -> str:
     if t.verdict is Verdict.NO_DIFFERENCE:
         s = (f"{head}: no difference between `{t.best}` and `{t.other}`: the same value in all {t.n_pairs} pairs "
              f"({means}).")
+    elif t.verdict is Verdict.BELOW_TOLERANCE:
+        s = (f"{head}: no difference that matters between `{t.best}` and `{t.other}`: significant, but the mean "
+             f"paired difference, {_diff(t.mean_difference, m)}, is within the metric's "
+             f"{_value(m.tolerance or 0.0, m)} tolerance ({means}; {_test_numbers(t, m, several)}); no winner "
+             "claimed.")
     elif t.verdict is Verdict.TOO_FEW_PAIRS:
         s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: {t.n_nonzero} non-zero paired "
              f"differences of {t.n_pairs} pairs (the Wilcoxon test needs {MIN_PAIRS}); {means}; no winner claimed.")
@@ -224,17 +230,22 @@ def _comparison_sentence(c: Comparison) -> str:
         nsd = [x for x in rest if x.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE]
         few = [x for x in rest if x.verdict is Verdict.TOO_FEW_PAIRS]
         same = [x for x in rest if x.verdict is Verdict.NO_DIFFERENCE]
+        small = [x for x in rest if x.verdict is Verdict.BELOW_TOLERANCE]
         parts = []
         if beaten:
             parts.append(f"significantly {_word(c.better)} than {_names([x.other for x in beaten])} "
                          f"(Holm-adjusted p ≤ {_p(max(x.p_adjusted for x in beaten))})")
         if nsd:
+            low = min(x.p_adjusted for x in nsd)
             parts.append(f"no significant difference from {_names([x.other for x in nsd])} "
-                         f"(Holm-adjusted p ≥ {_p(min(x.p_adjusted for x in nsd))})")
+                         f"(Holm-adjusted p {'= 1' if low >= 1.0 else '≥ ' + _p(low)})")
         if few:
             parts.append(f"too few pairs against {_names([x.other for x in few])}")
         if same:
             parts.append(f"the same values as {_names([x.other for x in same])}")
+        if small:
+            parts.append(f"a significant difference within the {_value(m.tolerance or 0.0, m)} tolerance from "
+                         f"{_names([x.other for x in small])}")
         if parts:
             s += f" `{t.best}` against the others: " + "; ".join(parts) + "."
     return s
@@ -249,14 +260,17 @@ def trend_cell(t: Trend) -> str:
         return f"flown at one {t.key} only"
     if t.direction is Direction.TOO_FEW_CELLS:
         return f"not tested ({t.n_cells} cells; needs {MIN_TREND_CELLS})"
+    if t.direction is Direction.TOO_FEW_ORDERS:
+        return (f"not testable: {t.n_cells} cells allow too few orders within their blocks (smallest possible "
+                f"p = {_p(t.smallest_p)}, above α = {ALPHA:g}); more swept values or blocks would allow one")
     numbers = (f"ρ = {t.rho:+.2f}, Holm-adjusted p = {_p(t.p_adjusted)}, {t.n_cells} cells of {t.n_runs} runs; "
                f"rises in {t.n_rising}, falls in {t.n_falling} of {t.n_blocks} blocks")
     if t.direction is Direction.NO_SIGNIFICANT_TREND:
         return f"no significant trend ({numbers})"
     if t.direction is Direction.BELOW_TOLERANCE:
         return (f"significant but within the metric's {_value(m.tolerance or 0.0, m)} tolerance (changes by "
-                f"{_value(t.change, m)}; {numbers})")
-    return f"**{t.direction.value}** by {_value(t.change, m)} ({numbers})"
+                f"{_diff(t.change, m)}; {numbers})")
+    return f"**{t.direction.value}** by {_diff(t.change, m)} ({numbers})"
 
 
 def trend_sentence(t: Trend) -> str:
@@ -274,7 +288,7 @@ def trend_sentence(t: Trend) -> str:
         return f"{who}{m.label} shows no significant trend with {t.key}{span}."
     if t.direction is Direction.CONSTANT:
         return f"{who}{m.label} does not change with {t.key}{span}."
-    return f"{who}{m.label} against {t.key}: not tested ({trend_cell(t)})."
+    return f"{who}{m.label} against {t.key}: {trend_cell(t)}."
 
 
 def trend_section(a: StudyAnalysis) -> list[str]:
@@ -305,8 +319,16 @@ def trend_section(a: StudyAnalysis) -> list[str]:
                             if math.isfinite(v) else "–" for v in t.means), trend_cell(t)] for t in rows])
         moving = [t for t in rows if t.direction in (Direction.RISES, Direction.FALLS)]
         lines += [""] + [f"- {trend_sentence(t)}" for t in moving] + ([""] if moving else [])
-        if not moving:
-            lines += [f"No metric moves significantly with {key} by more than its tolerance.", ""]
+        tested = [t for t in rows if t.tested]
+        untested = [t for t in rows if t.direction in (Direction.TOO_FEW_CELLS, Direction.TOO_FEW_ORDERS)]
+        if not moving and not tested:
+            why = ("the cells allow too few orders for any test to reach significance (repeats are averaged into "
+                   "one cell per block and value)" if untested else "every metric is constant or flown at one value")
+            lines += [f"No trend against {key} could be tested: {why}; the table's means are all there is.", ""]
+        elif not moving:
+            also = f"; {len(untested)} could not be tested" if untested else ""
+            lines += [f"No metric moves significantly with {key} by more than its tolerance ({len(tested)} trends "
+                      f"tested{also}).", ""]
     return lines
 
 
@@ -344,6 +366,15 @@ def _stat_cells(g: GroupStats, metrics: Sequence[MetricSpec]) -> list[str]:
         if m.safety:
             cells.append(_value(s.min, m).removesuffix(f" {m.unit}") if s.n else "–")
     return cells
+
+
+def _tolerances(metrics: Sequence[MetricSpec]) -> str:
+    """The metrics' tolerances, grouped by value ("1.0 mm for the errors and clearance, 0.05 s for flight time")."""
+    by: dict[str, list[str]] = {}
+    for m in metrics:
+        if m.tolerance is not None:
+            by.setdefault(_value(m.tolerance, m), []).append(m.label)
+    return "; ".join(f"{v} for {', '.join(labels)}" for v, labels in by.items()) or "none set"
 
 
 def _which_runs(a: StudyAnalysis) -> str:
@@ -390,13 +421,16 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
         lines += ["## Which is better", "",
                   "Runs of two categories that share every other parameter (world, the swept values) and the repeat "
                   "index form a pair; a block whose repeats reproduce one value in both (a deterministic metric such "
-                  "as flight time) gives one pair. The categories are ranked by their mean over the pairs every "
+                  "as flight time) gives one pair, and a swept key that leaves every pair exactly as it is (the plant "
+                  "for the flight time) is not counted as more pairs. The categories are ranked by their mean over "
+                  "the pairs every "
                   "category has; the first is tested against each other one with the two-sided Wilcoxon signed-rank "
                   f"test, Holm-corrected over those tests (not across metrics), at α = {a.alpha:g}. A test needs "
                   f"{MIN_PAIRS} non-zero paired differences. Effect size: the matched-pairs rank-biserial "
                   "correlation r "
                   "(+1: the first is better in every pair) and the median paired difference (positive: the first is "
-                  "better). " + _which_runs(a), ""]
+                  "better). A significant difference whose mean paired difference is within the metric's tolerance "
+                  f"({_tolerances(a.metrics)}) is too small to matter: no winner is claimed. " + _which_runs(a), ""]
         for key, comps in a.comparisons.items():
             lines += [f"### {key}", ""]
             lines += [f"- {comparison_sentence(c)}" for c in comps]
@@ -429,9 +463,23 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
         lines += ["## Figures", ""]
         for f, caption in figures:
             lines += [f"![{f.stem}]({f.name})", "", f"*{caption}*", ""]
+    keys = list(d.compared_keys) + ([d.panel_key] if d.panel_key else []) + list(d.numeric_keys)
+    inside = [r for r in records if r.status == "success"
+              and any("safety margin" in str(w) for w in (r.metrics.get("warnings") or []))]
+    if inside:
+        n_ok = sum(r.status == "success" for r in records)
+        lines += ["## Flights inside their safety margin", "",
+                  f"{len(inside)} of the {n_ok} successful runs came closer to an obstacle or bound than the margin "
+                  "their path was planned with (the path kept it; the tracking error did not):", ""]
+        rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys]
+                + [str(r.repeat), f"{1e3 * float(r.metrics.get('min_clearance_m', math.nan)):.1f}"]
+                for r in inside[:50]]
+        lines += _table(["run"] + keys + ["repeat", "min clearance [mm]"], rows)
+        if len(inside) > 50:
+            lines.append(f"\n... {len(inside) - 50} more in runs.csv")
+        lines.append("")
     bad = [r for r in records if r.status != "success"]
     if bad:
-        keys = list(d.compared_keys) + ([d.panel_key] if d.panel_key else []) + list(d.numeric_keys)
         lines += ["## Runs that did not succeed", ""]
         rows = []
         for r in bad[:50]:

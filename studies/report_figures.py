@@ -7,6 +7,7 @@ one colour *and* one marker in every figure (:func:`category_styles`); worlds ar
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -53,6 +54,17 @@ class CategoryStyle:
 
     colour: str
     marker: str
+
+
+#: Width, inches, the legend takes at a figure's right (``loc="outside right upper"``).
+_LEGEND_IN = 1.8
+
+
+def _suptitle(fig: Figure, text: str, legend: bool = True) -> None:
+    """``fig``'s title, wrapped to the width left of the legend (about 11 characters an inch at
+    10 pt), so that a long title is neither cut at the figure's edges nor covered by the legend."""
+    width = fig.get_figwidth() - (_LEGEND_IN if legend else 0.0) - 0.2
+    fig.suptitle(textwrap.fill(text, max(30, int(width * 11))), fontsize=10, x=0.1 / fig.get_figwidth(), ha="left")
 
 
 def category_styles(design: StudyDesign) -> dict[str, CategoryStyle]:
@@ -143,7 +155,7 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     note = "mean over repeats, bars: min to max"
     if plot.pooled_keys:
         note += f" (pooled over {', '.join(plot.pooled_keys)})"
-    fig.suptitle(f"Against {key_label(plot.x_key)}; {note}", fontsize=10)
+    _suptitle(fig, f"Against {key_label(plot.x_key)}; {note}")
     return fig
 
 
@@ -198,7 +210,7 @@ def plot_heatmap(analysis: StudyAnalysis, hm: Heatmap) -> Figure:
     note = "mean over repeats"
     if hm.pooled_keys:
         note += f" and {', '.join(hm.pooled_keys)}"
-    fig.suptitle(f"{m.label} [{m.unit}], {note}", fontsize=10)
+    _suptitle(fig, f"{m.label} [{m.unit}], {note}", legend=False)
     return fig
 
 
@@ -255,8 +267,7 @@ def plot_pareto(analysis: StudyAnalysis) -> Figure | None:
         ties = (f"; differences up to {format_number(mx.shown(mx.tolerance or 0), 2)} {mx.unit} and "
                 f"{format_number(my.shown(my.tolerance or 0), 1)} {my.unit} count as ties")
     named = f"; front labelled ({', '.join(design.numeric_keys)})" if design.numeric_keys else ""
-    fig.suptitle(f"Flight time against tracking error, mean per parameter point; lower-left is better{named}{ties}",
-                 fontsize=10)
+    _suptitle(fig, f"Flight time against tracking error, mean per parameter point; lower-left is better{named}{ties}")
     return fig
 
 
@@ -295,7 +306,7 @@ def plot_safety(analysis: StudyAnalysis) -> Figure | None:
                 Line2D([], [], color="#d62728", label="0: collision")]
     fig.legend(handles=handles, loc="outside right upper", fontsize=8)
     over = "repeats" + (f" and {', '.join(sp.pooled_keys)}" if sp.pooled_keys else "")
-    fig.suptitle(f"Safety: min clearance against the margin (line: lowest over {over}; band: range)", fontsize=10)
+    _suptitle(fig, f"Safety: min clearance against the margin (line: lowest over {over}; band: range)")
     return fig
 
 
@@ -336,7 +347,7 @@ def plot_strips(analysis: StudyAnalysis) -> Figure | None:
                           rotation=40 if len(cats) > 3 else 0, ha="right" if len(cats) > 3 else "center", fontsize=8)
             ax.tick_params(axis="y", labelsize=8)
     fig.legend(handles=_category_handles(design, styles, line=False), loc="outside right upper", fontsize=8)
-    fig.suptitle("Every run per world (points: runs over all swept values and repeats; bar: mean)", fontsize=10)
+    _suptitle(fig, "Every run per world (points: runs over all swept values and repeats; bar: mean)")
     return fig
 
 

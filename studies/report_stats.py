@@ -59,7 +59,8 @@ __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
            "ParetoPoint", "ParetoPlot", "pareto_front", "SafetyCurve", "SafetyPlot", "StripPlot", "StudyAnalysis",
-           "analyse", "Direction", "Trend", "trends", "MIN_TREND_CELLS", "TREND_PERMUTATIONS",
+           "analyse", "Direction", "Trend", "trends", "smallest_trend_p", "value_label", "MIN_TREND_CELLS",
+           "TREND_PERMUTATIONS",
            "MAX_HELD_LINES", "limits_with_floor", "decimals_for", "format_number", "format_mean_spread"]
 
 
@@ -155,7 +156,7 @@ ALPHA = 0.05
 _ERR = dict(unit="mm", scale=1e3, decimals=1, min_span=0.01, tolerance=0.001)
 #: Every metric the report knows, in the order it shows them; the one table of directions.
 METRICS: tuple[MetricSpec, ...] = (
-    MetricSpec(SUCCESS_RATE, "success rate", "%", 100.0, Better.HIGHER, decimals=0, min_span=0.2),
+    MetricSpec(SUCCESS_RATE, "success rate", "%", 100.0, Better.HIGHER, decimals=0, min_span=0.2, trend=True),
     MetricSpec("max_position_error_m", "max 3-D position error", better=Better.LOWER, lines=True, heatmap=True,
                trend=True, **_ERR),
     MetricSpec("position_rmse_m", "3-D position RMSE", better=Better.LOWER, lines=True, heatmap=True, **_ERR),
@@ -262,7 +263,8 @@ class StudyDesign:
         values: each swept key's values: categorical in order of appearance, numeric ascending.
         fixed: the parameters with one value, key -> value.
         categories: the compared things, one label each (values of the compared keys, joined by
-            " / " when several are compared; "all runs" when nothing is).
+            " / " when several are compared, a yes/no value as ``key=value``; "all runs" when
+            nothing is).
         panels: the panel values (worlds), or (None,) for one panel.
     """
 
@@ -278,7 +280,7 @@ class StudyDesign:
         """The label of ``run``'s compared thing."""
         if not self.compared_keys:
             return "all runs"
-        return " / ".join(str(run.params.get(k)) for k in self.compared_keys)
+        return _category(run, self.compared_keys)
 
     def panel(self, run: Run) -> str | None:
         """``run``'s panel (its world), or None for one panel."""
@@ -287,6 +289,19 @@ class StudyDesign:
     def point(self, run: Run) -> tuple[float, ...]:
         """``run``'s values of :attr:`numeric_keys`."""
         return tuple(float(run.params[k]) for k in self.numeric_keys)
+
+
+def value_label(key: str, value: Any) -> str:
+    """How a compared value is named: itself, or, for a yes/no value, with its key
+    (``feedforward=True``), which "True" alone would not say."""
+    if isinstance(value, bool) or str(value) in ("True", "False"):
+        return f"{key.rsplit('.', 1)[-1]}={value}"
+    return str(value)
+
+
+def _category(run: Run, keys: Sequence[str]) -> str:
+    """The compared values of ``run`` (:func:`value_label`) joined by " / "."""
+    return " / ".join(value_label(k, run.params.get(k)) for k in keys)
 
 
 def study_design(runs: Sequence[Run]) -> StudyDesign:
@@ -321,7 +336,7 @@ def study_design(runs: Sequence[Run]) -> StudyDesign:
     if not compared and WORLD_KEY in categorical:
         compared = [WORLD_KEY]
     if compared:
-        categories = tuple(dict.fromkeys(" / ".join(str(r.params.get(k)) for k in compared) for r in runs))
+        categories = tuple(dict.fromkeys(_category(r, compared) for r in runs))
     else:
         categories = ("all runs",)
     panels = values[panel_key] if panel_key else (None,)
@@ -423,6 +438,9 @@ class Verdict(Enum):
     """Fewer than :data:`MIN_PAIRS` non-zero paired differences against some category: no test."""
     NO_DIFFERENCE = "no difference"
     """Every paired difference is zero: the categories give the same values."""
+    BELOW_TOLERANCE = "below tolerance"
+    """Significant, but the mean paired difference is within the metric's tolerance: too small
+    to matter, so no winner is claimed."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -432,7 +450,8 @@ class PairedTest:
     Attributes:
         best: the first-ranked category.
         other: the category it is tested against.
-        n_pairs: pairs (a block whose repeats reproduce one value counts once).
+        n_pairs: pairs (a block whose repeats reproduce one value counts once, and a swept key that
+            changes no pair is not counted: see :func:`_pairs`).
         n_better: pairs where ``best`` is better.
         n_worse: pairs where ``other`` is better.
         statistic: Wilcoxon's W (the smaller signed-rank sum); NaN when not tested.
@@ -441,10 +460,13 @@ class PairedTest:
         rank_biserial: matched-pairs rank-biserial correlation, +1: ``best`` better in every pair.
         median_difference: median paired difference by which ``best`` is better, SI (positive:
             ``best`` better; for :attr:`Better.CLOSER_TO_ZERO`, of the magnitudes).
+        mean_difference: the mean of those paired differences, SI: what the tolerance is judged
+            on (a large difference in a third of the pairs is not "too small to matter" because
+            the median pair shows none).
         mean_best: ``best``'s mean over the pairs, SI.
         mean_other: ``other``'s mean over the pairs, SI.
-        verdict: WINNER (``best`` significantly better), NO_SIGNIFICANT_DIFFERENCE, TOO_FEW_PAIRS
-            or NO_DIFFERENCE.
+        verdict: WINNER (``best`` significantly better, by more than the metric's tolerance),
+            BELOW_TOLERANCE, NO_SIGNIFICANT_DIFFERENCE, TOO_FEW_PAIRS or NO_DIFFERENCE.
     """
 
     best: str
@@ -457,6 +479,7 @@ class PairedTest:
     p_adjusted: float
     rank_biserial: float
     median_difference: float
+    mean_difference: float
     mean_best: float
     mean_other: float
     verdict: Verdict
@@ -486,7 +509,7 @@ class Comparison:
         ranked_on: "common pairs" or "own runs": what :attr:`ranking` is based on.
         tests: the first against each other, in :attr:`ranking` order.
         verdict: WINNER when every test is; otherwise the runner-up test's verdict, or
-            NO_SIGNIFICANT_DIFFERENCE when that one is significant but another is not.
+            NO_SIGNIFICANT_DIFFERENCE when that one is a win but another test is not.
         missing: categories with no value of the metric (not ranked).
         alpha: significance level.
     """
@@ -603,12 +626,28 @@ def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.abs(a - b) <= 1e-9 * np.maximum(np.abs(a), np.abs(b))
 
 
-def _pairs(a: Mapping[tuple, float], b: Mapping[tuple, float]) -> tuple[np.ndarray, np.ndarray]:
-    """Paired values of ``a`` and ``b`` (pair key: (block, repeat)); a block whose repeats reproduce
-    one value in both gives one pair."""
+def _pairs(a: Mapping[tuple, float], b: Mapping[tuple, float],
+           collapse_inert: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """Paired values of ``a`` and ``b`` (pair key: (block, repeat), a block being the other
+    parameters as (key, value) items).
+
+    A block whose repeats reproduce one value in both gives one pair. With ``collapse_inert``, a
+    swept key that leaves every pair exactly as it is (the plant's mass for the flight time, a
+    value set by the trajectory alone) is dropped first, so that each comparison counts once and
+    not once per value of that key; off for a yes/no metric (success), whose equal outcomes are
+    separate trials.
+    """
+    entries: dict[tuple, tuple[float, float]] = {k: (a[k], b[k]) for k in a.keys() & b.keys()}
+    if collapse_inert:
+        for name in sorted({item[0] for block, _ in entries for item in block}):
+            groups: dict[tuple, list[tuple[float, float]]] = {}
+            for (block, rep), v in entries.items():
+                groups.setdefault((tuple(x for x in block if x[0] != name), rep), []).append(v)
+            if any(len(g) > 1 for g in groups.values()) and all(len(set(g)) == 1 for g in groups.values()):
+                entries = {k: g[0] for k, g in groups.items()}
     blocks: dict[tuple, list[tuple[float, float]]] = {}
-    for k in a.keys() & b.keys():
-        blocks.setdefault(k[0], []).append((a[k], b[k]))
+    for (block, _), v in entries.items():
+        blocks.setdefault(block, []).append(v)
     xa, xb = [], []
     for block in sorted(blocks, key=repr):
         vals = np.asarray(blocks[block])
@@ -620,8 +659,8 @@ def _pairs(a: Mapping[tuple, float], b: Mapping[tuple, float]) -> tuple[np.ndarr
 
 
 def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tuple, float],
-                 better: Better) -> PairedTest:
-    va, vb = _pairs(a, b)
+                 better: Better, collapse_inert: bool = True) -> PairedTest:
+    va, vb = _pairs(a, b, collapse_inert)
     oa, ob = better.oriented(va), better.oriented(vb)
     d = ob - oa  # > 0: best better
     d[_same(oa, ob)] = 0.0
@@ -640,6 +679,7 @@ def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tup
     return PairedTest(best=best, other=other, n_pairs=int(d.size), n_better=n_better, n_worse=n_worse,
                       statistic=stat, p_value=p, p_adjusted=math.nan, rank_biserial=rank_biserial(d),
                       median_difference=float(np.median(d)) if d.size else math.nan,
+                      mean_difference=float(np.mean(d)) if d.size else math.nan,
                       mean_best=float(va.mean()) if va.size else math.nan,
                       mean_other=float(vb.mean()) if vb.size else math.nan, verdict=verdict)
 
@@ -653,14 +693,14 @@ def compare(runs: Sequence[Run], key: str, metric: MetricSpec, alpha: float = AL
         metric: the metric.
         alpha: significance level, after the Holm correction.
     """
-    cats = list(dict.fromkeys(str(r.params.get(key)) for r in runs))
+    cats = list(dict.fromkeys(value_label(key, r.params.get(key)) for r in runs))
     values: dict[str, dict[tuple, float]] = {c: {} for c in cats}
     for r in runs:
         v = r.value(metric)
         if not math.isfinite(v):
             continue
         block = tuple(sorted((k, repr(x)) for k, x in r.params.items() if k != key))
-        values[str(r.params.get(key))][(block, r.repeat)] = v
+        values[value_label(key, r.params.get(key))][(block, r.repeat)] = v
     have = [c for c in cats if values[c]]
     missing = tuple(c for c in cats if not values[c])
     common = set.intersection(*(set(values[c]) for c in have)) if have else set()
@@ -671,13 +711,17 @@ def compare(runs: Sequence[Run], key: str, metric: MetricSpec, alpha: float = AL
 
     means = {c: mean_of(c) for c in have}
     order = sorted(have, key=lambda c: (float(metric.better.oriented(np.asarray(means[c]))), have.index(c)))
-    tests = [_paired_test(order[0], c, values[order[0]], values[c], metric.better) for c in order[1:]]
+    tests = [_paired_test(order[0], c, values[order[0]], values[c], metric.better, metric.key != SUCCESS_RATE)
+             for c in order[1:]]
     adjusted = holm([t.p_value for t in tests])
     settled = []
     for t, pa in zip(tests, adjusted):
         verdict = t.verdict
         if math.isfinite(pa):
             verdict = Verdict.WINNER if pa < alpha and t.rank_biserial > 0 else Verdict.NO_SIGNIFICANT_DIFFERENCE
+            if verdict is Verdict.WINNER and metric.tolerance is not None \
+                    and not abs(t.mean_difference) > metric.tolerance:
+                verdict = Verdict.BELOW_TOLERANCE
         settled.append(PairedTest(**{**{f: getattr(t, f) for f in PairedTest.__dataclass_fields__},
                                      "p_adjusted": pa, "verdict": verdict}))
     if not settled:
@@ -1056,6 +1100,9 @@ class Direction(Enum):
     """The category was flown at one value of the key only."""
     TOO_FEW_CELLS = "too few cells"
     """Fewer than :data:`MIN_TREND_CELLS` cells with a value: not tested."""
+    TOO_FEW_ORDERS = "too few orders"
+    """The cells allow so few orders of the values within their blocks that the smallest possible
+    p-value is above :data:`ALPHA`: a test could not find anything, so none is run."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -1080,6 +1127,8 @@ class Trend:
         n_blocks: blocks with two or more values of the key.
         n_rising: of those, blocks in which the metric rises with the key (Spearman > 0).
         n_falling: blocks in which it falls.
+        smallest_p: the smallest p-value the permutation test can give on these cells (2 over the
+            number of orders of the values within the blocks); NaN when not computed.
     """
 
     key: str
@@ -1096,6 +1145,12 @@ class Trend:
     n_blocks: int = 0
     n_rising: int = 0
     n_falling: int = 0
+    smallest_p: float = math.nan
+
+    @property
+    def tested(self) -> bool:
+        """Whether a permutation test ran (its p-value is finite)."""
+        return math.isfinite(self.p_value)
 
     @property
     def change(self) -> float:
@@ -1144,9 +1199,19 @@ def _least_squares_means(blocks: np.ndarray, x: np.ndarray, y: np.ndarray, value
     return tuple(base + effect[v] if v in effect else math.nan for v in values)
 
 
+def smallest_trend_p(blocks: np.ndarray) -> float:
+    """The smallest two-sided p-value a within-block permutation test can reach on cells in
+    ``blocks`` (a block id per cell, each cell at its own value): 2 over the number of orders,
+    the product of the blocks' factorials (the observed order and its reverse are as extreme)."""
+    orders = 1.0
+    for n in np.unique(blocks, return_counts=True)[1]:
+        orders *= math.factorial(int(n))
+    return min(1.0, 2.0 / orders)
+
+
 def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
-                   ) -> tuple[tuple[float, ...], int, int, float, float, Direction | None]:
-    """(adjusted means, runs, cells, rho, p, a direction decided without a test or None)."""
+                   ) -> tuple[tuple[float, ...], int, int, float, float, Direction | None, float]:
+    """(adjusted means, runs, cells, rho, p, a direction decided without a test or None, smallest p)."""
     others = [k for k in design.numeric_keys if k != key]
     cells: dict[tuple, list[float]] = {}
     for r in runs:
@@ -1157,7 +1222,7 @@ def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: M
     values = design.values[key]
     n_runs = sum(len(v) for v in cells.values())
     if not cells:
-        return tuple(math.nan for _ in values), 0, 0, math.nan, math.nan, Direction.TOO_FEW_CELLS
+        return tuple(math.nan for _ in values), 0, 0, math.nan, math.nan, Direction.TOO_FEW_CELLS, math.nan
     keys = list(cells)
     block_ids = {b: i for i, b in enumerate(dict.fromkeys(b for b, _ in keys))}
     blocks = np.array([block_ids[b] for b, _ in keys])
@@ -1167,14 +1232,17 @@ def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: M
     for b in range(len(block_ids)):
         centred[blocks == b] -= y[blocks == b].mean()
     means = _least_squares_means(blocks, x, y, values)
+    floor = smallest_trend_p(blocks)
     if np.ptp(x) == 0:
-        return means, n_runs, len(keys), math.nan, math.nan, Direction.ONE_VALUE
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.ONE_VALUE, floor
     if len(keys) < MIN_TREND_CELLS:
-        return means, n_runs, len(keys), math.nan, math.nan, Direction.TOO_FEW_CELLS
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.TOO_FEW_CELLS, floor
     if np.ptp(centred) <= 1e-12 * max(1.0, float(np.abs(y).max())):
-        return means, n_runs, len(keys), math.nan, math.nan, Direction.CONSTANT
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.CONSTANT, floor
+    if floor > ALPHA:
+        return means, n_runs, len(keys), math.nan, math.nan, Direction.TOO_FEW_ORDERS, floor
     rho, p = _permutation_rho_test(sps.rankdata(x), sps.rankdata(centred), blocks)
-    return means, n_runs, len(keys), rho, p, None
+    return means, n_runs, len(keys), rho, p, None, floor
 
 
 def _block_directions(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
@@ -1214,11 +1282,11 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
                 family = [(key, m, cat, *_trend_numbers(runs, design, key, m, cat)) for cat in design.categories]
                 raw += [(*r, pa) for r, pa in zip(family, holm([r[7] for r in family]))]
     out = []
-    for key, m, cat, means, n_runs, n_cells, rho, p, decided, pa in raw:
+    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, pa in raw:
         nb, up, down = _block_directions(runs, design, key, m, cat)
         t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
                   n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
-                  n_blocks=nb, n_rising=up, n_falling=down)
+                  n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor)
         if decided is not None:
             d = decided
         elif pa >= alpha:
@@ -1296,11 +1364,11 @@ def analyse(runs: Sequence[Run], alpha: float = ALPHA) -> StudyAnalysis:
     pooled, by_panel, comparisons = {}, {}, {}
     for key in design.compared_keys:
         vals = design.values[key]
-        pooled[key] = tuple(group_stats([r for r in runs if str(r.params.get(key)) == v], present, v)
-                            for v in vals)
+        pooled[key] = tuple(group_stats([r for r in runs if str(r.params.get(key)) == v], present,
+                                        value_label(key, v)) for v in vals)
         if design.panel_key is not None:
             by_panel[key] = tuple(
-                group_stats(g, present, v, w) for w in design.panels for v in vals
+                group_stats(g, present, value_label(key, v), w) for w in design.panels for v in vals
                 if (g := [r for r in runs if str(r.params.get(key)) == v and design.panel(r) == w]))
         comparisons[key] = tuple(compare(runs, key, m, alpha) for m in present if m.relevant([key]))
 

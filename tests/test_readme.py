@@ -55,3 +55,17 @@ def test_every_shipped_study_has_its_readme_entry() -> None:
 
     entries = re.findall(r"^\| `(\w+)` \(\d+", _section("Shipped studies"), re.M)
     assert sorted(entries) == sorted(shipped_specs())
+
+
+def test_the_study_spec_example_is_a_valid_spec() -> None:
+    """The README's study-spec block passes the spec checks (its own world file swapped for a shipped one)."""
+    import tomllib
+
+    from quadopt.studies.spec import spec_from_mapping
+
+    text = README.read_text(encoding="utf-8")
+    block = text.split("**A study spec**")[1].split("```toml")[1].split("```")[0]
+    spec = spec_from_mapping(tomllib.loads(block.replace("my_world.json", "maze2")), source="<README>")
+    assert spec.n_runs == 2 * 2 * 2 * 2 * 2 * 2 * 2 * 3
+    swept = {"margin", "accel", "plant.mocap_latency_s", "controller_params.feedforward", "plant"}
+    assert swept <= set(spec.swept_keys)

@@ -27,6 +27,7 @@ from quadopt.studies.report_stats import (
     METRIC_BY_KEY,
     MIN_PAIRS,
     Better,
+    Direction,
     Verdict,
     analyse,
     compare,
@@ -102,7 +103,8 @@ def tracking(better: str = "a", gap: float = 0.01, noise: float = 0.001, seed: i
         err = base + (0.0 if cat == better else gap) + noise * rng.standard_normal()
         return {"max_position_error_m": err, "position_rmse_m": 0.5 * err, "max_horizontal_error_m": 0.9 * err,
                 "max_vertical_error_m": 0.1 * err, "min_clearance_m": 0.3 - err,
-                "flight_time_s": 10.0 + 5.0 / point.get("accel", 1.0) + (0.5 if cat == "b" else 0.0),
+                "flight_time_s": 10.0 + 5.0 / point.get("accel", 1.0) + 10.0 * WORLD_OFFSET[world]
+                + (0.5 if cat == "b" else 0.0),
                 "path_length_m": 12.0}
     return fn
 
@@ -302,6 +304,28 @@ def test_the_winner_sentence_follows_the_numbers() -> None:
     assert math.isnan(c.p_value) and math.isnan(c.statistic)
 
 
+def test_a_key_that_changes_no_pair_is_not_counted_as_evidence() -> None:
+    """Flight time is set by the trajectory: sweeping the plant's mass beside it repeats each pair
+    exactly, so each (world, accel) comparison counts once, not once per mass; a noisy metric keeps
+    every pair, and so does success, whose equal outcomes are separate trials."""
+    recs = synthetic(tracking(), repeats=1, extra_keys={"plant.mass_scale": (1.0, 1.1, 1.2)})
+    t = compare(runs_of(recs), "trajectory", METRIC_BY_KEY["flight_time_s"])
+    assert t.headline.n_pairs == 3 * 2  # worlds x accels
+    e = compare(runs_of(recs), "trajectory", METRIC_BY_KEY["max_position_error_m"])
+    assert e.headline.n_pairs == 3 * 2 * 3
+    ok = compare(runs_of(recs), "trajectory", METRIC_BY_KEY["success_rate"])
+    assert ok.headline.n_pairs == 3 * 2 * 3
+
+
+def test_a_significant_difference_within_tolerance_is_no_winner() -> None:
+    """b's max error is 0.1 mm above a's in every pair: significant, but under the 1 mm tolerance."""
+    c, s = _verdict_and_sentence(synthetic(tracking(gap=1e-4, noise=1e-5)), "max_position_error_m")
+    assert c.headline.p_adjusted < 0.05 and c.verdict is Verdict.BELOW_TOLERANCE and c.winner is None
+    assert "no difference that matters" in s and "within the metric's 1.0 mm tolerance" in s
+    big, s2 = _verdict_and_sentence(synthetic(tracking(gap=2e-3, noise=1e-5)), "max_position_error_m")
+    assert big.winner == "a" and "wins" in s2
+
+
 def test_higher_and_closer_to_zero_are_better_where_declared() -> None:
     c, s = _verdict_and_sentence(synthetic(tracking(better="b", gap=0.01)), "min_clearance_m")
     assert c.better is Better.HIGHER and c.winner == "b" and "higher is better" in s and "higher than `a`" in s
@@ -338,8 +362,10 @@ def test_irrelevant_and_absent_metrics_are_not_compared_or_shown() -> None:
 def test_controller_dimension_is_compared_on_its_own_metrics() -> None:
     def fn(cat, world, point, rep, extra):
         m = tracking()(cat, world, point, rep, extra)
-        m["controller_solve_time_median_s"] = (2e-4 if extra["controller"] == "mpc" else 1e-5) * (1 + 0.1 * rep)
-        m["altitude_offset_m"] = -0.01 if extra["controller"] == "pid" else -0.001
+        m["controller_solve_time_median_s"] = ((2e-4 if extra["controller"] == "mpc" else 1e-5) * (1 + 0.1 * rep)
+                                               * (1 + WORLD_OFFSET[world]) * point["accel"])
+        m["altitude_offset_m"] = ((-0.01 if extra["controller"] == "pid" else -0.001)
+                                  * (1 + WORLD_OFFSET[world] + 0.01 * rep) * point["accel"])
         return m
 
     a = analyse(runs_of(synthetic(fn, extra_keys={"controller": ("pid", "mpc")})))
@@ -496,7 +522,7 @@ def test_report_of_a_synthetic_folder(tmp_path: Path) -> None:
     assert cells["max 3-D position error [mm], mean ± SD"].startswith(f"{1000 * np.mean(a3d):.1f} ± ")
     assert cells["max x/y position error [mm], mean ± SD"].startswith(f"{1000 * np.mean(axy):.1f} ± ")
     assert cells["successful runs"] == "36 (100 %)"  # 3 worlds x 2 margins x 2 accels x 3 repeats
-    assert md.count("\n| ") < 30  # tables per category, not a row per parameter point
+    assert md.count("\n| ") < 40  # tables per category, not a row per parameter point (72 points)
     for p in paths[2:]:
         assert f"]({p.name})" in md
 
@@ -605,15 +631,16 @@ def test_a_trend_is_read_within_worlds_and_its_direction_follows_the_slope() -> 
 
 def test_repeats_are_not_independent_evidence() -> None:
     """One world, four values, three identical repeats: rho = 1, but the within-block permutation p of
-    4 ordered values is 2/4! = 0.083 (not significant), not the asymptotic p of 12 'independent' runs."""
+    4 ordered values is at best 2/4! = 0.083 (above alpha: no test is run and the report says it could
+    not be), not the asymptotic p of 12 'independent' runs."""
     from quadopt.studies.report_stats import Direction, trends
 
     recs = synthetic(lambda cat, world, point, rep, extra: {"max_horizontal_error_m": 0.01 * point["accel"]},
                      worlds=("w1",), sweep={"accel": (1.0, 2.0, 3.0, 4.0)}, repeats=3)
     runs = runs_from_records(recs)
     t = next(t for t in trends(runs, study_design(runs), [METRIC_BY_KEY["max_horizontal_error_m"]]))
-    assert t.rho == pytest.approx(1.0) and t.n_cells == 4
-    assert t.p_value == pytest.approx(2 / 24, abs=0.01) and t.direction is Direction.NO_SIGNIFICANT_TREND
+    assert t.n_cells == 4 and t.smallest_p == pytest.approx(2 / 24)
+    assert t.direction is Direction.TOO_FEW_ORDERS and not t.tested
 
 
 def test_unbalanced_blocks_show_the_within_block_direction() -> None:
@@ -656,3 +683,54 @@ def test_small_changes_one_value_and_too_few_cells_are_not_called_trends(tmp_pat
     assert "- `a`: max x/y position error rises with accel (" in text
     text = "\n".join(trend_section(analyse(runs_from_records(_trend_recs(-0.01, 0.002)))))
     assert "**falls**" in text and "falls with accel" in text and "**rises**" not in text
+
+
+def test_trends_that_cannot_be_tested_are_not_called_absent() -> None:
+    """One world and three values: three cells, no test; the section says so rather than "no
+    metric moves". Two values in two worlds: a test could reach p = 0.5 at best, so none is run."""
+    rise = lambda cat, world, point, rep, extra: {"max_horizontal_error_m": 0.01 * point["lat"] + 1e-5 * rep}  # noqa: E731
+    recs = synthetic(rise, worlds=("w1",), sweep={"lat": (0.0, 0.015, 0.03)})
+    md = render_summary(analyse(runs_of(recs)), {"name": "x"}, recs)
+    assert "No trend against lat could be tested" in md and "No metric moves significantly with lat" not in md
+    recs2 = synthetic(rise, worlds=("w1", "w2"), sweep={"lat": (0.0, 0.03)})
+    a2 = analyse(runs_of(recs2))
+    t = next(t for t in a2.trends if t.metric == "max_horizontal_error_m")
+    assert t.direction is Direction.TOO_FEW_ORDERS and t.smallest_p == pytest.approx(0.5)
+    assert "smallest possible p = 0.500" in render_summary(a2, {"name": "x"}, recs2)
+
+
+def test_success_rate_has_a_trend() -> None:
+    """Success falls from every run to none as the swept latency grows, in three worlds."""
+    lats = (0.0, 0.05, 0.1, 0.15, 0.2)
+    recs = synthetic(lambda **kw: {"max_position_error_m": 0.05}, worlds=("w1", "w2", "w3"), sweep={"lat": lats},
+                     status_fn=lambda cat, world, point, rep, extra: "success" if point["lat"] < 0.12 else "collision")
+    a = analyse(runs_of(recs))
+    t = next(t for t in a.trends if t.metric == "success_rate" and t.category == "a")
+    assert t.direction is Direction.FALLS and t.means[0] == pytest.approx(1.0) and t.means[-1] == pytest.approx(0.0)
+    assert "success rate falls with lat" in render_summary(a, {"name": "x"}, recs)
+
+
+def test_flights_inside_their_margin_are_listed() -> None:
+    def fn(cat, world, point, rep, extra):
+        m = tracking()(cat, world, point, rep, extra)
+        if cat == "b" and world == "w1":
+            m["min_clearance_m"] = 0.187
+            m["warnings"] = ["the flight came 0.187 m from an obstacle or bound, inside the 0.3 m safety margin"]
+        return m
+
+    recs = synthetic(fn)
+    md = render_summary(analyse(runs_of(recs)), {"name": "x"}, recs)
+    section = md.split("## Flights inside their safety margin")[1].split("\n## ")[0]
+    assert "6 of the 36 successful runs" in section  # b in w1: 2 accels x 3 repeats
+    assert section.count("| 187.0 |") == 6
+    assert "## Flights inside their safety margin" not in render_summary(
+        analyse(runs_of(synthetic(tracking()))), {"name": "x"}, synthetic(tracking()))
+
+
+def test_yes_no_categories_are_named_by_their_key() -> None:
+    recs = synthetic(tracking(better=True), key="controller_params.feedforward", cats=(True, False))
+    a = analyse(runs_of(recs))
+    assert a.design.categories == ("feedforward=True", "feedforward=False")
+    assert {g.label for g in a.pooled["controller_params.feedforward"]} == {"feedforward=True", "feedforward=False"}
+    err = next(c for c in a.comparisons["controller_params.feedforward"] if c.metric == "max_position_error_m")
+    assert err.winner == "feedforward=True" and "`feedforward=True` wins" in comparison_sentence(err)

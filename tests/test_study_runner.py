@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -422,3 +423,58 @@ def test_a_sweep_whose_every_run_fails_exits_4_with_one_summary_line_and_resumes
     assert r.returncode == 0 and "2 runs recorded earlier with status error were not run again" in r.stderr
     r = subprocess.run(cmd + ["--retry-errors"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "2 run now (2 success)" in r.stdout
+
+
+def test_a_sweep_in_which_no_run_succeeds_exits_4(tmp_path) -> None:
+    """Every run planned and recorded, none succeeded (a wall between start and goal): exit 4 and one line."""
+    import os
+    import subprocess
+    import sys
+
+    world = tmp_path / "walled.json"
+    world.write_text(json.dumps({"bounds": {"extents": [0, 4, 0, 2, 0, 2]},
+                                 "blocks": [{"extents": [1.9, 2.1, 0, 2, 0, 2]}],
+                                 "start": [0.5, 1, 1], "goal": [3.5, 1, 1]}))
+    spec = tmp_path / "s.toml"
+    spec.write_text(f'[study]\nname = "s"\nworlds = ["{world}"]\ntrajectories = ["bangbang"]\n'
+                    '[sweep]\naccel = [1.0, 2.0]\n')
+    r = subprocess.run([sys.executable, "-m", "quadopt", "study", "run", str(spec), "--out", str(tmp_path / "o"),
+                        "--workers", "0", "--no-progress"], capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ))
+    assert r.returncode == 4, r.stderr
+    assert r.stderr.count("\n") == 1 and "none of the 2 runs succeeded (2 no_path)" in r.stderr
+    assert "warm: nan" not in r.stdout and "runs/s" in r.stdout
+
+
+def test_ctrl_c_says_what_was_kept_and_the_same_command_resumes(tmp_path) -> None:
+    import os
+    import signal
+    import sqlite3
+    import subprocess
+    import sys
+    import time
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[study]\nname = "s"\nworlds = ["maze1"]\ntrajectories = ["bangbang"]\nrepeats = 400\n'
+                    '[sweep]\naccel = [1.0, 2.0, 3.0]\n')
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "quadopt", "study", "run", str(spec), "--out", str(out), "--workers", "0",
+           "--no-progress"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and p.poll() is None:
+        try:
+            with sqlite3.connect(out / "runs.sqlite") as db:
+                if db.execute("SELECT COUNT(*) FROM runs").fetchone()[0] > 0:
+                    break
+        except sqlite3.Error:
+            pass
+        time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    kept = re.search(r"interrupted: (\d+) of the 1200 runs are recorded in .* and kept; the same command resumes",
+                     err)
+    assert kept and 0 < int(kept.group(1)) < 1200, err
+    with sqlite3.connect(out / "runs.sqlite") as db:
+        assert db.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == int(kept.group(1))

@@ -90,8 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     except MemoryError:  # a grid or a flight too large for this machine: bad input, not a crash
         return _failed(args, EXIT_BAD_INPUT, "error: out of memory; choose a coarser resolution, a smaller world or "
                        "a shorter duration")
-    except KeyboardInterrupt:
-        return _failed(args, 130, "interrupted")
+    except KeyboardInterrupt as exc:  # a command may say what was kept
+        return _failed(args, 130, f"interrupted: {exc}" if str(exc) else "interrupted")
     except Exception as exc:
         logging.getLogger(__name__).debug("traceback", exc_info=True)
         if isinstance(exc, OSError) and _machine_error(exc):  # a full disk, a permission, a user's path
