@@ -193,11 +193,12 @@ def _watch_parent(parent_pid: int, interval_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="studies-parent-watch", daemon=True).start()
 
 
-def _init_worker(parent_pid: int, trajectories: tuple[str, ...]) -> None:
+def _init_worker(parent_pid: int, trajectories: tuple[str, ...], log_level: int = logging.WARNING) -> None:
     """Process-pool initializer: leave Ctrl-C to the parent (which stops the pool and keeps every
-    finished run; a terminal sends SIGINT to the whole group), watch the parent, then warm up the
-    compiled kernels."""
+    finished run; a terminal sends SIGINT to the whole group), log as the parent does (its level,
+    each message led by its level), watch the parent, then warm up the compiled kernels."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.basicConfig(level=log_level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     _watch_parent(parent_pid)
     warm_up(trajectories)
 
@@ -294,8 +295,9 @@ class _Backend:
 
 def _process_pool(workers: int, trajectories: tuple[str, ...], mp_context: str) -> _Backend:
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(mp_context),
-                                initializer=_init_worker, initargs=(os.getpid(), trajectories))
-    return _Backend(ex, f"process pool ({workers} workers)", workers, True,
+                                initializer=_init_worker,
+                                initargs=(os.getpid(), trajectories, logging.getLogger().getEffectiveLevel()))
+    return _Backend(ex, f"process pool ({workers} worker{'s' if workers != 1 else ''})", workers, True,
                     lambda: ex.shutdown(wait=True, cancel_futures=True), restartable=True)
 
 

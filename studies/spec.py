@@ -497,6 +497,15 @@ def _plant_value(key: str) -> Callable[[Any], float]:
     return check
 
 
+def _where_set(table: str, keys: Any, swept: dict[str, Any]) -> tuple[str, str | None]:
+    """The table and keys that set ``keys`` of ``table`` (its own table, or the sweep when one of
+    them is swept as ``table.KEY`` or as a plain key), for an error message."""
+    in_sweep = [k for k in (*(f"{table}.{k}" for k in keys), *keys) if k in swept]
+    if in_sweep:
+        return "sweep", ", ".join(in_sweep)
+    return (table, ", ".join(keys)) if keys else ("study", None)
+
+
 def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
     """Build every point's FlyConfig, plant, plugin parameters and (optionally) planning problem."""
     from quadopt.planning import PlanningProblem
@@ -519,7 +528,7 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
             try:
                 make_plant(**cfg.plant)
             except QuadoptError as exc:
-                raise c.fail("plant", ", ".join(cfg.plant) or None, f"at {where}: {exc}") from None
+                raise c.fail(*_where_set("plant", cfg.plant, swept), f"at {where}: {exc}") from None
         for group, name, params, tname in ((plugin.PLANNERS, cfg.planner, dict(cfg.planner_params), "planner_params"),
                                            (plugin.TRAJECTORIES, cfg.trajectory, cfg.generator_params(),
                                             "trajectory_params"),
@@ -532,8 +541,7 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
             try:
                 _plugin_check(group, name, params)
             except QuadoptError as exc:
-                raise c.fail(tname if params else "study", ", ".join(params) or None,
-                             f"for {name!r} at {where}: {exc}") from None
+                raise c.fail(*_where_set(tname, params, swept), f"for {name!r} at {where}: {exc}") from None
         if check_problems:
             k = json.dumps([cfg.world, cfg.resolution, cfg.margin, cfg.start, cfg.goal])
             if k in seen_problems:
