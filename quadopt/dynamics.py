@@ -13,11 +13,11 @@ Equations: ``p' = v``; ``m v' = R e3 T - D v - m g e3``; ``q' = q (x) (w, 0) / 2
 command saturated to ``[n_min, n_max]``. Thrust ``T = kf sum n_i^2``, moments from the
 X-configuration geometry (:meth:`VehicleParams.allocation_matrix`). Integration: fixed-step
 RK4 with the rotor command held over the step, quaternion renormalised after each step.
-The kernels are compiled with numba and take packed parameter arrays (:func:`pack_plant`);
-the RK4 step may fuse multiply-adds and divide by reciprocals (numba's ``arcp`` and
-``contract``, not the flags that change NaN or infinity handling): against strict
-left-to-right evaluation a derivative moves by up to about 1e-13 relative (where terms cancel),
-a step by about 1e-14 and a flight by about 1e-14 m, and the step is about a quarter faster.
+The kernels are compiled with numba and take packed parameter arrays (:func:`pack_plant`),
+in strict IEEE arithmetic: no fused multiply-adds or reciprocal divisions (numba's ``fastmath``
+would make the step a quarter faster, but the compiler fuses differently depending on how a
+kernel was compiled and inlined, and a flight on a delayed, noisy plant turns that 1e-15 into
+centimetres: one run would not fly as the same run did in another process).
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def hover_state(position: np.ndarray, vehicle: VehicleParams, yaw: float = 0.0) 
     return x
 
 
-@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _derivative(w, s, ncmd, prm, o):  # pragma: no cover - compiled
     """Row ``o`` of ``w`` = f(row ``s`` of ``w``, ncmd) for the packed plant ``prm``; ``w`` is (rows, 17).
 
@@ -145,7 +145,7 @@ def _derivative(w, s, ncmd, prm, o):  # pragma: no cover - compiled
         w[o, 13 + i] = (ncmd[i] - w[s, 13 + i]) / tau
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def _rk4(x, ncmd, prm, dt, work):  # pragma: no cover - compiled
     """Advance ``x`` (17,) in place by ``dt`` with RK4; ``work`` is scratch of shape (5, 17)
     (rows: the four slopes, then the stage state)."""

@@ -212,7 +212,7 @@ def _comparison_sentence(c: Comparison) -> str:
              f"({means}).")
     elif t.verdict is Verdict.BELOW_TOLERANCE:
         s = (f"{head}: no difference that matters between `{t.best}` and `{t.other}`: significant, but the mean "
-             f"paired difference, {_diff(t.mean_difference, m)}, is within the metric's "
+             f"non-zero paired difference, {_diff(t.mean_difference, m)}, is within the metric's "
              f"{_value(m.tolerance or 0.0, m)} tolerance ({means}; {_test_numbers(t, m, several)}); no winner "
              "claimed.")
     elif t.verdict is Verdict.TOO_FEW_PAIRS:
@@ -327,8 +327,9 @@ def trend_section(a: StudyAnalysis) -> list[str]:
             lines += [f"No trend against {key} could be tested: {why}; the table's means are all there is.", ""]
         elif not moving:
             also = f"; {len(untested)} could not be tested" if untested else ""
-            lines += [f"No metric moves significantly with {key} by more than its tolerance ({len(tested)} trends "
-                      f"tested{also}).", ""]
+            n = len(tested)
+            lines += [f"No metric moves significantly with {key} by more than its tolerance ({n} trend"
+                      f"{'s' if n != 1 else ''} tested{also}).", ""]
     return lines
 
 

@@ -460,9 +460,10 @@ class PairedTest:
         rank_biserial: matched-pairs rank-biserial correlation, +1: ``best`` better in every pair.
         median_difference: median paired difference by which ``best`` is better, SI (positive:
             ``best`` better; for :attr:`Better.CLOSER_TO_ZERO`, of the magnitudes).
-        mean_difference: the mean of those paired differences, SI: what the tolerance is judged
-            on (a large difference in a third of the pairs is not "too small to matter" because
-            the median pair shows none).
+        mean_difference: the mean of the non-zero paired differences (the ones the test ranks),
+            SI, positive when ``best`` is better: what the tolerance is judged on (a difference
+            confined to some conditions is not "too small to matter" because the median pair, or
+            the conditions where the two agree, show none).
         mean_best: ``best``'s mean over the pairs, SI.
         mean_other: ``other``'s mean over the pairs, SI.
         verdict: WINNER (``best`` significantly better, by more than the metric's tolerance),
@@ -631,27 +632,32 @@ def _pairs(a: Mapping[tuple, float], b: Mapping[tuple, float],
     """Paired values of ``a`` and ``b`` (pair key: (block, repeat), a block being the other
     parameters as (key, value) items).
 
-    A block whose repeats reproduce one value in both gives one pair. With ``collapse_inert``, a
-    swept key that leaves every pair exactly as it is (the plant's mass for the flight time, a
-    value set by the trajectory alone) is dropped first, so that each comparison counts once and
-    not once per value of that key; off for a yes/no metric (success), whose equal outcomes are
-    separate trials.
+    With ``collapse_inert``, a swept key that leaves every pair exactly as it is (the plant's mass
+    for the flight time, a value set by the trajectory alone) is dropped, repeatedly until none
+    is left to drop, so that each comparison counts once and not once per value of that key; and
+    a block whose repeats reproduce one value in both gives one pair. Both are off for a yes/no
+    metric (success), whose equal outcomes are separate trials. Equality is exact: values of one
+    computation repeat bit for bit, and values that differ at all are separate outcomes.
     """
     entries: dict[tuple, tuple[float, float]] = {k: (a[k], b[k]) for k in a.keys() & b.keys()}
-    if collapse_inert:
+    changed = collapse_inert
+    while changed:  # dropping one key can leave another unchanging: to a fixed point
+        changed = False
         for name in sorted({item[0] for block, _ in entries for item in block}):
             groups: dict[tuple, list[tuple[float, float]]] = {}
             for (block, rep), v in entries.items():
                 groups.setdefault((tuple(x for x in block if x[0] != name), rep), []).append(v)
             if any(len(g) > 1 for g in groups.values()) and all(len(set(g)) == 1 for g in groups.values()):
                 entries = {k: g[0] for k, g in groups.items()}
+                changed = True
     blocks: dict[tuple, list[tuple[float, float]]] = {}
     for (block, _), v in entries.items():
         blocks.setdefault(block, []).append(v)
     xa, xb = [], []
     for block in sorted(blocks, key=repr):
         vals = np.asarray(blocks[block])
-        if len(vals) > 1 and _same(vals[:, 0], vals[0, 0]).all() and _same(vals[:, 1], vals[0, 1]).all():
+        if collapse_inert and len(vals) > 1 and _same(vals[:, 0], vals[0, 0]).all() \
+                and _same(vals[:, 1], vals[0, 1]).all():
             vals = vals[:1]
         xa.extend(vals[:, 0])
         xb.extend(vals[:, 1])
@@ -679,7 +685,7 @@ def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tup
     return PairedTest(best=best, other=other, n_pairs=int(d.size), n_better=n_better, n_worse=n_worse,
                       statistic=stat, p_value=p, p_adjusted=math.nan, rank_biserial=rank_biserial(d),
                       median_difference=float(np.median(d)) if d.size else math.nan,
-                      mean_difference=float(np.mean(d)) if d.size else math.nan,
+                      mean_difference=float(np.mean(nz)) if nz.size else 0.0 if d.size else math.nan,
                       mean_best=float(va.mean()) if va.size else math.nan,
                       mean_other=float(vb.mean()) if vb.size else math.nan, verdict=verdict)
 
@@ -720,7 +726,7 @@ def compare(runs: Sequence[Run], key: str, metric: MetricSpec, alpha: float = AL
         if math.isfinite(pa):
             verdict = Verdict.WINNER if pa < alpha and t.rank_biserial > 0 else Verdict.NO_SIGNIFICANT_DIFFERENCE
             if verdict is Verdict.WINNER and metric.tolerance is not None \
-                    and not abs(t.mean_difference) > metric.tolerance:
+                    and not t.mean_difference > metric.tolerance:
                 verdict = Verdict.BELOW_TOLERANCE
         settled.append(PairedTest(**{**{f: getattr(t, f) for f in PairedTest.__dataclass_fields__},
                                      "p_adjusted": pa, "verdict": verdict}))
@@ -1127,8 +1133,8 @@ class Trend:
         n_blocks: blocks with two or more values of the key.
         n_rising: of those, blocks in which the metric rises with the key (Spearman > 0).
         n_falling: blocks in which it falls.
-        smallest_p: the smallest p-value the permutation test can give on these cells (2 over the
-            number of orders of the values within the blocks); NaN when not computed.
+        smallest_p: a lower bound of the p-value the permutation test can give on these cells
+            (:func:`smallest_trend_p`); NaN when not computed.
     """
 
     key: str
@@ -1199,14 +1205,36 @@ def _least_squares_means(blocks: np.ndarray, x: np.ndarray, y: np.ndarray, value
     return tuple(base + effect[v] if v in effect else math.nan for v in values)
 
 
-def smallest_trend_p(blocks: np.ndarray) -> float:
-    """The smallest two-sided p-value a within-block permutation test can reach on cells in
-    ``blocks`` (a block id per cell, each cell at its own value): 2 over the number of orders,
-    the product of the blocks' factorials (the observed order and its reverse are as extreme)."""
+def smallest_trend_p(blocks: np.ndarray, xr: np.ndarray, yr: np.ndarray) -> float:
+    """The smallest p-value the within-block permutation test of :func:`_permutation_rho_test`
+    can reach on these cells: the share of the within-block orders of ``xr`` (the values' ranks;
+    ``blocks``: a block id per cell, each cell at its own value) whose |rho| with ``yr`` (the
+    metric's ranks) is the largest there is.
+
+    The largest rho comes from ordering the values like the metric in every block, the smallest
+    from ordering them against it (rearrangement inequality); each is reached by as many orders as
+    the metric's ties allow, and both count when their magnitudes agree.
+    """
     orders = 1.0
-    for n in np.unique(blocks, return_counts=True)[1]:
-        orders *= math.factorial(int(n))
-    return min(1.0, 2.0 / orders)
+    ties = 1.0
+    up, down = xr.astype(float).copy(), xr.astype(float).copy()
+    for b in np.unique(blocks):
+        idx = np.flatnonzero(blocks == b)
+        orders *= math.factorial(idx.size)
+        for n in np.unique(yr[idx], return_counts=True)[1]:
+            ties *= math.factorial(int(n))
+        xs = np.sort(xr[idx])
+        up[idx[np.argsort(yr[idx], kind="stable")]] = xs
+        down[idx[np.argsort(-yr[idx], kind="stable")]] = xs
+
+    def rho(x: np.ndarray) -> float:
+        xc, yc = x - x.mean(), yr - yr.mean()
+        den = math.sqrt(float((xc * xc).sum() * (yc * yc).sum()))
+        return float(xc @ yc) / den if den > 0 else 0.0
+
+    hi, lo = abs(rho(up)), abs(rho(down))
+    extreme = ties * (2.0 if math.isclose(hi, lo, rel_tol=1e-12, abs_tol=1e-12) else 1.0)
+    return min(1.0, extreme / orders)
 
 
 def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
@@ -1232,7 +1260,7 @@ def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: M
     for b in range(len(block_ids)):
         centred[blocks == b] -= y[blocks == b].mean()
     means = _least_squares_means(blocks, x, y, values)
-    floor = smallest_trend_p(blocks)
+    floor = smallest_trend_p(blocks, sps.rankdata(x), sps.rankdata(centred))
     if np.ptp(x) == 0:
         return means, n_runs, len(keys), math.nan, math.nan, Direction.ONE_VALUE, floor
     if len(keys) < MIN_TREND_CELLS:

@@ -734,3 +734,33 @@ def test_yes_no_categories_are_named_by_their_key() -> None:
     assert {g.label for g in a.pooled["controller_params.feedforward"]} == {"feedforward=True", "feedforward=False"}
     err = next(c for c in a.comparisons["controller_params.feedforward"] if c.metric == "max_position_error_m")
     assert err.winner == "feedforward=True" and "`feedforward=True` wins" in comparison_sentence(err)
+
+
+def test_the_smallest_trend_p_is_the_share_of_the_most_extreme_orders() -> None:
+    """Brute force over every within-block order, for unequal blocks and tied metric values."""
+    from itertools import permutations
+
+    from quadopt.studies.report_stats import smallest_trend_p
+
+    rng = np.random.default_rng(5)
+    for _ in range(60):
+        sizes = rng.integers(1, 5, rng.integers(1, 4))
+        blocks = np.repeat(np.arange(sizes.size), sizes)
+        xr = sps.rankdata(rng.permutation(blocks.size) + 0.0)
+        yr = sps.rankdata(rng.integers(0, 3, blocks.size) if rng.random() < 0.5 else rng.random(blocks.size))
+
+        def rho(x: np.ndarray, y: np.ndarray = yr) -> float:
+            xc, yc = x - x.mean(), y - y.mean()
+            den = np.sqrt((xc * xc).sum() * (yc * yc).sum())
+            return float(xc @ yc / den) if den > 0 else 0.0
+
+        groups = [np.flatnonzero(blocks == b) for b in range(sizes.size)]
+        values = []
+        for combo in product(*(permutations(xr[g]) for g in groups)):
+            x = xr.copy()
+            for g, perm in zip(groups, combo):
+                x[g] = perm
+            values.append(abs(rho(x)))
+        values = np.asarray(values)
+        want = float(np.mean(values >= values.max() - 1e-12))
+        assert smallest_trend_p(blocks, xr, yr) == pytest.approx(want), (sizes, yr)
