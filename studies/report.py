@@ -210,6 +210,10 @@ def _comparison_sentence(c: Comparison) -> str:
     if t.verdict is Verdict.NO_DIFFERENCE:
         s = (f"{head}: no difference between `{t.best}` and `{t.other}`: the same value in all {t.n_pairs} pairs "
              f"({means}).")
+    elif t.verdict is Verdict.BELOW_TOLERANCE and t.mean_difference < 0:
+        s = (f"{head}: no winner between `{t.best}` and `{t.other}`: `{t.best}` is better in most pairs (the rank "
+             f"test is significant) but worse on average over them (mean non-zero paired difference "
+             f"{_diff(t.mean_difference, m)}; {means}; {_test_numbers(t, m, several)}).")
     elif t.verdict is Verdict.BELOW_TOLERANCE:
         s = (f"{head}: no difference that matters between `{t.best}` and `{t.other}`: significant, but the mean "
              f"non-zero paired difference, {_diff(t.mean_difference, m)}, is within the metric's "

@@ -439,8 +439,8 @@ class Verdict(Enum):
     NO_DIFFERENCE = "no difference"
     """Every paired difference is zero: the categories give the same values."""
     BELOW_TOLERANCE = "below tolerance"
-    """Significant, but the mean paired difference is within the metric's tolerance: too small
-    to matter, so no winner is claimed."""
+    """Significant by rank, but the mean non-zero paired difference is not above the metric's
+    tolerance (too small to matter, or even against the first-ranked): no winner is claimed."""
 
 
 @dataclass(frozen=True, slots=True)
