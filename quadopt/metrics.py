@@ -177,6 +177,9 @@ def tracking_errors(position: np.ndarray, ref_position: np.ndarray, velocity: np
 
 
 _NAN = float("nan")
+#: The words ending the warning of a flight that came inside its planning margin
+#: (:attr:`quadopt.pipeline.FlyResult.warnings`; study reports list those runs by them).
+INSIDE_MARGIN = "safety margin"
 _AXES = ("x", "y", "z")
 
 

@@ -33,7 +33,7 @@ from quadopt.control import Controller
 from quadopt.errors import ParameterError, QuadoptError
 from quadopt.generation import GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
-from quadopt.metrics import MissionMetrics, mission_metrics, trajectory_peaks
+from quadopt.metrics import INSIDE_MARGIN, MissionMetrics, mission_metrics, trajectory_peaks
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem, PlanResult, seeded
 from quadopt.plugin import Params
@@ -250,7 +250,7 @@ class FlyResult:
         clearance, margin = self.metrics.min_clearance_m, self.problem.grid.margin
         if math.isfinite(clearance) and clearance < margin:
             out.append(f"the flight came {clearance:.3f} m from an obstacle or bound, inside the {margin:g} m "
-                       "safety margin")
+                       f"{INSIDE_MARGIN}")
         return out
 
     def summary(self) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from quadopt.errors import OutputError, StudyError
+from quadopt.metrics import INSIDE_MARGIN
 from quadopt.outputs import atomic_write, check_output_dir, save_figure, write_text
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
 from quadopt.studies.report_figures import study_figures
@@ -434,7 +435,8 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                   f"{MIN_PAIRS} non-zero paired differences. Effect size: the matched-pairs rank-biserial "
                   "correlation r "
                   "(+1: the first is better in every pair) and the median paired difference (positive: the first is "
-                  "better). A significant difference whose mean paired difference is within the metric's tolerance "
+                  "better). A significant difference whose mean non-zero paired difference is within the metric's "
+                  "tolerance "
                   f"({_tolerances(a.metrics)}) is too small to matter: no winner is claimed. " + _which_runs(a), ""]
         for key, comps in a.comparisons.items():
             lines += [f"### {key}", ""]
@@ -470,7 +472,7 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
             lines += [f"![{f.stem}]({f.name})", "", f"*{caption}*", ""]
     keys = list(d.compared_keys) + ([d.panel_key] if d.panel_key else []) + list(d.numeric_keys)
     inside = [r for r in records if r.status == "success"
-              and any("safety margin" in str(w) for w in (r.metrics.get("warnings") or []))]
+              and any(INSIDE_MARGIN in str(w) for w in (r.metrics.get("warnings") or []))]
     if inside:
         n_ok = sum(r.status == "success" for r in records)
         lines += ["## Flights inside their safety margin", "",
