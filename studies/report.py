@@ -266,8 +266,9 @@ def trend_cell(t: Trend) -> str:
     if t.direction is Direction.TOO_FEW_CELLS:
         return f"not tested ({t.n_cells} cells; needs {MIN_TREND_CELLS})"
     if t.direction is Direction.TOO_FEW_ORDERS:
+        after = f" after the Holm correction over {t.n_corrected} categories" if t.n_corrected > 1 else ""
         return (f"not testable: {t.n_cells} cells allow too few orders within their blocks (smallest possible "
-                f"p = {_p(t.smallest_p)}, above α = {ALPHA:g}); more swept values or blocks would allow one")
+                f"p{after} = {_p(t.smallest_p)}, above α = {ALPHA:g}); more swept values or blocks would allow one")
     numbers = (f"ρ = {t.rho:+.2f}, Holm-adjusted p = {_p(t.p_adjusted)}, {t.n_cells} cells of {t.n_runs} runs; "
                f"rises in {t.n_rising}, falls in {t.n_falling} of {t.n_blocks} blocks")
     if t.direction is Direction.NO_SIGNIFICANT_TREND:
@@ -327,8 +328,9 @@ def trend_section(a: StudyAnalysis) -> list[str]:
         tested = [t for t in rows if t.tested]
         untested = [t for t in rows if t.direction in (Direction.TOO_FEW_CELLS, Direction.TOO_FEW_ORDERS)]
         if not moving and not tested:
-            why = ("the cells allow too few orders for any test to reach significance (repeats are averaged into "
-                   "one cell per block and value)" if untested else "every metric is constant or flown at one value")
+            why = ("the cells allow too few orders for any test to reach significance, alone or after the correction "
+                   "over the categories (repeats are averaged into one cell per block and value)" if untested
+                   else "every metric is constant or flown at one value")
             lines += [f"No trend against {key} could be tested: {why}; the table's means are all there is.", ""]
         elif not moving:
             also = f"; {len(untested)} could not be tested" if untested else ""

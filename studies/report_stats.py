@@ -1133,8 +1133,10 @@ class Trend:
         n_blocks: blocks with two or more values of the key.
         n_rising: of those, blocks in which the metric rises with the key (Spearman > 0).
         n_falling: blocks in which it falls.
-        smallest_p: a lower bound of the p-value the permutation test can give on these cells
-            (:func:`smallest_trend_p`); NaN when not computed.
+        smallest_p: the smallest p-value the permutation test can give on these cells
+            (:func:`smallest_trend_p`), times :attr:`n_corrected`; NaN when not computed.
+        n_corrected: 1, or the number of tests of the Holm family when that correction alone
+            leaves this trend no chance (its smallest p times that number is above alpha).
     """
 
     key: str
@@ -1152,6 +1154,7 @@ class Trend:
     n_rising: int = 0
     n_falling: int = 0
     smallest_p: float = math.nan
+    n_corrected: int = 1
 
     @property
     def tested(self) -> bool:
@@ -1298,6 +1301,21 @@ def _block_directions(runs: Sequence[Run], design: StudyDesign, key: str, metric
     return n, up, down
 
 
+def _drop_hopeless(family: list[list[Any]], alpha: float) -> None:
+    """Untest the trends of a Holm family that could not be significant: with m tests, the best a
+    trend can get is m times its smallest p. Each such one becomes TOO_FEW_ORDERS with that
+    corrected floor; the others stay in the family (rows: key, metric, category, means, runs,
+    cells, rho, p, decided, floor, family size)."""
+    tested = [r for r in family if math.isfinite(r[7])]
+    m = len(tested)
+    for r in tested:
+        if m * r[9] > alpha:
+            r[6] = r[7] = math.nan
+            r[8] = Direction.TOO_FEW_ORDERS
+            r[9] = min(1.0, m * r[9])
+            r[10] = m
+
+
 def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec], alpha: float = ALPHA
            ) -> tuple[Trend, ...]:
     """Every :attr:`MetricSpec.trend` metric of ``metrics`` against every swept numeric key of
@@ -1307,14 +1325,16 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
     for key in design.numeric_keys:
         for m in metrics:
             if m.trend:
-                family = [(key, m, cat, *_trend_numbers(runs, design, key, m, cat)) for cat in design.categories]
+                family = [[key, m, cat, *_trend_numbers(runs, design, key, m, cat), 1]
+                          for cat in design.categories]
+                _drop_hopeless(family, alpha)
                 raw += [(*r, pa) for r, pa in zip(family, holm([r[7] for r in family]))]
     out = []
-    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, pa in raw:
+    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa in raw:
         nb, up, down = _block_directions(runs, design, key, m, cat)
         t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
                   n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
-                  n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor)
+                  n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor, n_corrected=n_family)
         if decided is not None:
             d = decided
         elif pa >= alpha:

@@ -764,3 +764,21 @@ def test_the_smallest_trend_p_is_the_share_of_the_most_extreme_orders() -> None:
         values = np.asarray(values)
         want = float(np.mean(values >= values.max() - 1e-12))
         assert smallest_trend_p(blocks, xr, yr) == pytest.approx(want), (sizes, yr)
+
+
+def test_a_trend_the_holm_correction_leaves_no_chance_is_untested() -> None:
+    """Three values in three worlds: alone a test could reach 2/216 = 0.009, but with eight
+    categories Holm multiplies that by 8 (0.074 > 0.05): none is run, and the report says why."""
+    def rise(cat, world, point, rep, extra):
+        return {"max_horizontal_error_m": 0.01 * point["accel"] * (1 + 0.1 * int(cat[1:]))}
+
+    recs = synthetic(rise, cats=tuple(f"g{i}" for i in range(8)), sweep={"accel": (1.0, 2.0, 3.0)}, repeats=1)
+    a = analyse(runs_of(recs))
+    ts = [t for t in a.trends if t.metric == "max_horizontal_error_m"]
+    assert len(ts) == 8 and all(t.direction is Direction.TOO_FEW_ORDERS and t.n_corrected == 8 for t in ts)
+    assert ts[0].smallest_p == pytest.approx(8 * 2 / 216)
+    md = render_summary(a, {"name": "x"}, recs)
+    assert "after the Holm correction over 8 categories = 0.074" in md
+    assert "No trend against accel could be tested" in md
+    two = analyse(runs_of(synthetic(rise, cats=("g0", "g1"), sweep={"accel": (1.0, 2.0, 3.0)}, repeats=1)))
+    assert {t.direction for t in two.trends if t.metric == "max_horizontal_error_m"} == {Direction.RISES}
