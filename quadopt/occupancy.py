@@ -362,6 +362,13 @@ def segment_hits_indexed(ax, ay, az, bx, by, bz, lo, hi, cells, geom):  # pragma
     return False
 
 
+@numba.njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _box_meets(lo, hi, k, lo3, hi3):  # pragma: no cover - compiled
+    """Whether the closed box ``[lo[k], hi[k]]`` meets the closed box ``[lo3, hi3]``."""
+    return (lo[k, 0] <= hi3[0] and hi[k, 0] >= lo3[0] and lo[k, 1] <= hi3[1] and hi[k, 1] >= lo3[1]
+            and lo[k, 2] <= hi3[2] and hi[k, 2] >= lo3[2])
+
+
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def box_near_indexed(lo3, hi3, lo, hi, cells, geom):  # pragma: no cover - compiled
     """Compiled kernel: True if any closed box ``[lo[k], hi[k]]`` of the index (:func:`box_index`)
@@ -369,9 +376,7 @@ def box_near_indexed(lo3, hi3, lo, hi, cells, geom):  # pragma: no cover - compi
     that :func:`segment_hits_indexed` finds touching a box makes this True (a broad phase)."""
     nx, ny, nz, nbig = cells[0], cells[1], cells[2], cells[3]
     for j in range(nbig):
-        k = cells[4 + j]
-        if (lo[k, 0] <= hi3[0] and hi[k, 0] >= lo3[0] and lo[k, 1] <= hi3[1] and hi[k, 1] >= lo3[1]
-                and lo[k, 2] <= hi3[2] and hi[k, 2] >= lo3[2]):
+        if _box_meets(lo, hi, cells[4 + j], lo3, hi3):
             return True
     base = 4 + nbig
     ids = base + nx * ny * nz + 1
@@ -383,9 +388,7 @@ def box_near_indexed(lo3, hi3, lo, hi, cells, geom):  # pragma: no cover - compi
             for z in range(z0, z1 + 1):
                 c = (x * ny + y) * nz + z
                 for e in range(cells[base + c], cells[base + c + 1]):
-                    k = cells[ids + e]
-                    if (lo[k, 0] <= hi3[0] and hi[k, 0] >= lo3[0] and lo[k, 1] <= hi3[1] and hi[k, 1] >= lo3[1]
-                            and lo[k, 2] <= hi3[2] and hi[k, 2] >= lo3[2]):
+                    if _box_meets(lo, hi, cells[ids + e], lo3, hi3):
                         return True
     return False
 
