@@ -100,11 +100,11 @@ def _numba_cache_dir(source: Path) -> Path | None:
 
 def _clear(sources: list[Path], dirs: list[Path]) -> int:
     folders: dict[Path, set[str]] = {}
-    for src in sources:
-        for folder in {_numba_cache_dir(src), src.parent / "__pycache__"} - {None}:
-            assert folder is not None
+    for src in sources:  # where numba caches each source (beside it, NUMBA_CACHE_DIR, per user)
+        folder = _numba_cache_dir(src)
+        if folder is not None:
             folders.setdefault(folder, set()).add(src.stem)
-    for d in dirs:  # caches of sources that are gone (a module renamed or deleted)
+    for d in dirs:  # every __pycache__ beside the sources, whole (also of sources renamed or deleted)
         for cache in d.rglob("__pycache__"):
             folders.setdefault(cache, set()).add("")
     removed = 0

@@ -1168,14 +1168,19 @@ class Trend:
         return max(v) - min(v) if len(v) >= 2 else math.nan
 
 
+def _rank_correlation(x: np.ndarray, yr: np.ndarray) -> np.ndarray:
+    """Spearman's rho of the ranks ``x`` (..., n) with the ranks ``yr`` (n,) (their Pearson
+    correlation), per leading index; 0 where either is constant."""
+    xc = x - x.mean(axis=-1, keepdims=True)
+    yc = yr - yr.mean()
+    den = np.sqrt((xc * xc).sum(axis=-1) * (yc * yc).sum())
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(den > 0, (xc @ yc) / den, 0.0)
+
+
 def _permutation_rho_test(xr: np.ndarray, yr: np.ndarray, blocks: np.ndarray) -> tuple[float, float]:
     """Spearman's rho of the ranks ``xr``, ``yr`` and its two-sided p-value by permuting ``xr`` within ``blocks``."""
-    def rho(x: np.ndarray) -> np.ndarray:
-        xc = x - x.mean(axis=-1, keepdims=True)
-        yc = yr - yr.mean()
-        return (xc @ yc) / np.sqrt((xc * xc).sum(axis=-1) * (yc * yc).sum())
-
-    observed = float(rho(xr))
+    observed = float(_rank_correlation(xr, yr))
     rng = np.random.default_rng(0)
     order = np.argsort(blocks, kind="stable")
     offset = blocks.astype(float) * 2.0
@@ -1187,7 +1192,7 @@ def _permutation_rho_test(xr: np.ndarray, yr: np.ndarray, blocks: np.ndarray) ->
         perm = np.argsort(rng.random((m, xr.size)) + offset, axis=1)  # grouped by block, shuffled within
         xp = np.empty((m, xr.size))
         xp[:, order] = xr[perm]
-        hits += int(np.count_nonzero(np.abs(rho(xp)) >= abs(observed) - 1e-12))
+        hits += int(np.count_nonzero(np.abs(_rank_correlation(xp, yr)) >= abs(observed) - 1e-12))
         done += m
     return observed, (hits + 1) / (TREND_PERMUTATIONS + 1)
 
@@ -1230,19 +1235,15 @@ def smallest_trend_p(blocks: np.ndarray, xr: np.ndarray, yr: np.ndarray) -> floa
         up[idx[np.argsort(yr[idx], kind="stable")]] = xs
         down[idx[np.argsort(-yr[idx], kind="stable")]] = xs
 
-    def rho(x: np.ndarray) -> float:
-        xc, yc = x - x.mean(), yr - yr.mean()
-        den = math.sqrt(float((xc * xc).sum() * (yc * yc).sum()))
-        return float(xc @ yc) / den if den > 0 else 0.0
-
-    hi, lo = abs(rho(up)), abs(rho(down))
+    hi, lo = abs(float(_rank_correlation(up, yr))), abs(float(_rank_correlation(down, yr)))
     extreme = ties * (2.0 if math.isclose(hi, lo, rel_tol=1e-12, abs_tol=1e-12) else 1.0)
     return min(1.0, extreme / orders)
 
 
-def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
-                   ) -> tuple[tuple[float, ...], int, int, float, float, Direction | None, float]:
-    """(adjusted means, runs, cells, rho, p, a direction decided without a test or None, smallest p)."""
+def _trend_cells(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
+                 ) -> dict[tuple, list[float]]:
+    """The values of ``metric`` of ``category``'s runs by cell: (block, value of ``key``), a block
+    being the world and the values of the other swept numeric keys."""
     others = [k for k in design.numeric_keys if k != key]
     cells: dict[tuple, list[float]] = {}
     for r in runs:
@@ -1250,7 +1251,13 @@ def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: M
         if design.category(r) == category and math.isfinite(v):
             block = (design.panel(r), *(float(r.params[k]) for k in others))
             cells.setdefault((block, float(r.params[key])), []).append(v)
-    values = design.values[key]
+    return cells
+
+
+def _trend_numbers(cells: Mapping[tuple, list[float]], values: tuple[float, ...]
+                   ) -> tuple[tuple[float, ...], int, int, float, float, Direction | None, float]:
+    """(adjusted means, runs, cells, rho, p, a direction decided without a test or None, smallest p)
+    of :func:`_trend_cells`' ``cells`` over the swept ``values``."""
     n_runs = sum(len(v) for v in cells.values())
     if not cells:
         return tuple(math.nan for _ in values), 0, 0, math.nan, math.nan, Direction.TOO_FEW_CELLS, math.nan
@@ -1276,18 +1283,14 @@ def _trend_numbers(runs: Sequence[Run], design: StudyDesign, key: str, metric: M
     return means, n_runs, len(keys), rho, p, None, floor
 
 
-def _block_directions(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
-                      ) -> tuple[int, int, int]:
-    """(blocks with two or more values of ``key``, those where the metric rises, those where it falls)."""
-    others = [k for k in design.numeric_keys if k != key]
-    cells: dict[tuple, dict[float, list[float]]] = {}
-    for r in runs:
-        v = r.value(metric)
-        if design.category(r) == category and math.isfinite(v):
-            block = (design.panel(r), *(float(r.params[k]) for k in others))
-            cells.setdefault(block, {}).setdefault(float(r.params[key]), []).append(v)
+def _block_directions(cells: Mapping[tuple, list[float]]) -> tuple[int, int, int]:
+    """(blocks with two or more values of the key, those where the metric rises, those where it
+    falls) of :func:`_trend_cells`' ``cells``."""
+    blocks: dict[tuple, dict[float, list[float]]] = {}
+    for (block, xv), v in cells.items():
+        blocks.setdefault(block, {})[xv] = v
     n = up = down = 0
-    for by_x in cells.values():
+    for by_x in blocks.values():
         if len(by_x) < 2:
             continue
         n += 1
@@ -1325,13 +1328,14 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
     for key in design.numeric_keys:
         for m in metrics:
             if m.trend:
-                family = [[key, m, cat, *_trend_numbers(runs, design, key, m, cat), 1]
+                cells = {cat: _trend_cells(runs, design, key, m, cat) for cat in design.categories}
+                family = [[key, m, cat, *_trend_numbers(cells[cat], design.values[key]), 1]
                           for cat in design.categories]
                 _drop_hopeless(family, alpha)
-                raw += [(*r, pa) for r, pa in zip(family, holm([r[7] for r in family]))]
+                raw += [(*r, pa, _block_directions(cells[r[2]])) for r, pa in
+                        zip(family, holm([r[7] for r in family]))]
     out = []
-    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa in raw:
-        nb, up, down = _block_directions(runs, design, key, m, cat)
+    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa, (nb, up, down) in raw:
         t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
                   n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
                   n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor, n_corrected=n_family)
