@@ -115,6 +115,13 @@ class RunRecord:
         return cls(**known, extra=extra)
 
 
+def _shared_keys(value: Any, keys: dict[str, str]) -> Any:
+    """``value`` with the keys of its (nested) objects taken from ``keys``, one string each."""
+    if isinstance(value, dict):
+        return {keys.setdefault(k, k): _shared_keys(v, keys) for k, v in value.items()}
+    return value
+
+
 class RecordStore:
     """The records of one study folder (``runs.sqlite``), written by one process at a time.
 
@@ -165,25 +172,27 @@ class RecordStore:
         """
         out: dict[str, RunRecord] = {}
         bad = 0
+        keys: dict[str, str] = {}  # one string per metric and parameter name, not one per record
         try:
-            rows = self._db.execute("SELECT run_id, record FROM runs").fetchall()
+            for rid, text in self._db.execute("SELECT run_id, record FROM runs"):  # row by row: not all texts at once
+                try:
+                    d = json.loads(text)
+                    if light and isinstance(d, dict):
+                        d["config"] = {}
+                        d["error"] = None
+                        for field_ in ("params", "metrics"):
+                            d[field_] = _shared_keys(d.get(field_), keys)
+                    rec = RunRecord.from_dict(d)
+                except (ValueError, TypeError, RecursionError):
+                    bad += 1
+                    continue
+                if rec.run_id != rid:
+                    bad += 1
+                    continue
+                out[rid] = rec
         except sqlite3.Error as exc:
             raise StudyError(f"{self.path}: cannot read the run records: {exc} (a damaged database: move it away to "
                              "run the study again from scratch)") from None
-        for rid, text in rows:
-            try:
-                d = json.loads(text)
-                if light and isinstance(d, dict):
-                    d["config"] = {}
-                    d["error"] = None
-                rec = RunRecord.from_dict(d)
-            except (ValueError, TypeError, RecursionError):
-                bad += 1
-                continue
-            if rec.run_id != rid:
-                bad += 1
-                continue
-            out[rid] = rec
         if bad:
             logger.warning("studies: %s: skipping %d unreadable records; their runs will be run again", self.path, bad)
         return out

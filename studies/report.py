@@ -41,6 +41,7 @@ from quadopt.studies.report_stats import (
     Verdict,
     analyse,
     decimals_for,
+    dotted_name,
     format_mean_spread,
     format_number,
     runs_from_records,
@@ -100,7 +101,7 @@ def load_records(out_dir: Path) -> tuple[list[RunRecord], dict[str, Any]]:
 def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
     if isinstance(value, dict):
         for k, v in value.items():
-            _flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
+            _flatten(dotted_name(prefix, k), v, out)
     elif isinstance(value, list):
         out[prefix] = json.dumps(value)
     else:
@@ -135,10 +136,9 @@ def load_rows(out_dir: Path) -> tuple[list[dict[str, Any]], dict[str, Any], list
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     columns: list[str] = list(dict.fromkeys(k for r in rows for k in r))
     with atomic_write(path) as f:
-        w = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore", lineterminator="\n")
+        w = csv.DictWriter(f, fieldnames=columns, restval="", lineterminator="\n")  # None is written as ""
         w.writeheader()
-        for r in rows:
-            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in columns})
+        w.writerows(rows)
 
 
 # ------------------------------------------------------------------------------------------ sentences
@@ -515,9 +515,8 @@ def write_study_report(out_dir: Path) -> list[Path]:
         check_output_dir(out_dir, "study report", create=False)
     except OutputError as exc:
         raise StudyError(str(exc)) from None
-    rows = [_row(r) for r in records]
     csv_path = out_dir / "runs.csv"
-    _write_csv(csv_path, rows)
+    _write_csv(csv_path, [_row(r) for r in records])  # the rows are freed before the analysis
     analysis = analyse(runs_from_records(records))
     figures: list[tuple[Path, str]] = []
     for sf in study_figures(analysis):

@@ -36,6 +36,7 @@ COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e
            "#17becf")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "h")
 LINESTYLES = ("-", "--", ":", "-.")
+MAX_FRONT_LABELS = 3  # swept points named at one place of the Pareto front; the rest are counted
 #: Axis names of the swept keys the project knows; others show their key.
 KEY_LABELS = {"margin": "safety margin [m]", "accel": "nominal acceleration [m/s²]",
               "time_limit_s": "planning time limit [s]", "resolution": "grid resolution [m]",
@@ -252,8 +253,9 @@ def plot_pareto(analysis: StudyAnalysis) -> Figure | None:
             else:
                 near[2].append(text)
         for x, y, texts in labels:
-            ax.annotate(" | ".join(texts), (mx.shown(x), my.shown(y)), textcoords="offset points", xytext=(7, 3),
-                        fontsize=7)
+            more = f" (+{len(texts) - MAX_FRONT_LABELS} more)" if len(texts) > MAX_FRONT_LABELS else ""
+            ax.annotate(" | ".join(texts[:MAX_FRONT_LABELS]) + more, (mx.shown(x), my.shown(y)),
+                        textcoords="offset points", xytext=(7, 3), fontsize=7)
         ax.set_title(_panel_title(design, panel), fontsize=10)
         ax.set_xlabel(mx.column)
         ax.grid(alpha=0.3)

@@ -40,11 +40,12 @@ metric's tolerance rises or falls.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from collections import Counter
 from collections.abc import Hashable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 from itertools import product
 from typing import Any
@@ -55,7 +56,8 @@ from scipy import stats as sps
 from quadopt.errors import StudyError
 
 __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
-           "PARETO_METRICS", "MIN_PAIRS", "ALPHA", "Run", "runs_from_records", "StudyDesign", "study_design",
+           "PARETO_METRICS", "MIN_PAIRS", "ALPHA", "Run", "dotted_name", "runs_from_records", "StudyDesign",
+           "study_design",
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
            "ParetoPoint", "ParetoPlot", "pareto_front", "SafetyCurve", "SafetyPlot", "StripPlot", "StudyAnalysis",
@@ -220,10 +222,17 @@ def _number(v: Any) -> float | None:
     return float(v)
 
 
+@functools.lru_cache(maxsize=4096)
+def dotted_name(prefix: str, key: Any) -> str:
+    """The flat name of ``key`` inside the metric ``prefix`` (``mae_m.x``; ``key`` alone at the
+    top): one string per name, however many records carry it."""
+    return f"{prefix}.{key}" if prefix else str(key)
+
+
 def _flat_numbers(prefix: str, value: Any, out: dict[str, float]) -> None:
     if isinstance(value, dict):
         for k, v in value.items():
-            _flat_numbers(f"{prefix}.{k}" if prefix else str(k), v, out)
+            _flat_numbers(dotted_name(prefix, k), v, out)
     elif value is None:
         out[prefix] = math.nan
     else:
@@ -275,12 +284,16 @@ class StudyDesign:
     fixed: Mapping[str, Hashable]
     categories: tuple[str, ...]
     panels: tuple[str | None, ...]
+    _labels: dict[int, tuple[Run, str]] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def category(self, run: Run) -> str:
         """The label of ``run``'s compared thing."""
         if not self.compared_keys:
             return "all runs"
-        return _category(run, self.compared_keys)
+        hit = self._labels.get(id(run))  # the run is kept with its label, so its id is not reused
+        if hit is None or hit[0] is not run:
+            hit = self._labels[id(run)] = (run, _category(run, self.compared_keys))
+        return hit[1]
 
     def panel(self, run: Run) -> str | None:
         """``run``'s panel (its world), or None for one panel."""
@@ -639,29 +652,52 @@ def _pairs(a: Mapping[tuple, float], b: Mapping[tuple, float],
     metric (success), whose equal outcomes are separate trials. Equality is exact: values of one
     computation repeat bit for bit, and values that differ at all are separate outcomes.
     """
-    entries: dict[tuple, tuple[float, float]] = {k: (a[k], b[k]) for k in a.keys() & b.keys()}
+    by_block: dict[tuple, dict[Any, tuple[float, float]]] = {}
+    for k in a.keys() & b.keys():
+        by_block.setdefault(k[0], {})[k[1]] = (a[k], b[k])
+    blocks: dict[tuple, Mapping[Any, tuple[float, float]]] = dict(by_block)
     changed = collapse_inert
     while changed:  # dropping one key can leave another unchanging: to a fixed point
         changed = False
-        for name in sorted({item[0] for block, _ in entries for item in block}):
-            groups: dict[tuple, list[tuple[float, float]]] = {}
-            for (block, rep), v in entries.items():
-                groups.setdefault((tuple(x for x in block if x[0] != name), rep), []).append(v)
-            if any(len(g) > 1 for g in groups.values()) and all(len(set(g)) == 1 for g in groups.values()):
-                entries = {k: g[0] for k, g in groups.items()}
-                changed = True
-    blocks: dict[tuple, list[tuple[float, float]]] = {}
-    for (block, _), v in entries.items():
-        blocks.setdefault(block, []).append(v)
+        for name in sorted({item[0] for block in blocks for item in block}):
+            merged = _drop_inert(blocks, name)
+            if merged is not None:
+                blocks, changed = merged, True
     xa, xb = [], []
     for block in sorted(blocks, key=repr):
-        vals = np.asarray(blocks[block])
+        vals = np.asarray([blocks[block][rep] for rep in sorted(blocks[block])])
         if collapse_inert and len(vals) > 1 and _same(vals[:, 0], vals[0, 0]).all() \
                 and _same(vals[:, 1], vals[0, 1]).all():
             vals = vals[:1]
         xa.extend(vals[:, 0])
         xb.extend(vals[:, 1])
     return np.asarray(xa, dtype=float), np.asarray(xb, dtype=float)
+
+
+def _drop_inert(blocks: Mapping[tuple, Mapping[Any, tuple[float, float]]], name: str
+                ) -> dict[tuple, Mapping[Any, tuple[float, float]]] | None:
+    """``blocks`` (block -> repeat -> pair of values) with the parameter ``name`` dropped from
+    every block, when that merges some repeat of two blocks and every merged repeat holds one
+    pair of values; None when it merges nothing or changes some pair."""
+    reduced: dict[tuple, list[tuple]] = {}
+    for block in blocks:
+        reduced.setdefault(tuple(x for x in block if x[0] != name), []).append(block)
+    out: dict[tuple, Mapping[Any, tuple[float, float]]] = {}
+    merges = False
+    for key, members in reduced.items():
+        if len(members) == 1:
+            out[key] = blocks[members[0]]
+            continue
+        mine: dict[Any, tuple[float, float]] = {}
+        for block in members:
+            for rep, v in blocks[block].items():
+                seen = mine.setdefault(rep, v)
+                if seen is not v:
+                    if seen != v:
+                        return None
+                    merges = True
+        out[key] = mine
+    return out if merges else None
 
 
 def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tuple, float],
@@ -699,21 +735,31 @@ def compare(runs: Sequence[Run], key: str, metric: MetricSpec, alpha: float = AL
         metric: the metric.
         alpha: significance level, after the Holm correction.
     """
-    cats = list(dict.fromkeys(value_label(key, r.params.get(key)) for r in runs))
+    return _compare(runs, _paired_keys(runs, key), key, metric, alpha)
+
+
+def _paired_keys(runs: Sequence[Run], key: str) -> list[tuple[str, tuple]]:
+    """Each run's value of ``key`` (:func:`value_label`) and pair key (block, repeat), the block
+    being its other parameters as sorted (key, repr(value)) items: the same for every metric."""
+    return [(value_label(key, r.params.get(key)),
+             (tuple(sorted((k, repr(x)) for k, x in r.params.items() if k != key)), r.repeat)) for r in runs]
+
+
+def _compare(runs: Sequence[Run], keyed: Sequence[tuple[str, tuple]], key: str, metric: MetricSpec,
+             alpha: float) -> Comparison:
+    """:func:`compare` with each run's category and pair key given (:func:`_paired_keys`)."""
+    cats = list(dict.fromkeys(c for c, _ in keyed))
     values: dict[str, dict[tuple, float]] = {c: {} for c in cats}
-    for r in runs:
+    for r, (cat, pair) in zip(runs, keyed):
         v = r.value(metric)
-        if not math.isfinite(v):
-            continue
-        block = tuple(sorted((k, repr(x)) for k, x in r.params.items() if k != key))
-        values[value_label(key, r.params.get(key))][(block, r.repeat)] = v
+        if math.isfinite(v):
+            values[cat][pair] = v
     have = [c for c in cats if values[c]]
     missing = tuple(c for c in cats if not values[c])
     common = set.intersection(*(set(values[c]) for c in have)) if have else set()
 
-    def mean_of(c: str) -> float:
-        keys = common if common else values[c].keys()
-        return float(np.mean([values[c][k] for k in keys]))
+    def mean_of(c: str) -> float:  # in the runs' order, so that it repeats to the last bit
+        return float(np.mean([v for k, v in values[c].items() if not common or k in common]))
 
     means = {c: mean_of(c) for c in have}
     order = sorted(have, key=lambda c: (float(metric.better.oriented(np.asarray(means[c]))), have.index(c)))
@@ -1240,17 +1286,24 @@ def smallest_trend_p(blocks: np.ndarray, xr: np.ndarray, yr: np.ndarray) -> floa
     return min(1.0, extreme / orders)
 
 
-def _trend_cells(runs: Sequence[Run], design: StudyDesign, key: str, metric: MetricSpec, category: str
-                 ) -> dict[tuple, list[float]]:
-    """The values of ``metric`` of ``category``'s runs by cell: (block, value of ``key``), a block
-    being the world and the values of the other swept numeric keys."""
+def _trend_rows(runs: Sequence[Run], design: StudyDesign, key: str) -> dict[str, list[tuple[Run, tuple]]]:
+    """``runs`` by category, each with its trend cell: (block, value of ``key``), a block being
+    the world and the values of the other swept numeric keys."""
     others = [k for k in design.numeric_keys if k != key]
-    cells: dict[tuple, list[float]] = {}
+    rows: dict[str, list[tuple[Run, tuple]]] = {cat: [] for cat in design.categories}
     for r in runs:
+        block = (design.panel(r), *(float(r.params[k]) for k in others))
+        rows.setdefault(design.category(r), []).append((r, (block, float(r.params[key]))))
+    return rows
+
+
+def _trend_cells(rows: Sequence[tuple[Run, tuple]], metric: MetricSpec) -> dict[tuple, list[float]]:
+    """The finite values of ``metric`` of one category's :func:`_trend_rows` by cell."""
+    cells: dict[tuple, list[float]] = {}
+    for r, cell in rows:
         v = r.value(metric)
-        if design.category(r) == category and math.isfinite(v):
-            block = (design.panel(r), *(float(r.params[k]) for k in others))
-            cells.setdefault((block, float(r.params[key])), []).append(v)
+        if math.isfinite(v):
+            cells.setdefault(cell, []).append(v)
     return cells
 
 
@@ -1326,9 +1379,10 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
     moving when its adjusted means also change by more than the metric's tolerance."""
     raw = []
     for key in design.numeric_keys:
+        rows = _trend_rows(runs, design, key)
         for m in metrics:
             if m.trend:
-                cells = {cat: _trend_cells(runs, design, key, m, cat) for cat in design.categories}
+                cells = {cat: _trend_cells(rows[cat], m) for cat in design.categories}
                 family = [[key, m, cat, *_trend_numbers(cells[cat], design.values[key]), 1]
                           for cat in design.categories]
                 _drop_hopeless(family, alpha)
@@ -1422,7 +1476,8 @@ def analyse(runs: Sequence[Run], alpha: float = ALPHA) -> StudyAnalysis:
             by_panel[key] = tuple(
                 group_stats(g, present, value_label(key, v), w) for w in design.panels for v in vals
                 if (g := [r for r in runs if str(r.params.get(key)) == v and design.panel(r) == w]))
-        comparisons[key] = tuple(compare(runs, key, m, alpha) for m in present if m.relevant([key]))
+        keyed = _paired_keys(runs, key)
+        comparisons[key] = tuple(_compare(runs, keyed, key, m, alpha) for m in present if m.relevant([key]))
 
     return StudyAnalysis(
         design=design, metrics=present, n_runs=len(runs), statuses=dict(Counter(r.status for r in runs)),

@@ -9,6 +9,7 @@ import inspect
 import json
 import math
 import re
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from itertools import product
@@ -19,10 +20,10 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from quadopt.outputs import write_json
+from quadopt.outputs import save_figure, write_json
 from quadopt.studies.records import STUDY_FILE, RecordStore, RunRecord
 from quadopt.studies.report import comparison_sentence, render_summary, write_study_report
-from quadopt.studies.report_figures import category_styles, study_figures
+from quadopt.studies.report_figures import MAX_FRONT_LABELS, category_styles, plot_pareto, study_figures
 from quadopt.studies.report_stats import (
     METRIC_BY_KEY,
     MIN_PAIRS,
@@ -348,6 +349,29 @@ def test_a_deterministic_metric_gives_one_pair_per_block() -> None:
     assert e.headline.n_pairs == 3 * 2 * 4  # noisy: every repeat is a pair
 
 
+_HASH_SEED_SCRIPT = """
+import numpy as np
+from quadopt.studies.report_stats import METRIC_BY_KEY, Run, compare
+rng = np.random.default_rng(3)
+runs = [Run(run_id=f"r{i}", repeat=i % 20, status="success",
+            params={"world": f"w{i // 400}", "trajectory": "ab"[i // 20 % 2], "accel": float(i // 40 % 10)},
+            metrics={"max_position_error_m": float(rng.uniform(0.01, 0.1))}) for i in range(2000)]
+c = compare(runs, "trajectory", METRIC_BY_KEY["max_position_error_m"])
+t = c.tests[0]
+print([x.hex() for x in (*c.means, t.mean_difference, t.mean_best, t.mean_other, t.median_difference)])
+"""
+
+
+def test_comparison_repeats_to_the_last_bit_whatever_the_hash_seed() -> None:
+    # the pairs are summed in one order, not in the order of a set of string-keyed tuples
+    import os
+    import subprocess
+    import sys
+    out = {subprocess.run([sys.executable, "-c", _HASH_SEED_SCRIPT], capture_output=True, text=True, check=True,
+                          env=dict(os.environ, PYTHONHASHSEED=str(seed))).stdout for seed in (1, 2, 3)}
+    assert len(out) == 1, out
+
+
 def test_irrelevant_and_absent_metrics_are_not_compared_or_shown() -> None:
     recs = synthetic(lambda **kw: {"max_position_error_m": 0.05, "planning_time_s": 0.002})
     a = analyse(runs_of(recs))
@@ -438,6 +462,22 @@ def test_figures_follow_what_varied(tmp_path: Path) -> None:
     # a swept key with one value gets no line plot, and nothing at all is swept: per-world strips
     flat = analyse(runs_of(synthetic(tracking(), sweep={"accel": (1.5,)})))
     assert [f.name for f in study_figures(flat)] == ["pareto_flight_time_vs_max_error.png", "runs_by_world.png"]
+
+
+def test_pareto_front_names_few_of_many_coinciding_points(tmp_path: Path) -> None:
+    # every point flies the same: all 40 of one category coincide on the front, one place to label
+    def fn(cat, world, point, rep, extra):
+        return {"max_position_error_m": 0.03 + 0.01 * (cat == "b"), "flight_time_s": 20.0 + (cat == "b")}
+    a = analyse(runs_of(synthetic(fn, worlds=("w1",), repeats=1,
+                                  sweep={"accel": tuple(0.5 + 0.25 * i for i in range(8)),
+                                         "margin": (0.1, 0.2, 0.3, 0.4, 0.5)})))
+    fig = plot_pareto(a)
+    texts = [t.get_text() for ax in fig.axes for t in ax.texts]
+    assert len(texts) == 1 and texts[0].count("|") == MAX_FRONT_LABELS - 1
+    assert texts[0].endswith(f"(+{40 - MAX_FRONT_LABELS} more)")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib warns when the layout collapses
+        save_figure(fig, tmp_path / "p.png", dpi=60)
 
 
 def test_heatmap_scale_does_not_stretch_a_sub_millimetre_difference() -> None:
