@@ -19,8 +19,8 @@ from quadopt.plugin import Params, PluginSpec
 from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 
-__all__ = ["REPORT_ACCEL_M_S2", "TimeAllocation", "GenerationStatus", "GenerationResult", "TrajectoryGenerator",
-           "check_waypoints"]
+__all__ = ["REPORT_ACCEL_M_S2", "FALLBACK_WARNING", "TimeAllocation", "GenerationStatus", "GenerationResult",
+           "TrajectoryGenerator", "check_waypoints"]
 
 #: Memory a generator may need per waypoint (its system, QP rows, verification samples), bytes.
 BYTES_PER_WAYPOINT = 20_000
@@ -49,6 +49,10 @@ class GenerationStatus(enum.Enum):
     """No collision-free trajectory was found within the repair budget."""
 
 
+#: The words of the warning of a flight whose generator returned its fallback (``FlyResult.warnings``).
+FALLBACK_WARNING = "returned its fallback"
+
+
 @dataclass(frozen=True, eq=False)
 class GenerationResult:
     """What a generator returns.
@@ -63,6 +67,8 @@ class GenerationResult:
         n_repairs: waypoints inserted to repair collisions.
         feasibility_violations: human-readable flatness-limit violations that remain.
         time_scale: factor by which the timing was stretched to meet limits (1 = none).
+        fallback: why the generator's own method gave no trajectory and it returned its
+            fallback instead (timeopt: the minimum-snap initial guess); empty when it did not.
     """
 
     status: GenerationStatus
@@ -74,6 +80,7 @@ class GenerationResult:
     n_repairs: int = 0
     feasibility_violations: tuple[str, ...] = field(default_factory=tuple)
     time_scale: float = 1.0
+    fallback: str = ""
 
     @property
     def success(self) -> bool:

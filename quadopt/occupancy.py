@@ -140,10 +140,9 @@ class OccupancyGrid:
         inf_hi = world.blocks_upper + margin
         if world.n_blocks:
             # Voxel i touches [a, b] iff origin + (i+1) r >= a and origin + i r <= b.
-            i_lo = np.ceil((inf_lo - origin) / res - 1.0 - _EPS).astype(np.int64)
-            i_hi = np.floor((inf_hi - origin) / res + _EPS).astype(np.int64)
-            i_lo = np.clip(i_lo, 0, shape)
-            i_hi = np.clip(i_hi + 1, 0, shape)  # exclusive
+            # clipped as floats first: an index beyond int64 (a block of 1e20 m) would wrap on the cast
+            i_lo = np.clip(np.ceil((inf_lo - origin) / res - 1.0 - _EPS), 0, shape).astype(np.int64)
+            i_hi = np.clip(np.floor((inf_hi - origin) / res + _EPS) + 1, 0, shape).astype(np.int64)  # exclusive
             for (x0, y0, z0), (x1, y1, z1) in zip(i_lo, i_hi):
                 occupied[x0:x1, y0:y1, z0:z1] = True
         for arr in (occupied, inf_lo, inf_hi, free_lo, free_hi, res, origin, bm_lo, bm_hi):

@@ -31,7 +31,7 @@ import numpy as np
 from quadopt import plugin
 from quadopt.control import Controller
 from quadopt.errors import ParameterError, QuadoptError
-from quadopt.generation import GenerationResult, TimeAllocation
+from quadopt.generation import FALLBACK_WARNING, GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
 from quadopt.metrics import INSIDE_MARGIN, MissionMetrics, mission_metrics, trajectory_peaks
 from quadopt.occupancy import OccupancyGrid
@@ -242,10 +242,12 @@ class FlyResult:
 
     @property
     def warnings(self) -> list[str]:
-        """Sentences on what the status does not say: flatness-limit violations with their reason,
-        a flown clearance inside the safety margin."""
+        """Sentences on what the status does not say: a generator that returned its fallback,
+        flatness-limit violations with their reason, a flown clearance inside the safety margin."""
         out: list[str] = []
         if self.generation is not None:
+            if self.generation.fallback:
+                out.append(f"generation: {self.generation.generator} {FALLBACK_WARNING}: {self.generation.fallback}")
             out.extend(f"feasibility: {v}" for v in self.generation.feasibility_violations)
         clearance, margin = self.metrics.min_clearance_m, self.problem.grid.margin
         if math.isfinite(clearance) and clearance < margin:
@@ -278,6 +280,7 @@ class FlyResult:
             "seed": c.seed,
             "plant": dict(c.plant),
             "trajectory_status": g.status.value if g is not None else None,
+            "trajectory_fallback": bool(g.fallback) if g is not None else False,
             "feasibility_violations": list(g.feasibility_violations) if g is not None else [],
             "flight_status": self.flight.status.value if self.flight is not None else None,
             "warnings": self.warnings,

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -93,8 +92,13 @@ def _run(args: argparse.Namespace) -> int:
         except OutputError as exc:
             raise StudyError(str(exc)) from None
     if args.dry_run:
-        sys.stdout.write(f"{spec.name} ({spec.source}): {spec.n_points} points x {spec.repeats} repeats = "
-                         f"{spec.n_runs} runs; swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
+        if args.json:
+            sys.stdout.write(json.dumps({"status": "checked", "study": spec.name, "source": spec.source,
+                                         "n_points": spec.n_points, "repeats": spec.repeats, "n_runs": spec.n_runs,
+                                         "swept_keys": list(spec.swept_keys), "out_dir": str(out)}) + "\n")
+        else:
+            sys.stdout.write(f"{spec.name} ({spec.source}): {spec.n_points} points x {spec.repeats} repeats = "
+                             f"{spec.n_runs} runs; swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
         return EXIT_OK
     try:
         summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler, progress=not args.no_progress,
@@ -120,11 +124,8 @@ def _run(args: argparse.Namespace) -> int:
             f"{s.study}: {s.n_runs} runs, {s.n_skipped} already recorded, {s.n_recorded} run now ({counts})"
             f"{f', {s.n_lost} lost (re-run to do them)' if s.n_lost else ''}; records in {Path(s.out_dir) / RUNS_DB}\n")
         if s.n_recorded:
-            warm = s.steady_flights_per_s_per_worker
-            sys.stdout.write(
-                f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} runs/s overall; "
-                + (f"warm: {warm:.1f} runs/s per worker, " if math.isfinite(warm) else "")
-                + f"{s.compute_flights_per_s:.1f} runs/s of worker time\n")
+            sys.stdout.write(f"{s.executor}: wall {s.wall_time_s:.1f} s, {s.flights_per_s:.1f} runs/s overall, "
+                             f"{s.compute_flights_per_s:.1f} runs/s of worker time\n")
         for path in written:
             sys.stdout.write(f"wrote {path}\n")
     if summary.n_skipped_errors:

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from quadopt.errors import OutputError, StudyError
+from quadopt.generation import FALLBACK_WARNING
 from quadopt.metrics import INSIDE_MARGIN
 from quadopt.outputs import atomic_write, check_output_dir, save_figure, write_text
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
@@ -481,11 +482,24 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                   f"{len(inside)} of the {n_ok} successful runs came closer to an obstacle or bound than the margin "
                   "their path was planned with (the path kept it; the tracking error did not):", ""]
         rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys]
-                + [str(r.repeat), f"{1e3 * float(r.metrics.get('min_clearance_m', math.nan)):.1f}"]
+                + [str(r.repeat), _mm(r.metrics.get("margin")), _mm(r.metrics.get("min_clearance_m"))]
                 for r in inside[:50]]
-        lines += _table(["run"] + keys + ["repeat", "min clearance [mm]"], rows)
+        lines += _table(["run"] + keys + ["repeat", "margin [mm]", "min clearance [mm]"], rows)
         if len(inside) > 50:
             lines.append(f"\n... {len(inside) - 50} more in runs.csv")
+        lines.append("")
+    fell_back = [r for r in records if r.metrics.get("trajectory_fallback") is True]
+    if fell_back:
+        gens = ", ".join(f"`{g}`" for g in dict.fromkeys(str(r.params.get("trajectory")) for r in fell_back))
+        lines += ["## Runs whose generator returned its fallback", "",
+                  f"{len(fell_back)} of the {len(records)} runs flew the fallback trajectory of their generator "
+                  f"({gens}), not its own (timeopt: the minimum-snap initial guess); they are counted as that "
+                  "generator's runs above (`trajectory_fallback` in runs.csv):", ""]
+        rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat), _fallback_reason(r)]
+                for r in fell_back[:50]]
+        lines += _table(["run"] + keys + ["repeat", "why"], rows)
+        if len(fell_back) > 50:
+            lines.append(f"\n... {len(fell_back) - 50} more in runs.csv")
         lines.append("")
     bad = [r for r in records if r.status != "success"]
     if bad:
@@ -499,6 +513,17 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
             lines.append(f"\n... {len(bad) - 50} more in runs.csv")
         lines.append("")
     return "\n".join(lines)
+
+
+def _mm(value_m: Any) -> str:
+    """A length in metres as millimetres with one decimal; "–" when it is not a number."""
+    return f"{1e3 * value_m:.1f}" if isinstance(value_m, (int, float)) and math.isfinite(value_m) else "–"
+
+
+def _fallback_reason(rec: RunRecord) -> str:
+    """The reason a run's generator returned its fallback, from its warnings (for a table cell)."""
+    text = next((str(w) for w in rec.metrics.get("warnings") or [] if FALLBACK_WARNING in str(w)), "")
+    return text.split(": ", 2)[-1].replace("|", "/").replace("\n", " ")[:160]
 
 
 def write_study_report(out_dir: Path) -> list[Path]:

@@ -25,6 +25,7 @@ import concurrent.futures as cf
 import contextlib
 import json
 import logging
+import math
 import multiprocessing
 import os
 import platform
@@ -54,6 +55,8 @@ __all__ = ["run_point", "run_batch", "run_each", "run_study", "SweepSummary", "w
 
 #: Most runs in one batch (one task of the pool): they share plans, trajectories and simulator calls.
 BATCH_RUNS = 64
+#: Fewest batches per worker a sweep is cut into (see :func:`batches`).
+BATCHES_PER_WORKER = 8
 
 logger = logging.getLogger(__name__)
 
@@ -365,14 +368,25 @@ def _sharing_key(run: RunSpec) -> str:
     return json.dumps(keep, sort_keys=True, default=repr)
 
 
-def batches(runs: Sequence[RunSpec], size: int = BATCH_RUNS) -> list[tuple[RunSpec, ...]]:
+def batches(runs: Sequence[RunSpec], size: int = BATCH_RUNS, min_batches: int = 1) -> list[tuple[RunSpec, ...]]:
     """The runs in batches of at most ``size``, each of runs that share their plan (the same
     world, planner, margin, resolution, query and pruning), in the runs' order of first
-    appearance; :func:`run_batch` then also shares trajectories and simulator calls within a batch."""
+    appearance; :func:`run_batch` then also shares trajectories and simulator calls within a batch.
+
+    Where the plans alone give fewer than ``min_batches`` batches, each group of runs is cut
+    into more, in proportion to its size (its runs stay in order, so a point's repeats stay
+    together): enough tasks to keep every worker busy, and a batch in flight when a sweep is
+    interrupted is a small part of it.
+    """
     groups: dict[str, list[RunSpec]] = {}
     for r in runs:
         groups.setdefault(_sharing_key(r), []).append(r)
-    return [tuple(g[i:i + size]) for g in groups.values() for i in range(0, len(g), size)]
+    out: list[tuple[RunSpec, ...]] = []
+    for g in groups.values():
+        n = max(math.ceil(len(g) / size), min(len(g), math.ceil(min_batches * len(g) / max(len(runs), 1))))
+        bounds = [round(i * len(g) / n) for i in range(n + 1)]  # n nearly equal, contiguous pieces
+        out.extend(tuple(g[a:b]) for a, b in zip(bounds, bounds[1:]))
+    return out
 
 
 @contextlib.contextmanager
@@ -514,7 +528,8 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
             if any(k != "success" for k in counts):
                 bar.set_postfix_str(", ".join(f"{k} {v}" for k, v in sorted(counts.items())), refresh=False)
 
-        units = batches(pending, batch_size if run_fn is None else 1)
+        units = batches(pending, batch_size if run_fn is None else 1,
+                        min_batches=BATCHES_PER_WORKER * max(n_workers, 1))
         try:
             while units:
                 broken: list[RunSpec] = []

@@ -9,7 +9,7 @@ A spec names the worlds, planners and trajectory generators to combine, fixes an
     planners = ["astar"]
     trajectories = ["bangbang", "minsnap"]
     controllers = ["se3"]     # the compared controllers (default: the report's se3)
-    repeats = 2               # runs per parameter point, each with its own seed
+    repeats = 2               # runs per parameter point; repeat k has one seed at every point
     seed = 0                  # study seed; every run's seed derives from it
     time_limit_s = 1.0        # any FlyConfig field may be fixed here
 
@@ -164,7 +164,10 @@ class RunSpec:
         study: study name.
         repeat: repeat index, 0-based.
         seed: the run's seed (planner sampling and motion-capture noise), derived from the
-            study seed, the point and the repeat index.
+            study seed and the repeat index alone: every point of one repeat has the same seed,
+            so two runs that differ only in what is compared (a planner, a controller, a plant)
+            also share their sampler's seed and their noise (common random numbers), and a
+            paired difference is the compared thing's, not the noise's.
         params: the point: ``world``, ``planner``, ``trajectory``, ``controller``, FlyConfig fields,
             and ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY``,
             ``controller_params.KEY`` entries (JSON-able).
@@ -201,12 +204,15 @@ def _point_key(params: dict[str, Any]) -> str:
     return json.dumps(params, sort_keys=True, separators=(",", ":"))
 
 
+def _run_seed(repeat: int, study_seed: int) -> int:
+    digest = hashlib.sha256(f"repeat={repeat}|seed={study_seed}".encode()).hexdigest()
+    return int(digest[:8], 16) & 0x3FFFFFFF  # 30 bits: inside every planner's declared seed range
+
+
 def _run_id(point_key: str, repeat: int, study_seed: int) -> str:
-    return hashlib.sha256(f"{point_key}|repeat={repeat}|seed={study_seed}".encode()).hexdigest()[:16]
-
-
-def _run_seed(run_id: str) -> int:
-    return int(run_id[:8], 16) & 0x3FFFFFFF  # 30 bits: inside every planner's declared seed range
+    # the run's seed is part of its id: records flown with another seed are other runs
+    text = f"{point_key}|repeat={repeat}|seed={study_seed}|run_seed={_run_seed(repeat, study_seed)}"
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
@@ -300,7 +306,8 @@ class StudySpec:
             key = f"{_point_key(p)}|world={digests.get(p['world'], '')}"
             for r in range(self.repeats):
                 rid = _run_id(key, r, self.seed)
-                out.append(RunSpec(run_id=rid, study=self.name, repeat=r, seed=_run_seed(rid), params=p))
+                out.append(RunSpec(run_id=rid, study=self.name, repeat=r, seed=_run_seed(r, self.seed),
+                                   params=p))
         return out
 
 

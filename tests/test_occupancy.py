@@ -188,3 +188,13 @@ def test_box_index_gives_the_brute_force_answer():
             assert segment_hits_indexed(*a, *b, lo, hi, cells, geom) == want
             hits += want
         assert n == 0 or 0 < hits < 4000
+
+
+@pytest.mark.parametrize("big", [1e17, 1e20, 1e300])
+def test_a_block_reaching_far_beyond_the_bounds_still_fills_the_grid(big: float) -> None:
+    # a wall whose extents do not fit int64 as voxel indices: clipped before the cast, not wrapped
+    w = World.from_dict({"bounds": {"extents": [0, 4, 0, 4, 0, 2]},
+                         "blocks": [{"extents": [-big, big, 1.9, 2.1, -big, big]}]})
+    g = OccupancyGrid.build(w, np.full(3, 0.25), 0.1, bounds_margin=0.1)
+    np.testing.assert_array_equal(g.occupied, brute_force_occupancy(w, np.full(3, 0.25), 0.1, 0.1))
+    assert g.occupied[:, 7:9, :].all()  # the wall cuts the world in two

@@ -108,10 +108,20 @@ def test_bad_input_exits_2_with_one_line(capsys, argv, needle):
 
 
 def test_bad_argument_syntax_exits_2(capsys):
-    with pytest.raises(SystemExit) as exc:
-        main(["plan", "--start", "1", "2"])
-    assert exc.value.code == 2
-    assert "Traceback" not in capsys.readouterr().err
+    assert main(["plan", "--start", "1", "2"]) == 2
+    cap = capsys.readouterr()
+    assert "Traceback" not in cap.err and cap.err.startswith("quadopt plan: error:") and cap.out == ""
+
+
+@pytest.mark.parametrize("argv", [
+    ["fly", "--json", "--accel", "abc"], ["plan", "--json", "--start", "1", "2"], ["step", "--axis", "w", "--json"],
+    ["fly", "--json", "--no-such-option"], ["--memory-limit", "-1", "fly", "--json"],
+])
+def test_bad_argument_syntax_under_json_prints_one_json_object(capsys, argv):
+    assert main(argv) == 2
+    cap = capsys.readouterr()
+    out = json.loads(cap.out)
+    assert out["status"] == "error" and out["exit_code"] == 2 and out["message"] in cap.err
 
 
 def test_plot_writes_a_png(capsys, tmp_path):

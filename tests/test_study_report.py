@@ -753,6 +753,7 @@ def test_success_rate_has_a_trend() -> None:
 def test_flights_inside_their_margin_are_listed() -> None:
     def fn(cat, world, point, rep, extra):
         m = tracking()(cat, world, point, rep, extra)
+        m["margin"] = 0.3
         if cat == "b" and world == "w1":
             m["min_clearance_m"] = 0.187
             m["warnings"] = ["the flight came 0.187 m from an obstacle or bound, inside the 0.3 m safety margin"]
@@ -762,9 +763,28 @@ def test_flights_inside_their_margin_are_listed() -> None:
     md = render_summary(analyse(runs_of(recs)), {"name": "x"}, recs)
     section = md.split("## Flights inside their safety margin")[1].split("\n## ")[0]
     assert "6 of the 36 successful runs" in section  # b in w1: 2 accels x 3 repeats
-    assert section.count("| 187.0 |") == 6
+    assert section.count("| 300.0 | 187.0 |") == 6 and "| margin [mm] | min clearance [mm] |" in section
     assert "## Flights inside their safety margin" not in render_summary(
         analyse(runs_of(synthetic(tracking()))), {"name": "x"}, synthetic(tracking()))
+
+
+def test_runs_on_a_generators_fallback_are_listed() -> None:
+    why = "no stage gave a verified trajectory: the minimum-snap initial guess is returned"
+
+    def fn(cat, world, point, rep, extra):
+        m = tracking()(cat, world, point, rep, extra)
+        m["trajectory_fallback"] = cat == "a" and point["accel"] == 2.0 and rep == 0
+        if m["trajectory_fallback"]:
+            m["warnings"] = [f"generation: a returned its fallback: {why}"]
+        return m
+
+    recs = synthetic(fn)
+    md = render_summary(analyse(runs_of(recs)), {"name": "x"}, recs)
+    section = md.split("## Runs whose generator returned its fallback")[1].split("\n## ")[0]
+    assert "3 of the 36 runs flew the fallback trajectory of their generator (`a`)" in section  # one per world
+    assert section.count(f"| {why} |") == 3
+    assert "fallback" not in render_summary(analyse(runs_of(synthetic(tracking()))), {"name": "x"},
+                                            synthetic(tracking()))
 
 
 def test_yes_no_categories_are_named_by_their_key() -> None:

@@ -78,6 +78,19 @@ def test_a_batch_gives_the_records_of_single_runs(tmp_path: Path) -> None:
         assert metrics_without_timing(alone) == metrics_without_timing(together[run.run_id])
 
 
+def test_batches_are_cut_finer_to_keep_workers_busy() -> None:
+    data = json.loads(json.dumps(SMALL))
+    data["study"].update(controllers=["se3", "se3-adaptive"], repeats=3)
+    runs = spec_from_mapping(data, source="<test>").runs()  # 2 margins (plans) x 2 controllers x 3 repeats
+    assert len(runs) == 12
+    for min_batches, size, n_units in [(1, 64, 2), (8, 64, 8), (5, 64, 6), (12, 64, 12), (100, 64, 12), (1, 4, 4)]:
+        units = batches(runs, size, min_batches=min_batches)
+        assert [r for u in units for r in u] == sorted(runs, key=lambda r: r.params["margin"])  # all, in order
+        assert len(units) == n_units  # at least min_batches (a share per plan, rounded up), at most one run each
+        assert all(len({json.dumps(r.params["margin"]) for r in u}) == 1 and 1 <= len(u) <= size for u in units)
+        assert max(map(len, units)) - min(map(len, units)) <= 1
+
+
 def test_same_spec_and_seed_give_the_same_metrics(tmp_path: Path) -> None:
     spec = small_spec()
     run_study(spec, tmp_path / "a", workers=0, progress=False)
@@ -377,6 +390,9 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     assert r.returncode == 2 and "is a file, not a folder" in r.stderr
     r = cli("study", "run", "margin_vs_accel", "--dry-run")
     assert r.returncode == 0 and "144 runs" in r.stdout
+    r = cli("study", "run", "margin_vs_accel", "--dry-run", "--json")
+    d = json.loads(r.stdout)
+    assert r.returncode == 0 and (d["status"], d["n_points"], d["repeats"], d["n_runs"]) == ("checked", 72, 2, 144)
     bad = tmp_path / "bad.toml"
     bad.write_text('[study]\nname = "b"\n[sweep]\nmargin = []\n')
     r = cli("study", "run", str(bad), "--out", str(tmp_path / "o"))
@@ -443,7 +459,7 @@ def test_a_sweep_in_which_no_run_succeeds_exits_4(tmp_path) -> None:
                        env=dict(os.environ))
     assert r.returncode == 4, r.stderr
     assert r.stderr.count("\n") == 1 and "none of the 2 runs succeeded (2 no_path)" in r.stderr
-    assert "warm: nan" not in r.stdout and "runs/s" in r.stdout
+    assert "nan" not in r.stdout and "runs/s" in r.stdout
 
 
 def test_ctrl_c_says_what_was_kept_and_the_same_command_resumes(tmp_path) -> None:

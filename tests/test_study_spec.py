@@ -50,6 +50,13 @@ def test_grid_size_order_and_plant_keys(tmp_path: Path) -> None:
     assert spec.swept_keys == ("trajectory", "margin", "accel", "plant.mass_scale")
     # repeats of one point share the parameters and differ in seed and id
     assert runs[0].params == runs[1].params and runs[0].seed != runs[1].seed
+    # common random numbers: every point of one repeat has that repeat's seed, so a compared pair
+    # (two trajectories, two plants) differs in what is compared, not in sampler seed or noise
+    by_repeat: dict[int, set[int]] = {}
+    for r in runs:
+        by_repeat.setdefault(r.repeat, set()).add(r.seed)
+    assert all(len(seeds) == 1 for seeds in by_repeat.values()) and len({*by_repeat[0], *by_repeat[1]}) == 2
+    assert spec.runs()[0].config().seed == runs[0].seed
 
 
 def test_ids_and_seeds_are_stable_and_follow_the_study_seed(tmp_path: Path) -> None:

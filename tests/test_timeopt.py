@@ -255,10 +255,23 @@ def test_solver_failure_falls_back_or_is_a_status():
     w = random_walk(4, seed=2)
     res = TimeOptimal(margin=0.5).generate(w)
     assert res.success and "returning the minimum-snap initial guess" in res.message and "IPOPT" in res.message
+    assert "minimum-snap initial guess" in res.fallback  # said apart from a success of its own
     ms = MinimumSnap(accel=1e3, max_speed=1e3, times="optimised", enforce_feasibility=True).generate(w)
     assert res.trajectory.duration == pytest.approx(ms.trajectory.duration, rel=1e-12)
     strict = TimeOptimal(margin=0.5, fallback=False).generate(w)
     assert strict.status is GenerationStatus.INFEASIBLE and strict.trajectory is None and "IPOPT" in strict.message
+    assert strict.fallback == "" and TimeOptimal().generate(w).fallback == ""
+
+
+def test_a_flight_on_the_fallback_says_so():
+    """The mission's warnings and its record (runs.csv's ``trajectory_fallback``) tell a flight
+    on timeopt's minimum-snap fallback from one on its own solution."""
+    from quadopt.pipeline import FlyConfig, fly
+    fell = fly(FlyConfig(world="maze1", trajectory="timeopt", trajectory_params={"margin": 0.5}))
+    own = fly(FlyConfig(world="maze1", trajectory="timeopt"))
+    assert fell.summary()["trajectory_fallback"] is True and own.summary()["trajectory_fallback"] is False
+    assert any("timeopt returned its fallback" in w for w in fell.warnings)
+    assert not any("fallback" in w for w in own.warnings)
 
 
 def test_time_limit_is_honoured():

@@ -53,6 +53,18 @@ def test_world_collision_exit_4(capsys, tmp_path):
     assert "collision" in capsys.readouterr().err
 
 
+def test_a_plan_file_is_judged_on_the_grid_it_was_planned_on(capsys, tmp_path):
+    plan = tmp_path / "plan.json"
+    assert main(["plan", "--world", "maze1", "--margin", "0.15", "--json"]) == 0
+    plan.write_text(capsys.readouterr().out)
+    assert json.loads(plan.read_text())["margin"] == 0.15
+    base = ["trajectory", "--waypoints", str(plan), "--world", "maze1", "--generator", "bangbang", "--json"]
+    # the plan's 0.15 m margin, not maze1's 0.3 m: the pruned path keeps 0.15 m, not 0.3 m
+    assert main(base) == 0 and json.loads(capsys.readouterr().out)["status"] == "success"
+    assert main([*base, "--margin", "0.3"]) == 4  # an explicit --margin still decides
+    assert json.loads(capsys.readouterr().out)["status"] == "collision"
+
+
 @pytest.mark.parametrize("content, match", [
     (None, "cannot read"),
     ("[[0, 0, 1], [1, 0", "malformed JSON"),
@@ -121,3 +133,35 @@ def test_fly_defaults_export_and_plot(capsys, tmp_path):
     assert len(out["figures"]) == 5
     for fig in map(Path, out["figures"]):
         assert fig.parent == plots and fig.is_file() and fig.stat().st_size > 5_000
+
+
+def test_a_mission_that_crashed_is_not_exported(capsys, tmp_path):
+    csv = tmp_path / "cf.csv"
+    assert main(["fly", "--json", "--plant", "mass_scale=3", "--export-crazyflie", str(csv)]) == 4
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] != "success" and not csv.exists() and "export_crazyflie" not in out
+    assert any(w.startswith(f"not exported to {csv}") for w in out["warnings"])
+
+
+@pytest.mark.parametrize("argv, dest", [
+    (["fly", "--plant", "mass_scale=1.13", "--plant", "mocap_latency_s=0.02"], "plant"),
+    (["fly", "--controller-param", "feedforward=true", "--controller-param", "kp_z=15"], "controller_param"),
+    (["fly", "--trajectory-param", "collision=repair", "--trajectory-param", "max_speed=5"], "trajectory_param"),
+    (["fly", "--planner-param", "a=1", "--planner-param", "b=2"], "planner_param"),
+    (["plan", "--param", "a=1", "--param", "b=2"], "param"),
+    (["trajectory", "--waypoints", "w.json", "--param", "a=1", "--param", "b=2"], "param"),
+    (["step", "--plant", "mass_scale=1.13", "--plant", "mocap_latency_s=0.02"], "plant"),
+])
+def test_repeated_key_value_flags_add_up(argv, dest):
+    from quadopt.cli import build_parser
+    args = build_parser().parse_args(argv)
+    assert len(getattr(args, dest)) == 2  # not the last flag alone
+    assert build_parser().parse_args(argv[:1] + (["--waypoints", "w.json"] if argv[0] == "trajectory" else [])
+                                     ).__dict__.get(dest) == []  # the default is not the last call's list
+
+
+def test_repeated_plant_flags_reach_the_flight(capsys):
+    assert main(["step", "--axis", "z", "--size", "0.1", "--plant", "mass_scale=1.13", "--plant",
+                 "mocap_latency_s=0.02", "--json"]) in (0, 4)
+    out = json.loads(capsys.readouterr().out)
+    assert out["plant"] == {"mass_scale": 1.13, "mocap_latency_s": 0.02}

@@ -443,7 +443,8 @@ class TimeOptimal:
             logger.info("%s: %s", name, msg)
             return GenerationResult(GenerationStatus.SUCCESS, msg, name, guess_traj, elapsed, iterations=iterations,
                                     n_repairs=ms.n_repairs, feasibility_violations=ms.feasibility_violations,
-                                    time_scale=ms.time_scale)
+                                    time_scale=ms.time_scale,
+                                    fallback=f"{reason}: the minimum-snap initial guess is returned")
         traj = best.trajectory
         n = guess_traj.waypoints.shape[0] - 1
         msg = (f"{traj.n_segments} pieces through {n + 1} waypoints"

@@ -28,7 +28,7 @@ from quadopt.errors import QuadoptError
 from quadopt.native_output import reserved_stdout
 from quadopt.resources import MEMORY_LIMIT_ENV
 
-__all__ = ["main"]
+__all__ = ["main", "UsageError"]
 
 EXIT_OK = 0
 EXIT_INTERNAL = 1
@@ -37,12 +37,16 @@ EXIT_NO_PATH = 3
 EXIT_FAILED = 4
 
 
+class UsageError(Exception):
+    """The command line cannot be parsed (an unknown option, a value of the wrong type); its text
+    is the one-line message. :func:`main` reports it with exit code 2."""
+
+
 class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error message and exit code 2."""
+    """argparse whose errors are a :class:`UsageError` (one line), not an exit from inside parsing."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        sys.exit(EXIT_BAD_INPUT)
+        raise UsageError(f"{self.prog}: error: {message}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -71,12 +75,18 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    try:
+        args = parser.parse_args(words)
+    except UsageError as exc:  # under --json too, stdout holds the one JSON object
+        sys.stderr.write(f"{exc}\n")
+        if "--json" in words:
+            sys.stdout.write(json.dumps({"status": "error", "exit_code": EXIT_BAD_INPUT, "message": str(exc)}) + "\n")
+        return EXIT_BAD_INPUT
     if args.memory_limit is not None:  # the CLI's own setting, inherited by the workers it starts
         if not (args.memory_limit > 0 and args.memory_limit < float("inf")):
-            sys.stderr.write(f"quadopt: error: --memory-limit must be a positive number of GB, got "
-                             f"{args.memory_limit}\n")
-            return EXIT_BAD_INPUT
+            return _failed(args, EXIT_BAD_INPUT, f"error: --memory-limit must be a positive number of GB, got "
+                           f"{args.memory_limit}")
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # library messages are led by their component's name, so the format adds only the level

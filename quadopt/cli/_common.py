@@ -113,7 +113,7 @@ def add_plant_option(p: argparse.ArgumentParser) -> None:
     """Add ``--plant KEY=VALUE ...`` to the parser ``p``."""
     from quadopt.vehicle import PLANT_KEYS
 
-    p.add_argument("--plant", nargs="+", metavar="KEY=VALUE", default=[],
+    p.add_argument("--plant", nargs="+", action="extend", metavar="KEY=VALUE", default=[],
                    help="plant differs from the controller's model: " + ", ".join(PLANT_KEYS))
 
 
@@ -123,7 +123,7 @@ def add_controller_options(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--controller", default=DEFAULT_CONTROLLER,
                    help=f"controller name (default: {DEFAULT_CONTROLLER}, the report's; `quadopt controllers`)")
-    p.add_argument("--controller-param", nargs="+", default=[], metavar="KEY=VALUE",
+    p.add_argument("--controller-param", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                    help="controller parameters (`quadopt controllers` lists them), e.g. feedforward=true kp_z=15")
 
 

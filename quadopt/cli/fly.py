@@ -41,9 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the generator's time allocation (default: the generator's)")
     p.add_argument("--pruning", choices=[m.value for m in PruningMethod], default=PruningMethod.FEWEST.value,
                    help="how the dense path becomes waypoints (default: fewest; greedy is the report's pass)")
-    p.add_argument("--planner-param", nargs="+", default=[], metavar="KEY=VALUE",
+    p.add_argument("--planner-param", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                    help="planner parameters (`quadopt planners` lists them), e.g. range=0.5")
-    p.add_argument("--trajectory-param", nargs="+", default=[], metavar="KEY=VALUE",
+    p.add_argument("--trajectory-param", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                    help="generator parameters (`quadopt trajectories` lists them), e.g. collision=repair "
                         "enforce_feasibility=true")
     add_controller_options(p)
@@ -85,7 +85,12 @@ def run(args: argparse.Namespace) -> int:
     summary = result.summary()
     written = []
     if args.export_crazyflie is not None and result.trajectory is not None:
-        summary.update(write_export(result.trajectory, args))
+        if result.status is FlyStatus.SUCCESS:
+            summary.update(write_export(result.trajectory, args))
+        else:  # a file for the hardware is written only for a mission that flew in simulation
+            summary["warnings"].append(
+                f"not exported to {args.export_crazyflie}: the mission did not succeed in simulation "
+                f"({result.status.value}); `quadopt trajectory --export-crazyflie` exports a trajectory unflown")
     if args.plot:
         from quadopt.flight_plots import write_flight_figures
 

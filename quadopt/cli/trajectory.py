@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--times", choices=[t.value for t in TimeAllocation],
                    help="segment time allocation (default: the generator's)")
     p.add_argument("--yaw", type=float, default=0.0, help="constant yaw, rad (default: 0)")
-    p.add_argument("--param", nargs="+", default=[], metavar="KEY=VALUE",
+    p.add_argument("--param", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
                    help="other generator parameters (`quadopt trajectories` lists them), e.g. collision=repair")
     add_world_options(p, default_world=None, query=False)
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -48,9 +48,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_trajectory)
 
 
-def load_waypoints(path: str) -> Any:
+def load_waypoints(path: str) -> tuple[Any, dict[str, Any]]:
     """Waypoints (n, 3), m, from the JSON file ``path`` (``-``: standard input) holding a list of [x, y, z] or the
-    object ``quadopt plan --json`` prints (its ``waypoints``).
+    object ``quadopt plan --json`` prints (its ``waypoints``), and the grid that plan was made on
+    (its ``margin``, m, and ``resolution``, m; empty for a plain list).
 
     Raises:
         TrajectoryError: missing or unreadable file, malformed or too deeply nested JSON, a plan that
@@ -64,10 +65,12 @@ def load_waypoints(path: str) -> Any:
 
     data = read_json(path, "--waypoints", TrajectoryError)
     label = "standard input" if path == "-" else path
+    planned: dict[str, Any] = {}
     if isinstance(data, dict) and "waypoints" in data:  # the output of `quadopt plan --json`
         if data.get("status") not in (None, "solved"):
             raise TrajectoryError(f"--waypoints {label}: the plan holds no waypoints (its status is "
                                   f"{data.get('status')!r}: {data.get('message', '')})")
+        planned = {k: data[k] for k in ("margin", "resolution") if data.get(k) is not None}
         data = data["waypoints"]
     rule = f"--waypoints {label}: must be a JSON list of [x, y, z] numbers (or `quadopt plan --json` output)"
     if not isinstance(data, list):
@@ -81,7 +84,7 @@ def load_waypoints(path: str) -> Any:
     except (ValueError, OverflowError):  # rows of different lengths, or huge integers
         raise TrajectoryError(f"{rule}; its items have different lengths or values out of range") from None
     try:
-        return check_waypoints(w)
+        return check_waypoints(w), planned
     except TrajectoryError as exc:
         raise TrajectoryError(f"--waypoints {label}: {exc}") from None
 
@@ -89,6 +92,7 @@ def load_waypoints(path: str) -> Any:
 def _trajectory(args: argparse.Namespace) -> int:
     from quadopt.errors import ParameterError
     from quadopt.flatness import check_feasibility
+    from quadopt.generation import FALLBACK_WARNING
     from quadopt.pipeline import make_generator
 
     if args.world is None:
@@ -97,7 +101,7 @@ def _trajectory(args: argparse.Namespace) -> int:
             raise ParameterError(f"{' and '.join(unused)} {'has' if len(unused) == 1 else 'have'} no effect without "
                                  "--world; give --world to check the trajectory against its obstacles")
     check_export_options(args)  # before generation
-    waypoints = load_waypoints(args.waypoints)
+    waypoints, planned = load_waypoints(args.waypoints)
     params = parse_params(args.param)
     twice = sorted({"accel", "times"} & set(params))
     if twice:
@@ -111,8 +115,13 @@ def _trajectory(args: argparse.Namespace) -> int:
 
         # the grid `quadopt plan` and `quadopt fly` build for this start and goal (same defaults,
         # same bounds-margin relaxation), so a plan from `quadopt plan` is judged by the same rule
+        # a plan file's path is judged on the grid it was planned on, unless --margin / --resolution say otherwise
+        margin = args.margin if args.margin is not None else planned.get("margin")
+        resolution = resolution_arg(args.resolution) if args.resolution is not None else planned.get("resolution")
+        if isinstance(resolution, list):
+            resolution = tuple(resolution)
         problem = PlanningProblem.from_world(load_world(args.world), start=waypoints[0], goal=waypoints[-1],
-                                             resolution=resolution_arg(args.resolution), margin=args.margin)
+                                             resolution=resolution, margin=margin)
         grid = problem.grid
     # one-time work (lazy imports, first calls) before the timed call; generators load the grid's
     # compiled kernels themselves before their clock starts
@@ -124,7 +133,7 @@ def _trajectory(args: argparse.Namespace) -> int:
         "params": dict(generator.params),
         "n_waypoints": int(waypoints.shape[0]), "n_segments": int(waypoints.shape[0] - 1),
         "generation_time_s": result.generation_time_s, "iterations": result.iterations,
-        "n_repairs": result.n_repairs, "time_scale": result.time_scale,
+        "n_repairs": result.n_repairs, "time_scale": result.time_scale, "fallback": result.fallback,
         "feasibility_violations": list(result.feasibility_violations),
     }
     traj = result.trajectory
@@ -144,6 +153,8 @@ def _trajectory(args: argparse.Namespace) -> int:
             f"generation_time_s {out['generation_time_s']:.6f}, n_segments {out['n_segments']} "
             f"({out['n_pieces']} pieces of degree {out['degree']}), peak speed {out['peak_speed_m_s']:.3f} m/s, "
             f"peak acceleration {out['peak_acceleration_m_s2']:.3f} m/s^2\n  {result.message}\n")
+        if result.fallback:
+            sys.stdout.write(f"warning: {args.generator} {FALLBACK_WARNING}: {result.fallback}\n")
         for v in result.feasibility_violations:
             sys.stdout.write(f"warning: feasibility: {v}\n")
         if "export_crazyflie" in out:
