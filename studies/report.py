@@ -145,6 +145,11 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 # ------------------------------------------------------------------------------------------ sentences
 
 
+def _count(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless ``n`` is 1 ("1 pair", "18 pairs")."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _p(p: float) -> str:
     if not math.isfinite(p):
         return "–"
@@ -173,7 +178,7 @@ def _names(names: Sequence[str]) -> str:
 
 def _test_numbers(t: PairedTest, m: MetricSpec, adjusted: bool) -> str:
     p = f"Holm-adjusted p = {_p(t.p_adjusted)}" if adjusted else f"p = {_p(t.p_adjusted)}"
-    return (f"better in {t.n_better} of {t.n_pairs} pairs, worse in {t.n_worse}; median paired difference "
+    return (f"better in {t.n_better} of {_count(t.n_pairs, 'pair')}, worse in {t.n_worse}; median paired difference "
             f"{_diff(t.median_difference, m)}; rank-biserial r = {t.rank_biserial:+.2f}; Wilcoxon W = "
             f"{t.statistic:g}, {p}")
 
@@ -198,7 +203,7 @@ def _comparison_sentence(c: Comparison) -> str:
     if all(x.verdict is Verdict.NO_DIFFERENCE for x in c.tests):
         every = "both" if len(c.ranking) == 2 else f"all {len(c.ranking)}"
         return (f"{head}: no difference: {_names(c.ranking)} ({every}) give the same value in every pair "
-                f"({t.n_pairs} pairs; mean {_value(t.mean_best, m)}).")
+                f"({_count(t.n_pairs, 'pair')}; mean {_value(t.mean_best, m)}).")
     if c.verdict is Verdict.WINNER:
         if several:
             worst_p = max(x.p_adjusted for x in c.tests)
@@ -210,7 +215,8 @@ def _comparison_sentence(c: Comparison) -> str:
                  f"{_test_numbers(t, m, False)}.")
         return s
     if t.verdict is Verdict.NO_DIFFERENCE:
-        s = (f"{head}: no difference between `{t.best}` and `{t.other}`: the same value in all {t.n_pairs} pairs "
+        s = (f"{head}: no difference between `{t.best}` and `{t.other}`: the same value in all "
+             f"{_count(t.n_pairs, 'pair')} "
              f"({means}).")
     elif t.verdict is Verdict.BELOW_TOLERANCE and t.mean_difference < 0:
         s = (f"{head}: no winner between `{t.best}` and `{t.other}`: `{t.best}` is better in most pairs (the rank "
@@ -223,7 +229,8 @@ def _comparison_sentence(c: Comparison) -> str:
              "claimed.")
     elif t.verdict is Verdict.TOO_FEW_PAIRS:
         s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: {t.n_nonzero} non-zero paired "
-             f"differences of {t.n_pairs} pairs (the Wilcoxon test needs {MIN_PAIRS}); {means}; no winner claimed.")
+             f"differences of {_count(t.n_pairs, 'pair')} (the Wilcoxon test needs {MIN_PAIRS}); {means}; "
+             "no winner claimed.")
     elif t.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE:
         s = (f"{head}: no significant difference between `{t.best}` (ranked first by mean) and `{t.other}`: {means}; "
              f"{_test_numbers(t, m, several)}.")
@@ -453,8 +460,8 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                             *(k for k in d.compared_keys if k != key), *d.numeric_keys) if x]
         lines += [f"## Pooled by {key}", "",
                   "Over " + (", ".join(over) + " and " if over else "") + "repeats: mean ± SD. "
-                  + _which_runs(a) + (" The SD includes the differences between worlds and swept values (per world "
-                                      "below)." if over else ""), ""]
+                  + _which_runs(a) + (f" The SD includes the differences between {' and '.join(over)}"
+                                      + (" (per world below)." if key in a.by_panel else ".") if over else ""), ""]
         lines += _table([key] + _stat_columns(a.metrics), [[g.label] + _stat_cells(g, a.metrics) for g in groups])
         lines.append("")
     for key, groups in a.by_panel.items():

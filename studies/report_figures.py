@@ -34,7 +34,7 @@ __all__ = ["CategoryStyle", "category_styles", "key_label", "plot_lines", "plot_
 #: tab10, written out so a style sheet cannot change which colour a category gets.
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
            "#17becf")
-MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "h")
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "x")  # one round marker only
 LINESTYLES = ("-", "--", ":", "-.")
 MAX_FRONT_LABELS = 3  # swept points named at one place of the Pareto front; the rest are counted
 #: Axis names of the swept keys the project knows; others show their key.
@@ -70,7 +70,10 @@ def _suptitle(fig: Figure, text: str, legend: bool = True) -> None:
 
 def category_styles(design: StudyDesign) -> dict[str, CategoryStyle]:
     """A distinct (colour, marker) for each of ``design``'s categories, in their order."""
-    return {c: CategoryStyle(COLOURS[i % len(COLOURS)], MARKERS[i % len(MARKERS)])
+    # past the colours, each round of them shifts the markers by 3 more, so that neighbours in the
+    # order differ in shape as well; unique for 60 categories
+    return {c: CategoryStyle(COLOURS[i % len(COLOURS)],
+                             MARKERS[(i + 3 * (i // len(COLOURS))) % len(MARKERS)])
             for i, c in enumerate(design.categories)}
 
 
@@ -124,9 +127,9 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     ls_of = {h: LINESTYLES[i % len(LINESTYLES)] for i, h in enumerate(held_combos)}
     for i, mk in enumerate(plot.metrics):
         m = METRIC_BY_KEY[mk]
+        drawn: list[float] = []  # the row's values: one y scale (log or linear) for all its worlds
         for j, panel in enumerate(design.panels):
             ax = axes[i, j]
-            drawn: list[float] = []
             for s in plot.series[mk]:
                 if s.panel != panel:
                     continue
@@ -139,7 +142,6 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
                             marker=st.marker, linestyle=ls_of[s.held], markersize=5, capsize=3, linewidth=1.3)
                 drawn.extend(lo)
                 drawn.extend(hi)
-            _scale_y(ax, m, drawn)
             ax.grid(alpha=0.3)
             if i == 0:
                 ax.set_title(_panel_title(design, panel), fontsize=10)
@@ -149,6 +151,8 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
                 ax.set_xlabel(key_label(plot.x_key))
             ax.set_xticks(design.values[plot.x_key])
             ax.tick_params(labelsize=8)
+        for ax in axes[i]:
+            _scale_y(ax, m, drawn)
     handles = _category_handles(design, styles)
     if plot.held_keys and len(held_combos) > 1:
         handles += [Line2D([], [], color="0.35", linestyle=ls_of[h], label=_held_text(h)) for h in held_combos]

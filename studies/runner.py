@@ -29,6 +29,7 @@ import math
 import multiprocessing
 import os
 import platform
+import shutil
 import signal
 import socket
 import sys
@@ -47,7 +48,14 @@ import quadopt
 from quadopt.errors import StudyError
 from quadopt.jsonable import to_jsonable
 from quadopt.pipeline import FlyConfig, config_to_dict, fly_batch
-from quadopt.studies.records import RecordStore, RunRecord, read_statuses, read_study_file, write_study_file
+from quadopt.studies.records import (
+    STUDY_FILE,
+    RecordStore,
+    RunRecord,
+    read_statuses,
+    read_study_file,
+    write_study_file,
+)
 from quadopt.studies.spec import RunSpec, StudySpec
 
 __all__ = ["run_point", "run_batch", "run_each", "run_study", "SweepSummary", "warm_up", "package_version",
@@ -466,13 +474,19 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     from quadopt.outputs import check_output_dir
 
     out = Path(out_dir)
+    created = not out.exists()
     try:
         check_output_dir(out, "study output folder")
     except OutputError as exc:
         raise StudyError(str(exc)) from None
-    with _exclusive(out):
-        return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, batch_size,
-                           mp_context, max_pool_restarts, on_record, connect_timeout_s)
+    try:
+        with _exclusive(out):
+            return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, batch_size,
+                               mp_context, max_pool_restarts, on_record, connect_timeout_s)
+    except StudyError:  # nothing ran (no workers, an unreachable cluster): leave no folder this call made
+        if created and {p.name for p in out.iterdir()} <= {STUDY_FILE, ".lock"}:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
 
 
 def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str | None,

@@ -168,9 +168,13 @@ class RunSpec:
             so two runs that differ only in what is compared (a planner, a controller, a plant)
             also share their sampler's seed and their noise (common random numbers), and a
             paired difference is the compared thing's, not the noise's.
-        params: the point: ``world``, ``planner``, ``trajectory``, ``controller``, FlyConfig fields,
-            and ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY``,
+        params: the point: ``world`` (as the spec names it: a shipped name, or a file's path as
+            written, so that the point, its id and its label do not depend on where the study
+            folder is), ``planner``, ``trajectory``, ``controller``, FlyConfig fields, and
+            ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY``,
             ``controller_params.KEY`` entries (JSON-able).
+        world_path: the world file the run flies (resolved against the spec's folder); empty
+            for a shipped world.
     """
 
     run_id: str
@@ -178,14 +182,16 @@ class RunSpec:
     repeat: int
     seed: int
     params: dict[str, Any]
+    world_path: str = ""
 
     def config(self) -> FlyConfig:
         """The mission of this run."""
-        return config_for(self.params, self.seed)
+        return config_for(self.params, self.seed, self.world_path)
 
 
-def config_for(params: dict[str, Any], seed: int) -> FlyConfig:
-    """The FlyConfig of a parameter point (as in :attr:`RunSpec.params`) with ``seed``."""
+def config_for(params: dict[str, Any], seed: int, world_path: str = "") -> FlyConfig:
+    """The FlyConfig of a parameter point (as in :attr:`RunSpec.params`) with ``seed``, flying the
+    world file ``world_path`` when given (else the point's ``world``)."""
     kw: dict[str, Any] = {"plant": {}, "planner_params": {}, "trajectory_params": {}, "controller_params": {}}
     for key, value in params.items():
         group, dot, sub = key.partition(".")
@@ -197,6 +203,8 @@ def config_for(params: dict[str, Any], seed: int) -> FlyConfig:
             kw[key] = tuple(value)
         else:
             kw[key] = value
+    if world_path:
+        kw["world"] = world_path
     return FlyConfig(seed=seed, **kw)
 
 
@@ -237,6 +245,7 @@ class StudySpec:
         sweep: swept keys and their values, in file order.
         raw: the parsed mapping the spec was built from (for the output folder's record).
         world_digests: (world, :func:`quadopt.world.world_digest` of its content) pairs.
+        world_paths: (world, the file it names, resolved) pairs of the worlds that are files.
     """
 
     name: str
@@ -256,6 +265,7 @@ class StudySpec:
     sweep: tuple[tuple[str, tuple[Any, ...]], ...]
     raw: dict[str, Any]
     world_digests: tuple[tuple[str, str], ...] = ()
+    world_paths: tuple[tuple[str, str], ...] = ()
 
     @property
     def n_points(self) -> int:
@@ -301,13 +311,13 @@ class StudySpec:
         covers its point, its repeat index, the study seed and the content of its world, so a
         world file edited in place gives new runs (not the old records)."""
         out = []
-        digests = dict(self.world_digests)
+        digests, paths = dict(self.world_digests), dict(self.world_paths)
         for p in self.points():
             key = f"{_point_key(p)}|world={digests.get(p['world'], '')}"
             for r in range(self.repeats):
                 rid = _run_id(key, r, self.seed)
                 out.append(RunSpec(run_id=rid, study=self.name, repeat=r, seed=_run_seed(r, self.seed),
-                                   params=p))
+                                   params=p, world_path=paths.get(p["world"], "")))
         return out
 
 
@@ -349,15 +359,18 @@ def _plugin_check(group: str, name: str, params: dict[str, Any]) -> dict[str, An
     return plugin.load(group, name).spec.check_params(params)
 
 
-def _world_check(source_dir: Path | None, digests: dict[str, str]) -> Callable[[str], str]:
+def _world_check(source_dir: Path | None, digests: dict[str, str], paths: dict[str, str]) -> Callable[[str], str]:
+    """A check of a world as the spec names it, which records its content's digest and, for a file
+    (relative to the spec's folder, else to the working folder), the resolved path."""
     def check(name: str) -> str:
-        if name in shipped_worlds() or Path(name).is_file():
+        if name in shipped_worlds():
             digests[name] = world_digest(load_world(name))
             return name
-        if source_dir is not None and (source_dir / name).is_file():
-            path = str((source_dir / name).resolve())
-            digests[path] = world_digest(load_world(path))
-            return path
+        for candidate in ([source_dir / name] if source_dir is not None else []) + [Path(name)]:
+            if candidate.is_file():
+                paths[name] = str(candidate.resolve())
+                digests[name] = world_digest(load_world(paths[name]))
+                return name
         load_world(name)  # raises the WorldError listing the shipped worlds
         return name
     return check
@@ -405,7 +418,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     if not isinstance(description, str):
         raise c.fail("study", "description", f"must be a string, got {description!r}")
     digests: dict[str, str] = {}
-    world_check = _world_check(source_dir, digests)
+    world_paths: dict[str, str] = {}
+    world_check = _world_check(source_dir, digests, world_paths)
     worlds = c.names("study", "worlds", study.get("worlds", ["maze1"]), None, "world")
     worlds = tuple(c.value("study", "worlds", w, world_check) for w in worlds)
     planners = c.names("study", "planners", study.get("planners", ["astar"]),
@@ -475,7 +489,7 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                      trajectories=trajectories, repeats=repeats, seed=seed, fixed=fixed, plant=plant,
                      planner_params=p_params, trajectory_params=t_params, controllers=controllers,
                      controller_params=c_params, sweep=tuple(sweep), raw=data,
-                     world_digests=tuple(sorted(digests.items())))
+                     world_digests=tuple(sorted(digests.items())), world_paths=tuple(sorted(world_paths.items())))
     if spec.n_runs > max_runs:
         raise c.fail("sweep" if spec.sweep else "study", None,
                      f"{spec.n_runs:.3g} runs ({spec.n_points:.3g} points x {repeats} repeats) exceed the limit of "
@@ -498,9 +512,10 @@ def _plant_preset(value: Any) -> str:
 
 def _plant_value(key: str) -> Callable[[Any], float]:
     def check(value: Any) -> float:
-        x = _nonnegative(value)
-        make_plant(**{key: x})  # the vehicle's own range checks
-        return x
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError("must be a number")
+        make_plant(**{key: value})  # the vehicle's own range checks, one rule per key
+        return float(value)
     return check
 
 
@@ -526,7 +541,7 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
         table = "sweep" if spec.sweep else "study"
         key = ", ".join(k for k, _ in spec.sweep) or None
         try:
-            cfg = config_for(p, 0)
+            cfg = config_for(p, 0, dict(spec.world_paths).get(p["world"], ""))
         except (QuadoptError, TypeError, ValueError) as exc:
             raise c.fail(table, key, f"at {where}: {exc}") from None
         pk = json.dumps(cfg.plant, sort_keys=True)

@@ -74,3 +74,7 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path: Path) -> None:
         run_study(spec, tmp_path, scheduler="tcp://127.0.0.1:9", progress=False, connect_timeout_s=1.0)
     with pytest.raises(StudyError, match="at foo: missing port"):
         run_study(spec, tmp_path, scheduler="foo", progress=False, connect_timeout_s=1.0)
+    # a folder the failed call made is not left behind; one that was there stays
+    with pytest.raises(StudyError, match="cannot connect"):
+        run_study(spec, tmp_path / "new", scheduler="tcp://127.0.0.1:9", progress=False, connect_timeout_s=1.0)
+    assert not (tmp_path / "new").exists() and tmp_path.is_dir()

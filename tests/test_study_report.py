@@ -518,6 +518,35 @@ def test_categories_are_distinguishable_in_every_figure(n_cats: int) -> None:
         assert {"w1", "w2", "w3"} <= set(panel_titles), f.name  # a panel per world, not pooled
 
 
+def test_sixty_categories_have_sixty_styles_and_no_colour_has_two_round_markers() -> None:
+    from quadopt.studies.report_stats import StudyDesign
+    cats = tuple(f"c{i}" for i in range(60))
+    design = StudyDesign(compared_keys=("planner",), panel_key=None, numeric_keys=(), values={}, fixed={},
+                         categories=cats, panels=(None,))
+    styles = category_styles(design)
+    assert len({(s.colour, s.marker) for s in styles.values()}) == 60
+    by_colour: dict[str, set[str]] = {}
+    for s in styles.values():
+        by_colour.setdefault(s.colour, set()).add(s.marker)
+    assert all(len({"o", "h", "p", "8"} & markers) <= 1 for markers in by_colour.values())
+
+
+def test_a_row_of_line_plots_shares_its_y_scale() -> None:
+    # planning time spans decades in w1 only: every world's panel of that row is on a log axis
+    def fn(cat, world, point, rep, extra):
+        m = tracking()(cat, world, point, rep, extra)
+        m["planning_time_s"] = (1e-3 if cat == "a" else 1.0) if world == "w1" else 0.010 + 0.001 * (cat == "b")
+        return m
+    a = analyse(runs_of(synthetic(fn, key="planner", fixed={"trajectory": "minsnap"})))
+    lp = next(p for p in a.line_plots if "planning_time_s" in p.metrics)
+    from quadopt.studies.report_figures import plot_lines
+    fig = plot_lines(a, lp)
+    row = lp.metrics.index("planning_time_s")
+    axes = [ax for ax in fig.axes if ax.get_subplotspec() is not None
+            and ax.get_subplotspec().rowspan.start == row]
+    assert len(axes) == 3 and {ax.get_yscale() for ax in axes} == {"log"}
+
+
 def test_a_line_per_category_and_held_value_with_the_repeat_spread() -> None:
     recs = synthetic(tracking(noise=0.002, seed=4), sweep={"margin": (0.2, 0.3), "accel": (1.0, 2.0, 3.0)})
     a = analyse(runs_of(recs))
@@ -842,3 +871,12 @@ def test_a_trend_the_holm_correction_leaves_no_chance_is_untested() -> None:
     assert "No trend against accel could be tested" in md
     two = analyse(runs_of(synthetic(rise, cats=("g0", "g1"), sweep={"accel": (1.0, 2.0, 3.0)}, repeats=1)))
     assert {t.direction for t in two.trends if t.metric == "max_horizontal_error_m"} == {Direction.RISES}
+
+
+def test_pooled_table_says_what_its_spread_covers() -> None:
+    one = synthetic(tracking(), worlds=("w1",))
+    md = render_summary(analyse(runs_of(one)), {"name": "x"}, one)
+    assert "The SD includes the differences between accel." in md and "per world" not in md
+    three = synthetic(tracking())
+    md = render_summary(analyse(runs_of(three)), {"name": "x"}, three)
+    assert "The SD includes the differences between worlds and accel (per world below)." in md

@@ -462,7 +462,8 @@ def test_a_sweep_in_which_no_run_succeeds_exits_4(tmp_path) -> None:
     assert "nan" not in r.stdout and "runs/s" in r.stdout
 
 
-def test_ctrl_c_says_what_was_kept_and_the_same_command_resumes(tmp_path) -> None:
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_ctrl_c_says_what_was_kept_and_the_same_command_resumes(tmp_path, signame) -> None:
     import os
     import signal
     import sqlite3
@@ -486,7 +487,7 @@ def test_ctrl_c_says_what_was_kept_and_the_same_command_resumes(tmp_path) -> Non
         except sqlite3.Error:
             pass
         time.sleep(0.2)
-    p.send_signal(signal.SIGINT)
+    p.send_signal(getattr(signal, signame))
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     kept = re.search(r"interrupted: (\d+) of the 1200 runs are recorded in .* and kept; the same command resumes",

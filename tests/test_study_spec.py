@@ -110,7 +110,9 @@ def test_shipped_specs_load_and_are_large_enough() -> None:
     (BASE + "[sweep]\nresolution = [[0.1, 0.1]]\n", "sweep", "resolution", "three"),
     (BASE + "[sweep]\nworld = [\"maze2\"]\n", "sweep", "world", "[study] worlds"),
     (BASE + "[sweep]\n\"plant.bogus\" = [1.0]\n", "sweep", "plant.bogus", "unknown plant key"),
-    (BASE + "[sweep]\n\"plant.mass_scale\" = [0.0]\n", "sweep", "plant.mass_scale", "mass_scale"),
+    (BASE + "[sweep]\n\"plant.mass_scale\" = [0.0]\n", "sweep", "plant.mass_scale", "finite number > 0, got 0.0"),
+    (BASE + "[sweep]\n\"plant.mass_scale\" = [-1.0]\n", "sweep", "plant.mass_scale", "finite number > 0, got -1.0"),
+    (BASE + "[sweep]\n\"plant.mass_scale\" = [\"a\"]\n", "sweep", "plant.mass_scale", "must be a number, got 'a'"),
     (BASE + "[sweep]\nmargin = [0.2, 0.2]\n", "sweep", "margin", "twice"),
     (BASE + "margin = 0.2\n[sweep]\nmargin = [0.3]\n", "sweep", "margin", "not both"),
     (BASE + "[plant]\nmasss = 1.0\n", "plant", "masss", "unknown plant key"),
@@ -175,7 +177,22 @@ def test_relative_world_paths_resolve_against_the_spec(tmp_path: Path) -> None:
     sub.mkdir()
     load_world("maze1").save(sub / "mine.json")
     spec = load_spec(write(sub, BASE.replace('["maze1"]', '["mine.json"]')))
-    assert Path(spec.worlds[0]).is_absolute() and Path(spec.worlds[0]).is_file()
+    assert spec.worlds == ("mine.json",)  # the point names the world as the spec does
+    run = spec.runs()[0]
+    assert run.params["world"] == "mine.json" and Path(run.world_path) == (sub / "mine.json").resolve()
+    assert Path(run.config().world) == (sub / "mine.json").resolve()
+    # the same spec and world in another folder: the same runs (a moved study folder resumes)
+    moved = tmp_path / "elsewhere" / "specs"
+    moved.mkdir(parents=True)
+    load_world("maze1").save(moved / "mine.json")
+    again = load_spec(write(moved, BASE.replace('["maze1"]', '["mine.json"]'))).runs()
+    assert [r.run_id for r in again] == [r.run_id for r in spec.runs()]
+    assert again[0].world_path != run.world_path
+    # other content under the same name: other runs
+    w = load_world("maze2")
+    w.save(moved / "mine.json")
+    assert not {r.run_id for r in load_spec(write(moved, BASE.replace('["maze1"]', '["mine.json"]'))).runs()} \
+        & {r.run_id for r in spec.runs()}
 
 
 def test_mapping_api_and_label() -> None:
