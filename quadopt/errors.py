@@ -50,3 +50,18 @@ class ResourceLimitError(QuadoptError, MemoryError):
 
 class StudyError(QuadoptError, ValueError):
     """A study specification is malformed: unknown keys, bad values or an empty sweep."""
+
+
+def expect_type(value: object, kind: type | tuple[type, ...], name: str,
+                error: type[QuadoptError] | None = None) -> None:
+    """Refuse ``value`` unless it is a ``kind`` (a public function's argument of the wrong type).
+
+    Raises:
+        ``error`` (default :class:`ParameterError`): naming ``name``, the type wanted and the one given.
+    """
+    if not isinstance(value, kind):
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        wanted = " or ".join(k.__name__ for k in kinds)
+        article = "an" if wanted[0] in "AEIOU" else "a"
+        raise (error or ParameterError)(f"{name} must be {article} {wanted}, got {type(value).__name__} "
+                                        f"{value!r:.60}")

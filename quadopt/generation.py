@@ -94,7 +94,11 @@ def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
     Raises:
         TrajectoryError: naming the rule and the offending index.
     """
-    w = np.asarray(waypoints, dtype=float)
+    try:
+        w = np.asarray(waypoints, dtype=float)
+    except (TypeError, ValueError):
+        raise TrajectoryError(f"waypoints must be an (n, 3) array of numbers, m, got {type(waypoints).__name__} "
+                              f"{waypoints!r:.60}") from None
     if w.ndim != 2 or w.shape[1] != 3:
         raise TrajectoryError(f"waypoints must have shape (n, 3), got {w.shape}")
     if w.shape[0] < 2:

@@ -69,3 +69,5 @@ def read_json(path: str | Path, what: str, error: type[QuadoptError]) -> Any:
     except RecursionError:
         raise error(f"{label}: {what} is nested too deeply to parse (thousands of levels); "
                     "no valid input nests like that") from None
+    except ValueError as exc:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
+        raise error(f"{label}: {what} holds a number Python cannot read: {exc}") from None

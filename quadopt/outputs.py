@@ -71,7 +71,7 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] |
         if suffix not in suffixes:
             raise OutputError(f"{what}: " + (f"unknown format .{suffix}" if suffix else "no file suffix")
                               + f"; use one of {', '.join('.' + s for s in suffixes)}")
-    _writable_dir(p.resolve().parent, what)
+    _writable_dir(_resolved(p, what).parent, what)
     if p.exists() and not os.access(p, os.W_OK):
         raise OutputError(f"{what}: the file exists and is read-only")
     return p
@@ -89,7 +89,7 @@ def check_output_dir(path: str | Path, option: str, create: bool = True) -> Path
     if p.exists() and not p.is_dir():
         raise OutputError(f"{what}: is a file, not a folder")
     if not p.exists():
-        _writable_dir(p.resolve().parent, what)
+        _writable_dir(_resolved(p, what).parent, what)
         if create:
             try:
                 p.mkdir()
@@ -100,10 +100,22 @@ def check_output_dir(path: str | Path, option: str, create: bool = True) -> Path
     return p
 
 
+def _resolved(path: Path, what: str) -> Path:
+    """``path`` with its symbolic links followed.
+
+    Raises:
+        OutputError: the links form a loop.
+    """
+    try:
+        return path.resolve()
+    except (RuntimeError, OSError) as exc:  # RuntimeError: Python 3.11's "Symlink loop"; OSError ELOOP later
+        raise OutputError(f"{what}: cannot follow its symbolic links ({exc})") from None
+
+
 def _target(path: Path, what: str) -> Path:
     """The file a write to ``path`` replaces: a symbolic link's target (the link stays a link), and
     never a device, FIFO or socket (os.replace would put a regular file in its place)."""
-    p = path.resolve() if path.is_symlink() else path
+    p = _resolved(path, what) if path.is_symlink() else path
     if p.exists() and not p.is_file() and not p.is_dir():
         raise OutputError(f"{what}: is not a regular file (a device, FIFO or socket); name a regular file")
     return p

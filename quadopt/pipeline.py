@@ -20,6 +20,7 @@ import enum
 import json
 import logging
 import math
+import numbers
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -30,7 +31,7 @@ import numpy as np
 
 from quadopt import plugin
 from quadopt.control import Controller
-from quadopt.errors import ParameterError, QuadoptError
+from quadopt.errors import ParameterError, QuadoptError, expect_type
 from quadopt.generation import FALLBACK_WARNING, GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
 from quadopt.metrics import INSIDE_MARGIN, MissionMetrics, mission_metrics, trajectory_peaks
@@ -122,12 +123,14 @@ class FlyConfig:
         for name in ("planner", "trajectory", "controller"):
             if not isinstance(getattr(self, name), str):
                 raise ParameterError(f"{name} must be a registered name (a string), got {getattr(self, name)!r}")
-        for name in ("margin", "time_limit_s", "settle_time_s", "preroll_s", "goal_tolerance_m"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float, np.floating))):
+        for name in ("margin", "time_limit_s", "settle_time_s", "preroll_s", "goal_tolerance_m", "accel"):
+            value = getattr(self, name)  # numpy scalars count as numbers; each is kept as a float
+            if value is None:
+                continue
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
                 raise ParameterError(f"{name} must be a number, got {value!r}")
-        if self.accel is not None and not (isinstance(self.accel, (int, float)) and not isinstance(self.accel, bool)
-                                           and math.isfinite(self.accel) and self.accel > 0):
+            object.__setattr__(self, name, float(value))
+        if self.accel is not None and not (math.isfinite(self.accel) and self.accel > 0):
             raise ParameterError(f"accel must be a positive number of m/s^2, got {self.accel!r}")
         if self.margin is not None and not (math.isfinite(self.margin) and self.margin >= 0):
             raise ParameterError(f"margin must be a number >= 0 (m), got {self.margin!r}")
@@ -319,6 +322,7 @@ def plan(problem: PlanningProblem, planner: str = "astar", *, time_limit_s: floa
     Returns:
         the planner's result with its waypoints.
     """
+    expect_type(problem, PlanningProblem, "plan: problem")
     cls = plugin.load(plugin.PLANNERS, planner)
     return cls(**seeded(cls.spec, params, seed)).solve(problem, time_limit=time_limit_s).pruned(problem.grid, pruning)
 
@@ -334,6 +338,8 @@ def generate(waypoints: np.ndarray, generator: str = "minsnap", *, grid: Occupan
         yaw: constant heading, rad.
         **params: the generator's parameters (``accel``, ``times``, ...; ``quadopt trajectories``).
     """
+    if grid is not None:
+        expect_type(grid, OccupancyGrid, "generate: grid")
     return make_generator(generator, **params).generate(waypoints, grid=grid, yaw=yaw)
 
 
@@ -397,6 +403,8 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
     Raises:
         QuadoptError: the first configuration that cannot be used, unless ``return_exceptions``.
     """
+    for c in configs:
+        expect_type(c, FlyConfig, "fly: config")
     out: list[Any] = [None] * len(configs)
     worlds: dict[str, World] = {}
     missions: dict[int, _Mission] = {}

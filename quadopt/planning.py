@@ -16,6 +16,7 @@ import logging
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -24,7 +25,7 @@ from quadopt.errors import PlanningError
 from quadopt.occupancy import OccupancyGrid, as_resolution
 from quadopt.plugin import Params, PluginSpec
 from quadopt.pruning import PruningMethod, prune
-from quadopt.world import World
+from quadopt.world import World, load_world
 
 __all__ = ["REPORT_RESOLUTION_M", "REPORT_MARGIN_M", "PlanningProblem", "PlanStatus", "PlanResult",
            "Planner", "path_length", "grid_options", "seeded", "solved", "no_path", "coincident"]
@@ -107,14 +108,14 @@ class PlanningProblem:
         return self.grid.world
 
     @classmethod
-    def from_world(cls, world: World, start: Sequence[float] | np.ndarray | None = None,
+    def from_world(cls, world: World | str | Path, start: Sequence[float] | np.ndarray | None = None,
                    goal: Sequence[float] | np.ndarray | None = None,
                    resolution: float | Sequence[float] | np.ndarray | None = None, margin: float | None = None,
                    bounds_margin: float | None = None) -> PlanningProblem:
         """Pose a query on ``world``; defaults come from the world file, then from the report.
 
         Args:
-            world: the map.
+            world: the map (or a shipped name or world file, :func:`~quadopt.world.load_world`).
             start: start, m (default: the world's).
             goal: goal, m (default: the world's).
             resolution: grid resolution, m, one value or three (default: :func:`grid_options`).
@@ -126,6 +127,7 @@ class PlanningProblem:
         Raises:
             PlanningError: start or goal missing, outside the bounds, or inside an inflated obstacle.
         """
+        world = load_world(world)
         res, margin = grid_options(world, resolution, margin)
         s = _query_point("start", start if start is not None else world.start, world)
         g = _query_point("goal", goal if goal is not None else world.goal, world)

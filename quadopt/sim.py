@@ -50,7 +50,7 @@ from quadopt.control import (
     pack_model,
 )
 from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hover_state, pack_plant
-from quadopt.errors import ControllerError, ParameterError
+from quadopt.errors import ControllerError, ParameterError, expect_type
 from quadopt.flatness import FeasibilityLimits
 from quadopt.occupancy import box_index, box_near_indexed, segment_hits_indexed
 from quadopt.resources import check_memory
@@ -597,6 +597,18 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
     Raises:
         ParameterError: lists of different lengths, a negative seed, or a bad duration or x0.
     """
+    for name, value, kind in (("config", config, SimConfig), ("model", model, VehicleParams),
+                              ("world", world, World), ("loop", loop, AttitudeLoop),
+                              ("limits", limits, FeasibilityLimits)):
+        if value is not None:
+            expect_type(value, kind, f"sim: {name}")
+    if controller is not None and not hasattr(controller, "compiled"):
+        raise ParameterError(f"sim: controller must be a Controller (quadopt.make_controller), got "
+                             f"{type(controller).__name__} {controller!r:.60}")
+    for tr in trajs:
+        expect_type(tr, Trajectory, "sim: the reference")
+    for pl in plants or ():
+        expect_type(pl, Plant, "sim: plant")
     config = config or SimConfig()
     model = model or crazyflie2()
     controller = controller if controller is not None else default_controller()

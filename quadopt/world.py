@@ -26,7 +26,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from quadopt.errors import WorldError
+from quadopt.errors import WorldError, expect_type
 from quadopt.jsonable import read_json
 from quadopt.outputs import write_text
 
@@ -403,6 +403,7 @@ def load_world(world: str | Path | World) -> World:
     """
     if isinstance(world, World):
         return world
+    expect_type(world, (str, Path), "load_world: world", WorldError)
     path = Path(world)
     if path.is_file():
         return World.from_file(path)

@@ -165,3 +165,20 @@ def test_repeated_plant_flags_reach_the_flight(capsys):
                  "mocap_latency_s=0.02", "--json"]) in (0, 4)
     out = json.loads(capsys.readouterr().out)
     assert out["plant"] == {"mass_scale": 1.13, "mocap_latency_s": 0.02}
+
+
+def test_a_loop_of_symbolic_links_as_an_output_is_bad_input(capsys, tmp_path):
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    for argv in (["fly", "--plot", str(tmp_path / "a")], ["fly", "--export-crazyflie", str(tmp_path / "a")],
+                 ["study", "run", "margin_vs_accel", "--out", str(tmp_path / "a")]):
+        assert main([*argv, "--json"]) == 2, argv
+        cap = capsys.readouterr()
+        assert "cannot follow its symbolic links" in json.loads(cap.out)["message"] and "Traceback" not in cap.err
+
+
+def test_a_number_python_cannot_read_is_bad_input(capsys, tmp_path):
+    w = tmp_path / "big.json"
+    w.write_text('{"bounds": {"extents": [0, ' + "9" * 5000 + ', 0, 1, 0, 1]}}')
+    assert main(["fly", "--world", str(w), "--json"]) == 2
+    assert "holds a number Python cannot read" in json.loads(capsys.readouterr().out)["message"]

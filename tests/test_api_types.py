@@ -1,0 +1,57 @@
+"""The public API refuses an argument of the wrong type with a typed error naming it (not an
+AttributeError from deep inside)."""
+
+from __future__ import annotations
+
+import pytest
+
+import quadopt
+from quadopt.errors import ParameterError, TrajectoryError, WorldError
+from quadopt.pipeline import fly_batch
+
+
+@pytest.fixture(scope="module")
+def mission():
+    world = quadopt.load_world("maze1")
+    problem = quadopt.PlanningProblem.from_world(world)
+    path = quadopt.plan(problem)
+    gen = quadopt.generate(path.waypoints, "bangbang", grid=problem.grid)
+    return world, problem, path, gen
+
+
+CASES = [
+    (lambda m: quadopt.fly(None), ParameterError, "fly: config must be a FlyConfig, got NoneType"),
+    (lambda m: quadopt.fly("maze1"), ParameterError, "fly: config must be a FlyConfig, got str"),
+    (lambda m: fly_batch([quadopt.FlyConfig(), {}]), ParameterError, "got dict"),
+    (lambda m: quadopt.simulate(m[3]), ParameterError, "the reference must be a Trajectory, got GenerationResult"),
+    (lambda m: quadopt.simulate(m[3].trajectory, plant={"mass_scale": 2}), ParameterError, "plant must be a Plant"),
+    (lambda m: quadopt.simulate(m[3].trajectory, controller="se3"), ParameterError, "controller must be a Controller"),
+    (lambda m: quadopt.simulate(m[3].trajectory, world="maze1"), ParameterError, "world must be a World"),
+    (lambda m: quadopt.simulate(m[3].trajectory, config={"a": 1}), ParameterError, "config must be a SimConfig"),
+    (lambda m: quadopt.plan(m[0]), ParameterError, "plan: problem must be a PlanningProblem, got World"),
+    (lambda m: quadopt.generate(m[2].waypoints, grid=m[0]), ParameterError, "grid must be an OccupancyGrid"),
+    (lambda m: quadopt.generate(print), TrajectoryError, "waypoints must be an (n, 3) array of numbers"),
+    (lambda m: quadopt.load_world(123), WorldError, "load_world: world must be a str or Path, got int"),
+]
+
+
+@pytest.mark.parametrize("call, error, words", CASES)
+def test_wrong_argument_types_are_named(mission, call, error, words) -> None:
+    with pytest.raises(error) as exc:
+        call(mission)
+    assert words in str(exc.value)
+
+
+def test_a_planning_problem_takes_a_world_name_too() -> None:
+    by_name = quadopt.PlanningProblem.from_world("maze1")
+    by_world = quadopt.PlanningProblem.from_world(quadopt.load_world("maze1"))
+    assert (by_name.start == by_world.start).all() and (by_name.grid.occupied == by_world.grid.occupied).all()
+
+
+def test_numpy_scalars_are_numbers_in_a_config() -> None:
+    import numpy as np
+    c = quadopt.FlyConfig(accel=np.int64(2), margin=np.float32(0.25), preroll_s=np.int32(1))
+    assert (c.accel, c.margin, c.preroll_s) == (2.0, 0.25, 1.0) and type(c.accel) is float
+    for bad in (True, np.bool_(True), "2", [2.0]):
+        with pytest.raises(ParameterError, match="accel must be a number"):
+            quadopt.FlyConfig(accel=bad)
