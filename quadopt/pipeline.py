@@ -31,7 +31,7 @@ import numpy as np
 
 from quadopt import plugin
 from quadopt.control import Controller
-from quadopt.errors import ParameterError, QuadoptError, expect_type
+from quadopt.errors import ParameterError, PlanningError, QuadoptError, expect_type
 from quadopt.generation import FALLBACK_WARNING, GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
 from quadopt.metrics import INSIDE_MARGIN, MissionMetrics, mission_metrics, trajectory_peaks
@@ -151,6 +151,10 @@ class FlyConfig:
             raise ParameterError(f"settle_time_s must be a number of seconds >= 0, got {self.settle_time_s!r}")
         if not (math.isfinite(self.preroll_s) and self.preroll_s >= 0):
             raise ParameterError(f"preroll_s must be a number of seconds >= 0, got {self.preroll_s!r}")
+        # what the flight's log needs besides the trajectory: refused with the config, before any work
+        check_memory(f"the log of a {self.preroll_s + self.settle_time_s:.3g} s pre-roll and settle",
+                     (self.preroll_s + self.settle_time_s) * SimConfig().position_rate_hz * BYTES_PER_TICK,
+                     "choose a shorter --preroll or settle time")
         if not (math.isfinite(self.goal_tolerance_m) and self.goal_tolerance_m > 0):
             raise ParameterError(f"goal_tolerance_m must be positive, got {self.goal_tolerance_m!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
@@ -424,10 +428,6 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
             if not isinstance(c.world, World):
                 worlds[name] = world
             pcls = plugin.load(plugin.PLANNERS, c.planner)
-            # what the flight's log needs besides the trajectory: known before any planning
-            check_memory(f"the log of a {c.preroll_s + c.settle_time_s:.3g} s pre-roll and settle",
-                         (c.preroll_s + c.settle_time_s) * SimConfig().position_rate_hz * BYTES_PER_TICK,
-                         "choose a shorter --preroll or settle time")
             plant = make_plant(**c.plant)
             planner = pcls(**seeded(pcls.spec, c.planner_params, c.seed))
             generator = make_generator(c.trajectory, **c.generator_params())
@@ -437,6 +437,9 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
             if plan_key not in plans:
                 problem = PlanningProblem.from_world(world, start=c.start, goal=c.goal, resolution=c.resolution,
                                                      margin=c.margin)
+                if np.array_equal(problem.start, problem.goal):  # a plan of no length: no mission to fly
+                    raise PlanningError(f"start and goal coincide at {problem.start.tolist()}: there is nothing to "
+                                        "fly; give another --start or --goal")
                 logger.info("pipeline: planning with %s on %s", c.planner, world.name)
                 plans[plan_key] = (problem, planner.solve(problem, time_limit=c.time_limit_s)
                                    .pruned(problem.grid, c.pruning))

@@ -13,6 +13,7 @@ the field.
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import logging
@@ -74,6 +75,40 @@ class World:
     name: str = "world"
     extra: dict[str, Any] = field(default_factory=dict, repr=False)
 
+    def __post_init__(self) -> None:
+        """Check a world built directly as :meth:`from_dict` checks a file's: the corners as
+        float arrays of the right shapes, finite, every lower corner at or below its upper.
+
+        Raises:
+            WorldError: naming the field.
+        """
+        arrays = {}
+        for name, shape in (("bounds_lower", (3,)), ("bounds_upper", (3,)), ("blocks_lower", (-1, 3)),
+                            ("blocks_upper", (-1, 3))):
+            value = getattr(self, name)
+            try:
+                a = np.asarray(value, dtype=float)
+                a = a.reshape(shape) if a.size or shape == (3,) else a.reshape(0, 3)
+            except (TypeError, ValueError):
+                raise WorldError(f"world {self.name!r}: {name} must be {'3' if shape == (3,) else '(n, 3)'} "
+                                 f"numbers, m, got {value!r:.60}") from None
+            if not np.all(np.isfinite(a)):
+                raise WorldError(f"world {self.name!r}: {name} must be finite, got {a.tolist()!r:.60}")
+            if a is not value:
+                object.__setattr__(self, name, _readonly(a))
+            arrays[name] = a
+        if not np.all(arrays["bounds_lower"] < arrays["bounds_upper"]):
+            raise WorldError(f"world {self.name!r}: the bounds' lower corner {arrays['bounds_lower'].tolist()} "
+                             f"must lie below their upper corner {arrays['bounds_upper'].tolist()} on every axis")
+        if arrays["blocks_lower"].shape != arrays["blocks_upper"].shape:
+            raise WorldError(f"world {self.name!r}: {len(arrays['blocks_lower'])} lower and "
+                             f"{len(arrays['blocks_upper'])} upper block corners; give one of each per block")
+        inverted = np.any(arrays["blocks_lower"] > arrays["blocks_upper"], axis=1)
+        if inverted.any():
+            k = int(np.argmax(inverted))
+            raise WorldError(f"world {self.name!r}: block {k}'s lower corner {arrays['blocks_lower'][k].tolist()} lies "
+                             f"above its upper corner {arrays['blocks_upper'][k].tolist()}")
+
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_dict(cls, data: Any, source: str = "<dict>", name: str | None = None) -> World:
@@ -130,6 +165,11 @@ class World:
                        f"{_extents_list(lows_a[k], highs_a[k])}")
         known = {"bounds", "blocks", "start", "goal", "resolution", "margin"}
         extra = {k: val for k, val in data.items() if k not in known}
+        for k in extra:  # other tools' keys are kept; one that looks like a misspelt key of ours is said
+            close = difflib.get_close_matches(str(k), sorted(known), n=1, cutoff=0.75)
+            if close:
+                logger.warning("world: %s: the key %r is not read (did you mean %r?); its value is ignored",
+                               source, k, close[0])
         if name is None:
             name = Path(source).stem if source != "<dict>" else "world"
         return cls(

@@ -291,8 +291,11 @@ def trend_sentence(t: Trend) -> str:
     """One sentence on ``t``: how its metric moves from the lowest to the highest swept value."""
     m = METRIC_BY_KEY[t.metric]
     ends = [(x, v) for x, v in zip(t.x, t.means) if math.isfinite(v)]
+    filled = (f"; of the {t.n_grid_cells} cells of its blocks and values, {t.n_filled} "
+              f"{'has' if t.n_filled == 1 else 'have'} no value and the additive fit fills "
+              f"{'it' if t.n_filled == 1 else 'them'} in") if t.n_filled else ""
     span = (f" ({_value(ends[0][1], m)} at {t.key} = {ends[0][0]:g}, {_value(ends[-1][1], m)} at "
-            f"{ends[-1][0]:g})") if len(ends) >= 2 else ""
+            f"{ends[-1][0]:g}{filled})") if len(ends) >= 2 else ""
     who = f"`{t.category}`: " if t.category != "all runs" else ""
     if t.direction in (Direction.RISES, Direction.FALLS):
         return f"{who}{m.label} {t.direction.value} with {t.key}{span}."
@@ -426,6 +429,9 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                                              for k in d.numeric_keys))
     if d.fixed:
         lines.append("- fixed: " + ", ".join(f"{k} = {_cell(v)}" for k, v in d.fixed.items()))
+    grids = _world_grids(records, set(d.fixed) | set(d.values))
+    if grids:
+        lines.append("- flown on, from the world files or the defaults: " + "; ".join(grids))
     left_out = info.get("left_out") or []
     if left_out:
         lines.append(f"- left out: {len(left_out)} records in this folder that are not runs of this spec (another "
@@ -520,6 +526,28 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
             lines.append(f"\n... {len(bad) - 50} more in runs.csv")
         lines.append("")
     return "\n".join(lines)
+
+
+def _world_grids(records: Sequence[RunRecord], set_keys: set[str]) -> list[str]:
+    """For a margin or resolution the spec neither fixes nor sweeps: each world's value as its
+    runs flew it (the world file's, else the report's default), e.g. "maze1: margin 0.3 m"."""
+    out = []
+    for key, what in (("margin", "margin"), ("resolution", "resolution")):
+        if key in set_keys:
+            continue
+        per_world: dict[str, list[str]] = {}
+        for r in records:
+            v = r.metrics.get(key)
+            if v is None:
+                continue
+            text = (f"{v:g} m" if isinstance(v, (int, float)) else
+                    f"{v[0]:g} m" if isinstance(v, list) and len(set(v)) == 1 else f"{v} m")
+            seen = per_world.setdefault(str(r.params.get("world")), [])
+            if text not in seen:
+                seen.append(text)
+        if per_world:
+            out.append(f"{what} " + ", ".join(f"{w} {' / '.join(v)}" for w, v in per_world.items()))
+    return out
 
 
 def _mm(value_m: Any) -> str:

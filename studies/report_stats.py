@@ -1183,6 +1183,8 @@ class Trend:
             (:func:`smallest_trend_p`), times :attr:`n_corrected`; NaN when not computed.
         n_corrected: 1, or the number of tests of the Holm family when that correction alone
             leaves this trend no chance (its smallest p times that number is above alpha).
+        n_grid_cells: the cells of a full grid of this category's blocks and the key's values
+            (blocks x values); more than :attr:`n_cells` when some have no value.
     """
 
     key: str
@@ -1201,6 +1203,13 @@ class Trend:
     n_falling: int = 0
     smallest_p: float = math.nan
     n_corrected: int = 1
+    n_grid_cells: int = 0
+
+    @property
+    def n_filled(self) -> int:
+        """Cells of the full block x value grid (:attr:`n_grid_cells`) without a value, whose
+        means the additive fit fills in (0: every adjusted mean is a plain mean)."""
+        return max(self.n_grid_cells - self.n_cells, 0)
 
     @property
     def tested(self) -> bool:
@@ -1386,13 +1395,15 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
                 family = [[key, m, cat, *_trend_numbers(cells[cat], design.values[key]), 1]
                           for cat in design.categories]
                 _drop_hopeless(family, alpha)
-                raw += [(*r, pa, _block_directions(cells[r[2]])) for r, pa in
+                raw += [(*r, pa, _block_directions(cells[r[2]]),
+                         len({b for b, _ in cells[r[2]]}) * len(design.values[key])) for r, pa in
                         zip(family, holm([r[7] for r in family]))]
     out = []
-    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa, (nb, up, down) in raw:
+    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa, (nb, up, down), grid in raw:
         t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
                   n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
-                  n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor, n_corrected=n_family)
+                  n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor, n_corrected=n_family,
+                  n_grid_cells=grid)
         if decided is not None:
             d = decided
         elif pa >= alpha:

@@ -55,3 +55,12 @@ def test_numpy_scalars_are_numbers_in_a_config() -> None:
     for bad in (True, np.bool_(True), "2", [2.0]):
         with pytest.raises(ParameterError, match="accel must be a number"):
             quadopt.FlyConfig(accel=bad)
+
+
+def test_a_mission_whose_start_is_its_goal_is_refused_as_such(capsys) -> None:
+    from quadopt.cli import main
+    from quadopt.errors import PlanningError
+    with pytest.raises(PlanningError, match=r"start and goal coincide at \[0.6, 0.6, 1.0\]"):
+        quadopt.fly(quadopt.FlyConfig(start=(0.6, 0.6, 1.0), goal=(0.6, 0.6, 1.0)))
+    assert main(["fly", "--start", "0.6", "0.6", "1", "--goal", "0.6", "0.6", "1"]) == 2
+    assert "nothing to fly" in capsys.readouterr().err

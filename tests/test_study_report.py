@@ -22,7 +22,7 @@ from scipy import stats as sps
 
 from quadopt.outputs import save_figure, write_json
 from quadopt.studies.records import STUDY_FILE, RecordStore, RunRecord
-from quadopt.studies.report import comparison_sentence, render_summary, write_study_report
+from quadopt.studies.report import comparison_sentence, render_summary, trend_sentence, write_study_report
 from quadopt.studies.report_figures import MAX_FRONT_LABELS, category_styles, plot_pareto, study_figures
 from quadopt.studies.report_stats import (
     METRIC_BY_KEY,
@@ -732,6 +732,26 @@ def test_unbalanced_blocks_show_the_within_block_direction() -> None:
     assert t.means[-1] - t.means[0] == pytest.approx(0.03, abs=1e-3)
 
 
+def test_a_trend_says_when_the_fit_fills_in_cells_without_a_value() -> None:
+    from quadopt.studies.report_stats import Direction, trends
+    recs = _trend_recs(0.01, noise=0.002)
+    full = runs_from_records(recs)
+    t = next(t for t in trends(full, study_design(full), [METRIC_BY_KEY["max_horizontal_error_m"]])
+             if t.category == "a")
+    assert (t.n_grid_cells, t.n_filled, t.direction) == (12, 0, Direction.RISES)
+    assert "fills" not in trend_sentence(t)
+    # every run of category a at accel 4 in w1 failed: that cell has no value, its mean is the fit's
+    for r in recs:
+        if r.params["trajectory"] == "a" and r.params["world"] == "w1" and r.params["accel"] == 4.0:
+            r.status = "collision"
+    holed = runs_from_records(recs)
+    t = next(t for t in trends(holed, study_design(holed), [METRIC_BY_KEY["max_horizontal_error_m"]])
+             if t.category == "a")
+    assert (t.n_grid_cells, t.n_cells, t.n_filled) == (12, 11, 1)
+    assert "of the 12 cells of its blocks and values, 1 has no value and the additive fit fills it in" \
+        in trend_sentence(t)
+
+
 def test_small_changes_one_value_and_too_few_cells_are_not_called_trends(tmp_path: Path) -> None:
     from quadopt.studies.report import trend_cell, trend_section
     from quadopt.studies.report_stats import Direction, trends
@@ -880,3 +900,17 @@ def test_pooled_table_says_what_its_spread_covers() -> None:
     three = synthetic(tracking())
     md = render_summary(analyse(runs_of(three)), {"name": "x"}, three)
     assert "The SD includes the differences between worlds and accel (per world below)." in md
+
+
+def test_the_margin_and_resolution_a_world_file_set_are_shown() -> None:
+    def fn(cat, world, point, rep, extra):
+        m = tracking()(cat, world, point, rep, extra)
+        m["margin"] = 0.25 if world == "w2" else 0.3
+        m["resolution"] = [0.1, 0.1, 0.1] if world == "w2" else [0.125, 0.125, 0.125]
+        return m
+    recs = synthetic(fn)
+    md = render_summary(analyse(runs_of(recs)), {"name": "x"}, recs)
+    assert ("- flown on, from the world files or the defaults: margin w1 0.3 m, w2 0.25 m, w3 0.3 m; "
+            "resolution w1 0.125 m, w2 0.1 m, w3 0.125 m") in md
+    fixed = synthetic(fn, fixed={"planner": "astar", "margin": 0.3, "resolution": 0.125})
+    assert "flown on" not in render_summary(analyse(runs_of(fixed)), {"name": "x"}, fixed)

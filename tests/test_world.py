@@ -173,3 +173,31 @@ def test_clearance_equals_brute_force_whatever_the_number_of_blocks():
         bad = w.clearance(np.array([[np.nan, 1.0, 1.0], [5.0, 5.0, 5.0]]))
         assert np.isnan(bad[0]) and bad[1] == w.clearance(np.array([5.0, 5, 5]))
         assert w.clearance(pts.reshape(10, 100, 3)).shape == (10, 100)
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(blocks_lower=[[2, 2, 2]], blocks_upper=[[1, 1, 0]]), "block 0's lower corner [2.0, 2.0, 2.0] lies above"),
+    (dict(blocks_lower=np.zeros((2, 3)), blocks_upper=np.ones((1, 3))), "2 lower and 1 upper block corners"),
+    (dict(bounds_lower=[5, 0, 0]), "the bounds' lower corner [5.0, 0.0, 0.0] must lie below"),
+    (dict(blocks_lower=[[0, 0, np.nan]], blocks_upper=[[1, 1, 1]]), "blocks_lower must be finite"),
+    (dict(bounds_upper=[1, 2]), "bounds_upper must be 3 numbers"),
+])
+def test_a_world_built_directly_is_checked(kw, words) -> None:
+    from quadopt.errors import WorldError
+    base = dict(bounds_lower=[0, 0, 0], bounds_upper=[5, 5, 5], blocks_lower=np.zeros((0, 3)),
+                blocks_upper=np.zeros((0, 3)))
+    with pytest.raises(WorldError) as exc:
+        World(**{**base, **kw})
+    assert words in str(exc.value)
+    ok = World(**{**base, "blocks_lower": [[1, 1, 1]], "blocks_upper": [[2, 2, 2]]})  # lists become arrays
+    assert ok.blocks_lower.shape == (1, 3) and ok.blocks_lower.dtype == float and not ok.blocks_lower.flags.writeable
+
+
+def test_a_misspelt_key_of_a_world_file_is_warned_about(caplog) -> None:
+    import logging
+    with caplog.at_level(logging.WARNING):
+        w = World.from_dict({"bounds": {"extents": [0, 4, 0, 4, 0, 2]}, "resoluton": 0.05, "colour_scheme": "x"})
+    assert w.resolution is None and w.extra == {"resoluton": 0.05, "colour_scheme": "x"}  # kept, not read
+    said = [r.getMessage() for r in caplog.records]
+    assert any("'resoluton' is not read (did you mean 'resolution'?)" in m for m in said)
+    assert not any("colour_scheme" in m for m in said)  # another tool's key: kept quietly
