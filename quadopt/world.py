@@ -88,10 +88,13 @@ class World:
             value = getattr(self, name)
             try:
                 a = np.asarray(value, dtype=float)
-                a = a.reshape(shape) if a.size or shape == (3,) else a.reshape(0, 3)
             except (TypeError, ValueError):
+                a = np.zeros(0)
+            if shape == (-1, 3) and a.size == 0:
+                a = a.reshape(0, 3)  # no blocks
+            if a.shape != shape and not (shape == (-1, 3) and a.ndim == 2 and a.shape[1] == 3):
                 raise WorldError(f"world {self.name!r}: {name} must be {'3' if shape == (3,) else '(n, 3)'} "
-                                 f"numbers, m, got {value!r:.60}") from None
+                                 f"numbers, m, got {value!r:.60}")
             if not np.all(np.isfinite(a)):
                 raise WorldError(f"world {self.name!r}: {name} must be finite, got {a.tolist()!r:.60}")
             if a is not value:

@@ -182,3 +182,10 @@ def test_a_number_python_cannot_read_is_bad_input(capsys, tmp_path):
     w.write_text('{"bounds": {"extents": [0, ' + "9" * 5000 + ', 0, 1, 0, 1]}}')
     assert main(["fly", "--world", str(w), "--json"]) == 2
     assert "holds a number Python cannot read" in json.loads(capsys.readouterr().out)["message"]
+
+
+def test_nearly_coincident_waypoints_are_bad_input_not_a_crash(capsys, tmp_path):
+    p = tmp_path / "near.json"
+    p.write_text(json.dumps([[0, 0, 1], [1, 0, 1], [1.000000000001, 0, 1], [2, 0, 1]]))
+    assert main(["trajectory", "--waypoints", str(p), "--generator", "minsnap", "--json"]) == 2
+    assert "numerically singular" in json.loads(capsys.readouterr().out)["message"]

@@ -31,6 +31,8 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
+from quadopt.errors import TrajectoryError
+
 __all__ = ["Basis", "basis", "SplineSystem", "build_system", "solve_exact", "knot_values",
            "coefficients", "cost_and_gradient", "control_point_rows"]
 
@@ -226,7 +228,13 @@ def solve_exact(system: SplineSystem) -> np.ndarray:
         return np.zeros((0, 3))
     ab = system.banded_upper()
     d = system.jacobi
-    y = scipy.linalg.solveh_banded(ab, system.rhs * d[:, None], check_finite=False)
+    try:
+        y = scipy.linalg.solveh_banded(ab, system.rhs * d[:, None], check_finite=False)
+    except np.linalg.LinAlgError:  # positive definite in exact arithmetic; not so in floating point
+        t = np.asarray(system.durations, dtype=float)
+        raise TrajectoryError(f"the spline's system is numerically singular: its segment times run from "
+                              f"{t.min():.3g} to {t.max():.3g} s; waypoints nearly coincide (closer than the "
+                              "trajectory can resolve): remove one of each such pair") from None
     return y * d[:, None]
 
 
