@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
+import numpy as np
+
 from quadopt.errors import ParameterError, PluginError
 
 __all__ = ["ParamSpec", "PluginSpec", "Params", "PLANNERS", "TRAJECTORIES", "CONTROLLERS", "names", "load",
@@ -64,11 +66,11 @@ class ParamSpec:
         if value is None and self.default is None:  # "not set" (e.g. no extra bound), where declared
             return None
         if isinstance(self.default, bool):
-            if not isinstance(value, bool):
+            if not isinstance(value, (bool, np.bool_)):
                 raise ParameterError(f"{owner}: {self.name} must be true or false, got {value!r}")
-            return value
+            return bool(value)
         if isinstance(self.default, (int, float)) or self.low is not None or self.high is not None:
-            if isinstance(value, bool):  # int(True) would pass silently
+            if isinstance(value, (bool, np.bool_)):  # int(True) would pass silently
                 raise ParameterError(f"{owner}: {self.name} must be a number, got {value!r}")
             try:
                 x = float(value)

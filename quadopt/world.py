@@ -97,8 +97,9 @@ class World:
                                  f"numbers, m, got {value!r:.60}")
             if not np.all(np.isfinite(a)):
                 raise WorldError(f"world {self.name!r}: {name} must be finite, got {a.tolist()!r:.60}")
-            if a is not value:
-                object.__setattr__(self, name, _readonly(a))
+            if a is not value or a.flags.writeable:  # our own read-only copy: the caller's array stays theirs
+                a = _readonly(np.array(a, dtype=float))
+                object.__setattr__(self, name, a)
             arrays[name] = a
         if not np.all(arrays["bounds_lower"] < arrays["bounds_upper"]):
             raise WorldError(f"world {self.name!r}: the bounds' lower corner {arrays['bounds_lower'].tolist()} "
@@ -111,6 +112,23 @@ class World:
             k = int(np.argmax(inverted))
             raise WorldError(f"world {self.name!r}: block {k}'s lower corner {arrays['blocks_lower'][k].tolist()} lies "
                              f"above its upper corner {arrays['blocks_upper'][k].tolist()}")
+        if self.margin is not None and not (isinstance(self.margin, (int, float)) and math.isfinite(self.margin)
+                                            and self.margin >= 0):
+            raise WorldError(f"world {self.name!r}: margin must be a number >= 0 (m), got {self.margin!r}")
+        if self.resolution is not None:
+            r = np.asarray(self.resolution, dtype=float)
+            if r.shape != (3,) or not np.all(np.isfinite(r) & (r > 0)):
+                raise WorldError(f"world {self.name!r}: resolution must be 3 numbers > 0 (m), got {self.resolution!r}")
+        for label in ("start", "goal"):
+            p = getattr(self, label)
+            if p is None:
+                continue
+            q = np.asarray(p, dtype=float)
+            if q.shape != (3,) or not np.all(np.isfinite(q)):
+                raise WorldError(f"world {self.name!r}: {label} must be 3 finite numbers (m), got {p!r}")
+            if np.any(q < arrays["bounds_lower"]) or np.any(q > arrays["bounds_upper"]):
+                raise WorldError(f"world {self.name!r}: {label} {q.tolist()} lies outside the bounds "
+                                 f"{arrays['bounds_lower'].tolist()} - {arrays['bounds_upper'].tolist()}")
 
     # ------------------------------------------------------------------ construction
     @classmethod

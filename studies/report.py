@@ -228,9 +228,9 @@ def _comparison_sentence(c: Comparison) -> str:
              f"{_value(m.tolerance or 0.0, m)} tolerance ({means}; {_test_numbers(t, m, several)}); no winner "
              "claimed.")
     elif t.verdict is Verdict.TOO_FEW_PAIRS:
-        s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: {t.n_nonzero} non-zero paired "
-             f"differences of {_count(t.n_pairs, 'pair')} (the Wilcoxon test needs {MIN_PAIRS}); {means}; "
-             "no winner claimed.")
+        s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: "
+             f"{_count(t.n_nonzero, 'non-zero paired difference')} of {_count(t.n_pairs, 'pair')} (the Wilcoxon "
+             f"test needs {MIN_PAIRS}); {means}; no winner claimed.")
     elif t.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE:
         s = (f"{head}: no significant difference between `{t.best}` (ranked first by mean) and `{t.other}`: {means}; "
              f"{_test_numbers(t, m, several)}.")

@@ -1185,6 +1185,8 @@ class Trend:
             leaves this trend no chance (its smallest p times that number is above alpha).
         n_grid_cells: the cells of a full grid of this category's blocks and the key's values
             (blocks x values); more than :attr:`n_cells` when some have no value.
+        n_filled: cells without a value at a value whose adjusted mean the additive fit gives
+            all the same (from the other blocks); 0 when every adjusted mean is a plain mean.
     """
 
     key: str
@@ -1204,12 +1206,7 @@ class Trend:
     smallest_p: float = math.nan
     n_corrected: int = 1
     n_grid_cells: int = 0
-
-    @property
-    def n_filled(self) -> int:
-        """Cells of the full block x value grid (:attr:`n_grid_cells`) without a value, whose
-        means the additive fit fills in (0: every adjusted mean is a plain mean)."""
-        return max(self.n_grid_cells - self.n_cells, 0)
+    n_filled: int = 0
 
     @property
     def tested(self) -> bool:
@@ -1345,6 +1342,18 @@ def _trend_numbers(cells: Mapping[tuple, list[float]], values: tuple[float, ...]
     return means, n_runs, len(keys), rho, p, None, floor
 
 
+def _filled(cells: Mapping[tuple, list[float]], values: tuple[float, ...], means: tuple[float, ...]
+            ) -> tuple[int, int]:
+    """(cells of the full grid of blocks x ``values``, those without a value at a value whose
+    adjusted mean in ``means`` is a number: the cells the additive fit fills in)."""
+    blocks = {b for b, _ in cells}
+    have: dict[float, int] = {}
+    for _, xv in cells:
+        have[xv] = have.get(xv, 0) + 1
+    filled = sum(len(blocks) - have.get(x, 0) for x, mean in zip(values, means) if math.isfinite(mean))
+    return len(blocks) * len(values), filled
+
+
 def _block_directions(cells: Mapping[tuple, list[float]]) -> tuple[int, int, int]:
     """(blocks with two or more values of the key, those where the metric rises, those where it
     falls) of :func:`_trend_cells`' ``cells``."""
@@ -1395,15 +1404,15 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
                 family = [[key, m, cat, *_trend_numbers(cells[cat], design.values[key]), 1]
                           for cat in design.categories]
                 _drop_hopeless(family, alpha)
-                raw += [(*r, pa, _block_directions(cells[r[2]]),
-                         len({b for b, _ in cells[r[2]]}) * len(design.values[key])) for r, pa in
-                        zip(family, holm([r[7] for r in family]))]
+                raw += [(*r, pa, _block_directions(cells[r[2]]), _filled(cells[r[2]], design.values[key], r[3]))
+                        for r, pa in zip(family, holm([r[7] for r in family]))]
     out = []
-    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa, (nb, up, down), grid in raw:
+    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa, (nb, up, down), (grid, filled) \
+            in raw:
         t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
                   n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
                   n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor, n_corrected=n_family,
-                  n_grid_cells=grid)
+                  n_grid_cells=grid, n_filled=filled)
         if decided is not None:
             d = decided
         elif pa >= alpha:

@@ -377,24 +377,47 @@ def _sharing_key(run: RunSpec) -> str:
 
 
 def batches(runs: Sequence[RunSpec], size: int = BATCH_RUNS, min_batches: int = 1) -> list[tuple[RunSpec, ...]]:
-    """The runs in batches of at most ``size``, each of runs that share their plan (the same
-    world, planner, margin, resolution, query and pruning), in the runs' order of first
-    appearance; :func:`run_batch` then also shares trajectories and simulator calls within a batch.
+    """The runs in batches, each of runs that share their plan (the same world, planner, margin,
+    resolution, query and pruning), in the runs' order of first appearance; :func:`run_batch`
+    then also shares trajectories and simulator calls within a batch.
 
-    Where the plans alone give fewer than ``min_batches`` batches, each group of runs is cut
-    into more, in proportion to its size (its runs stay in order, so a point's repeats stay
-    together): enough tasks to keep every worker busy, and a batch in flight when a sweep is
-    interrupted is a small part of it.
+    The runs of one plan and one seed (one repeat: a sampling planner's plan, the compared
+    pairs) are never cut apart, so they fly one plan even where the planner runs to a wall-clock
+    limit. Between seeds, a plan's runs are cut into batches of at most ``size`` runs and, where
+    the plans alone give fewer than ``min_batches`` batches, into more, in proportion to their
+    number: tasks for every worker, and a batch in flight when a sweep is interrupted is a part
+    of it. A batch is larger than ``size`` only where one seed's runs alone are.
     """
-    groups: dict[str, list[RunSpec]] = {}
+    groups: dict[str, dict[int, list[RunSpec]]] = {}
     for r in runs:
-        groups.setdefault(_sharing_key(r), []).append(r)
+        groups.setdefault(_sharing_key(r), {}).setdefault(r.seed, []).append(r)
     out: list[tuple[RunSpec, ...]] = []
-    for g in groups.values():
-        n = max(math.ceil(len(g) / size), min(len(g), math.ceil(min_batches * len(g) / max(len(runs), 1))))
-        bounds = [round(i * len(g) / n) for i in range(n + 1)]  # n nearly equal, contiguous pieces
-        out.extend(tuple(g[a:b]) for a, b in zip(bounds, bounds[1:]))
+    for by_seed in groups.values():
+        units = list(by_seed.values())
+        n_runs = sum(map(len, units))
+        n = min(len(units), max(math.ceil(n_runs / size), math.ceil(min_batches * n_runs / max(len(runs), 1))))
+        out.extend(_pack(units, n))
     return out
+
+
+def _pack(units: list[list[RunSpec]], n: int) -> list[tuple[RunSpec, ...]]:
+    """The ``units`` (lists of runs kept whole), in order, in ``n`` pieces of nearly equal numbers of runs."""
+    total = sum(map(len, units))
+    pieces: list[tuple[RunSpec, ...]] = []
+    piece: list[RunSpec] = []
+    done = 0
+    for k, unit in enumerate(units):
+        piece.extend(unit)
+        still = n - len(pieces) - 1  # pieces to fill after this one
+        if still == 0:
+            continue
+        if len(units) - k - 1 == still or done + len(piece) >= total * (len(pieces) + 1) / n:
+            pieces.append(tuple(piece))
+            done += len(piece)
+            piece = []
+    if piece:
+        pieces.append(tuple(piece))
+    return pieces
 
 
 @contextlib.contextmanager
@@ -479,14 +502,14 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
         check_output_dir(out, "study output folder")
     except OutputError as exc:
         raise StudyError(str(exc)) from None
-    try:
-        with _exclusive(out):
+    with _exclusive(out):
+        try:
             return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, batch_size,
                                mp_context, max_pool_restarts, on_record, connect_timeout_s)
-    except StudyError:  # nothing ran (no workers, an unreachable cluster): leave no folder this call made
-        if created and {p.name for p in out.iterdir()} <= {STUDY_FILE, ".lock"}:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
+        except StudyError:  # nothing ran (no workers, an unreachable cluster): leave no folder this call made
+            if created and {p.name for p in out.iterdir()} <= {STUDY_FILE, ".lock"}:
+                shutil.rmtree(out, ignore_errors=True)
+            raise
 
 
 def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str | None,

@@ -42,6 +42,7 @@ import itertools
 import json
 import logging
 import math
+import os
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, fields
@@ -173,8 +174,8 @@ class RunSpec:
             folder is), ``planner``, ``trajectory``, ``controller``, FlyConfig fields, and
             ``plant.KEY``, ``planner_params.KEY``, ``trajectory_params.KEY``,
             ``controller_params.KEY`` entries (JSON-able).
-        world_path: the world file the run flies (resolved against the spec's folder); empty
-            for a shipped world.
+        world_path: the world file the run flies (resolved against the spec's folder, else the
+            working folder); empty for a shipped world.
     """
 
     run_id: str
@@ -366,6 +367,7 @@ def _world_check(source_dir: Path | None, digests: dict[str, str], paths: dict[s
         if name in shipped_worlds():
             digests[name] = world_digest(load_world(name))
             return name
+        name = os.path.normpath(name)  # "./worlds/a.json" and "worlds/a.json" are one world, one name
         for candidate in ([source_dir / name] if source_dir is not None else []) + [Path(name)]:
             if candidate.is_file():
                 paths[name] = str(candidate.resolve())
@@ -422,6 +424,10 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
     world_check = _world_check(source_dir, digests, world_paths)
     worlds = c.names("study", "worlds", study.get("worlds", ["maze1"]), None, "world")
     worlds = tuple(c.value("study", "worlds", w, world_check) for w in worlds)
+    files = [world_paths.get(w, w) for w in worlds]  # one file under two spellings is one world
+    twice = [w for w, f in zip(worlds, files) if files.count(f) > 1]
+    if twice:
+        raise c.fail("study", "worlds", f"names one world twice: {' and '.join(repr(w) for w in twice)}")
     planners = c.names("study", "planners", study.get("planners", ["astar"]),
                        lambda: plugin.names(plugin.PLANNERS), "planner")
     trajectories = c.names("study", "trajectories", study.get("trajectories", ["minsnap"]),

@@ -64,3 +64,10 @@ def test_a_mission_whose_start_is_its_goal_is_refused_as_such(capsys) -> None:
         quadopt.fly(quadopt.FlyConfig(start=(0.6, 0.6, 1.0), goal=(0.6, 0.6, 1.0)))
     assert main(["fly", "--start", "0.6", "0.6", "1", "--goal", "0.6", "0.6", "1"]) == 2
     assert "nothing to fly" in capsys.readouterr().err
+
+
+def test_numpy_bools_are_yes_or_no_in_plugin_parameters() -> None:
+    import numpy as np
+    assert quadopt.make_controller("se3", feedforward=np.bool_(True)).params.feedforward is True
+    with pytest.raises(ParameterError, match="kp_z must be a number"):
+        quadopt.make_controller("se3", kp_z=np.bool_(True))

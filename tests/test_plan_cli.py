@@ -116,6 +116,7 @@ def test_bad_argument_syntax_exits_2(capsys):
 @pytest.mark.parametrize("argv", [
     ["fly", "--json", "--accel", "abc"], ["plan", "--json", "--start", "1", "2"], ["step", "--axis", "w", "--json"],
     ["fly", "--json", "--no-such-option"], ["--memory-limit", "-1", "fly", "--json"],
+    ["fly", "--js", "--no-such-option"],  # argparse's abbreviation of --json
 ])
 def test_bad_argument_syntax_under_json_prints_one_json_object(capsys, argv):
     assert main(argv) == 2

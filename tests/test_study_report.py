@@ -518,17 +518,16 @@ def test_categories_are_distinguishable_in_every_figure(n_cats: int) -> None:
         assert {"w1", "w2", "w3"} <= set(panel_titles), f.name  # a panel per world, not pooled
 
 
-def test_sixty_categories_have_sixty_styles_and_no_colour_has_two_round_markers() -> None:
+def test_sixty_categories_have_sixty_styles_and_a_colour_returns_with_another_shape() -> None:
     from quadopt.studies.report_stats import StudyDesign
     cats = tuple(f"c{i}" for i in range(60))
     design = StudyDesign(compared_keys=("planner",), panel_key=None, numeric_keys=(), values={}, fixed={},
                          categories=cats, panels=(None,))
     styles = category_styles(design)
     assert len({(s.colour, s.marker) for s in styles.values()}) == 60
-    by_colour: dict[str, set[str]] = {}
-    for s in styles.values():
-        by_colour.setdefault(s.colour, set()).add(s.marker)
-    assert all(len({"o", "h", "p", "8"} & markers) <= 1 for markers in by_colour.values())
+    # a colour comes back every 10 categories with another shape, not the neighbouring one in the list
+    assert styles["c0"].colour == styles["c10"].colour and styles["c0"].marker == "o"
+    assert styles["c10"].marker not in ("o", "s")
 
 
 def test_a_row_of_line_plots_shares_its_y_scale() -> None:
@@ -750,6 +749,13 @@ def test_a_trend_says_when_the_fit_fills_in_cells_without_a_value() -> None:
     assert (t.n_grid_cells, t.n_cells, t.n_filled) == (12, 11, 1)
     assert "of the 12 cells of its blocks and values, 1 has no value and the additive fit fills it in" \
         in trend_sentence(t)
+    # one block: a value nobody has stays without a mean, and nothing is said to be filled in
+    one = [r for r in recs if r.params["world"] == "w1"]
+    runs = runs_from_records(one)
+    t = next(t for t in trends(runs, study_design(runs), [METRIC_BY_KEY["max_horizontal_error_m"]])
+             if t.category == "a")
+    assert math.isnan(t.means[-1]) and (t.n_grid_cells, t.n_cells, t.n_filled) == (4, 3, 0)
+    assert "fills" not in trend_sentence(t)
 
 
 def test_small_changes_one_value_and_too_few_cells_are_not_called_trends(tmp_path: Path) -> None:

@@ -78,17 +78,39 @@ def test_a_batch_gives_the_records_of_single_runs(tmp_path: Path) -> None:
         assert metrics_without_timing(alone) == metrics_without_timing(together[run.run_id])
 
 
-def test_batches_are_cut_finer_to_keep_workers_busy() -> None:
+def test_batches_are_cut_finer_to_keep_workers_busy_but_never_within_a_seed() -> None:
     data = json.loads(json.dumps(SMALL))
     data["study"].update(controllers=["se3", "se3-adaptive"], repeats=3)
     runs = spec_from_mapping(data, source="<test>").runs()  # 2 margins (plans) x 2 controllers x 3 repeats
     assert len(runs) == 12
-    for min_batches, size, n_units in [(1, 64, 2), (8, 64, 8), (5, 64, 6), (12, 64, 12), (100, 64, 12), (1, 4, 4)]:
+    # a plan's runs of one seed (the two controllers of a repeat: a compared pair) stay in one batch
+    for min_batches, size, n_units in [(1, 64, 2), (8, 64, 6), (5, 64, 6), (12, 64, 6), (100, 64, 6), (1, 4, 4)]:
         units = batches(runs, size, min_batches=min_batches)
-        assert [r for u in units for r in u] == sorted(runs, key=lambda r: r.params["margin"])  # all, in order
-        assert len(units) == n_units  # at least min_batches (a share per plan, rounded up), at most one run each
+        assert sorted(r.run_id for u in units for r in u) == sorted(r.run_id for r in runs)
+        assert len(units) == n_units, (min_batches, size)
+        where = {r.run_id: k for k, u in enumerate(units) for r in u}
+        for a in runs:
+            for b in runs:
+                if a.params["margin"] == b.params["margin"] and a.seed == b.seed:
+                    assert where[a.run_id] == where[b.run_id]
         assert all(len({json.dumps(r.params["margin"]) for r in u}) == 1 and 1 <= len(u) <= size for u in units)
-        assert max(map(len, units)) - min(map(len, units)) <= 1
+        assert max(map(len, units)) - min(map(len, units)) <= 2  # whole seeds of 2 runs each
+
+
+def test_a_compared_pair_flies_one_plan_of_an_anytime_planner(tmp_path: Path) -> None:
+    """RRT* runs to its wall-clock limit, so two plans with one seed can differ: the runs of a
+    pair (the two controllers of a repeat) share one plan, on a pool cut into many batches too."""
+    data = json.loads(json.dumps(SMALL))
+    data["study"].update(planners=["ompl-rrtstar"], controllers=["se3", "se3-adaptive"], repeats=3,
+                         time_limit_s=0.05)
+    data["sweep"] = {"plant.mass_scale": [1.0, 1.1]}
+    spec = spec_from_mapping(data, source="<test>")
+    run_study(spec, tmp_path, workers=0, progress=False, batch_size=2)
+    recs = read_records(tmp_path)
+    by_seed: dict[int, set[float]] = {}
+    for r in recs.values():
+        by_seed.setdefault(r.seed, set()).add(r.metrics["path_length_m"])
+    assert len(by_seed) == 3 and all(len(lengths) == 1 for lengths in by_seed.values()), by_seed
 
 
 def test_same_spec_and_seed_give_the_same_metrics(tmp_path: Path) -> None:
@@ -495,3 +517,29 @@ def test_ctrl_c_says_what_was_kept_and_the_same_command_resumes(tmp_path, signam
     assert kept and 0 < int(kept.group(1)) < 1200, err
     with sqlite3.connect(out / "runs.sqlite") as db:
         assert db.execute("SELECT COUNT(*) FROM runs").fetchone()[0] == int(kept.group(1))
+
+
+def test_losing_the_race_for_a_new_folder_leaves_the_winners_folder(tmp_path: Path, monkeypatch) -> None:
+    """Sweep B finds no folder; sweep A creates and locks it before B's lock: B fails, A's folder stays."""
+    import fcntl
+
+    import quadopt.outputs as outputs
+    from quadopt.errors import StudyError
+
+    out = tmp_path / "race"
+    held = []
+    real = outputs.check_output_dir
+
+    def a_wins(path, option, create=True):
+        result = real(path, option, create=create)
+        f = open(Path(path) / ".lock", "w")  # noqa: SIM115 - held to the end of the test, as sweep A would
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        (Path(path) / "study.json").write_text("{}")
+        held.append(f)
+        return result
+
+    monkeypatch.setattr(outputs, "check_output_dir", a_wins)
+    with pytest.raises(StudyError, match="another sweep is running"):
+        run_study(small_spec(), out, workers=0, progress=False)
+    assert (out / "study.json").is_file()
+    held[0].close()

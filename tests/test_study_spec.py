@@ -188,6 +188,14 @@ def test_relative_world_paths_resolve_against_the_spec(tmp_path: Path) -> None:
     again = load_spec(write(moved, BASE.replace('["maze1"]', '["mine.json"]'))).runs()
     assert [r.run_id for r in again] == [r.run_id for r in spec.runs()]
     assert again[0].world_path != run.world_path
+    # another spelling of the same path is the same world (one name, the same runs); naming it twice is refused
+    dotted = load_spec(write(moved, BASE.replace('["maze1"]', '["./mine.json"]'))).runs()
+    assert [r.run_id for r in dotted] == [r.run_id for r in again] and dotted[0].params["world"] == "mine.json"
+    with pytest.raises(StudyError, match="names one world twice: 'mine.json'"):
+        load_spec(write(moved, BASE.replace('["maze1"]', '["mine.json", "./mine.json"]')))
+    absolute = str((moved / "mine.json").resolve())
+    with pytest.raises(StudyError, match="names one world twice"):  # one file, a relative and an absolute name
+        load_spec(write(moved, BASE.replace('["maze1"]', f'["mine.json", "{absolute}"]')))
     # other content under the same name: other runs
     w = load_world("maze2")
     w.save(moved / "mine.json")

@@ -53,7 +53,7 @@ def test_world_collision_exit_4(capsys, tmp_path):
     assert "collision" in capsys.readouterr().err
 
 
-def test_a_plan_file_is_judged_on_the_grid_it_was_planned_on(capsys, tmp_path):
+def test_a_plan_file_is_judged_on_the_grid_it_was_planned_on(capsys, caplog, tmp_path):
     plan = tmp_path / "plan.json"
     assert main(["plan", "--world", "maze1", "--margin", "0.15", "--json"]) == 0
     plan.write_text(capsys.readouterr().out)
@@ -63,6 +63,9 @@ def test_a_plan_file_is_judged_on_the_grid_it_was_planned_on(capsys, tmp_path):
     assert main(base) == 0 and json.loads(capsys.readouterr().out)["status"] == "success"
     assert main([*base, "--margin", "0.3"]) == 4  # an explicit --margin still decides
     assert json.loads(capsys.readouterr().out)["status"] == "collision"
+    # the plan of another world: its grid is not that world's, and the message says so
+    main(["trajectory", "--waypoints", str(plan), "--world", "office", "--generator", "bangbang", "--json"])
+    assert "the plan was made on world 'maze1', not 'office'" in caplog.text
 
 
 @pytest.mark.parametrize("content, match", [

@@ -181,6 +181,9 @@ def test_clearance_equals_brute_force_whatever_the_number_of_blocks():
     (dict(bounds_lower=[5, 0, 0]), "the bounds' lower corner [5.0, 0.0, 0.0] must lie below"),
     (dict(blocks_lower=[[0, 0, np.nan]], blocks_upper=[[1, 1, 1]]), "blocks_lower must be finite"),
     (dict(bounds_upper=[1, 2]), "bounds_upper must be 3 numbers"),
+    (dict(margin=-0.1), "margin must be a number >= 0"),
+    (dict(resolution=np.array([-0.1, 0.1, 0.1])), "resolution must be 3 numbers > 0"),
+    (dict(start=np.array([9.0, 9.0, 9.0])), "start [9.0, 9.0, 9.0] lies outside the bounds"),
 ])
 def test_a_world_built_directly_is_checked(kw, words) -> None:
     from quadopt.errors import WorldError
@@ -201,3 +204,10 @@ def test_a_misspelt_key_of_a_world_file_is_warned_about(caplog) -> None:
     said = [r.getMessage() for r in caplog.records]
     assert any("'resoluton' is not read (did you mean 'resolution'?)" in m for m in said)
     assert not any("colour_scheme" in m for m in said)  # another tool's key: kept quietly
+
+
+def test_a_world_keeps_its_own_read_only_arrays() -> None:
+    lo, hi = np.zeros(3), np.full(3, 5.0)
+    w = World(bounds_lower=lo, bounds_upper=hi, blocks_lower=np.zeros((0, 3)), blocks_upper=np.zeros((0, 3)))
+    lo[0] = 9.0  # the caller's array: changing it does not change the checked world
+    assert w.bounds_lower[0] == 0.0 and not w.bounds_lower.flags.writeable

@@ -80,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(words)
     except UsageError as exc:  # under --json too, stdout holds the one JSON object
         sys.stderr.write(f"{exc}\n")
-        if "--json" in words:
+        if any(len(w) > 3 and "--json".startswith(w) for w in words):  # argparse takes --js for --json
             sys.stdout.write(json.dumps({"status": "error", "exit_code": EXIT_BAD_INPUT, "message": str(exc)}) + "\n")
         return EXIT_BAD_INPUT
     if args.memory_limit is not None:  # the CLI's own setting, inherited by the workers it starts
@@ -97,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             return int(args.func(args) or 0)
     except QuadoptError as exc:
         return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")
+    except UsageError as exc:  # a command's own parser.error() after parsing
+        return _failed(args, EXIT_BAD_INPUT, str(exc).split(": ", 1)[-1])
     except MemoryError:  # a grid or a flight too large for this machine: bad input, not a crash
         return _failed(args, EXIT_BAD_INPUT, "error: out of memory; choose a coarser resolution, a smaller world or "
                        "a shorter duration")

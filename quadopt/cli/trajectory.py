@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from typing import Any
 
@@ -51,7 +52,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def load_waypoints(path: str) -> tuple[Any, dict[str, Any]]:
     """Waypoints (n, 3), m, from the JSON file ``path`` (``-``: standard input) holding a list of [x, y, z] or the
     object ``quadopt plan --json`` prints (its ``waypoints``), and the grid that plan was made on
-    (its ``margin``, m, and ``resolution``, m; empty for a plain list).
+    (its ``world`` name, ``margin``, m, and ``resolution``, m; empty for a plain list).
 
     Raises:
         TrajectoryError: missing or unreadable file, malformed or too deeply nested JSON, a plan that
@@ -70,7 +71,7 @@ def load_waypoints(path: str) -> tuple[Any, dict[str, Any]]:
         if data.get("status") not in (None, "solved"):
             raise TrajectoryError(f"--waypoints {label}: the plan holds no waypoints (its status is "
                                   f"{data.get('status')!r}: {data.get('message', '')})")
-        planned = {k: data[k] for k in ("margin", "resolution") if data.get(k) is not None}
+        planned = {k: data[k] for k in ("world", "margin", "resolution") if data.get(k) is not None}
         data = data["waypoints"]
     rule = f"--waypoints {label}: must be a JSON list of [x, y, z] numbers (or `quadopt plan --json` output)"
     if not isinstance(data, list):
@@ -116,11 +117,17 @@ def _trajectory(args: argparse.Namespace) -> int:
         # the grid `quadopt plan` and `quadopt fly` build for this start and goal (same defaults,
         # same bounds-margin relaxation), so a plan from `quadopt plan` is judged by the same rule
         # a plan file's path is judged on the grid it was planned on, unless --margin / --resolution say otherwise
+        world = load_world(args.world)
+        if planned and planned.get("world") != world.name:
+            logging.getLogger(__name__).warning(
+                "trajectory: the plan was made on world %r, not %r: its margin and resolution are not used",
+                planned.get("world"), world.name)
+            planned = {}
         margin = args.margin if args.margin is not None else planned.get("margin")
         resolution = resolution_arg(args.resolution) if args.resolution is not None else planned.get("resolution")
         if isinstance(resolution, list):
             resolution = tuple(resolution)
-        problem = PlanningProblem.from_world(load_world(args.world), start=waypoints[0], goal=waypoints[-1],
+        problem = PlanningProblem.from_world(world, start=waypoints[0], goal=waypoints[-1],
                                              resolution=resolution, margin=margin)
         grid = problem.grid
     # one-time work (lazy imports, first calls) before the timed call; generators load the grid's
