@@ -71,3 +71,8 @@ def test_numpy_bools_are_yes_or_no_in_plugin_parameters() -> None:
     assert quadopt.make_controller("se3", feedforward=np.bool_(True)).params.feedforward is True
     with pytest.raises(ParameterError, match="kp_z must be a number"):
         quadopt.make_controller("se3", kp_z=np.bool_(True))
+
+
+def test_dir_of_the_package_is_its_public_api() -> None:
+    public = [n for n in dir(quadopt) if not n.startswith("_")]
+    assert public and set(public) == set(quadopt.__all__) - {"__version__"}  # no Any, importlib, ...
