@@ -32,6 +32,7 @@ import numpy as np
 from quadopt import plugin
 from quadopt.control import Controller
 from quadopt.errors import ParameterError, PlanningError, QuadoptError, expect_type
+from quadopt.flatness import FeasibilityLimits, check_feasibility
 from quadopt.generation import FALLBACK_WARNING, GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
 from quadopt.metrics import INSIDE_MARGIN, MissionMetrics, mission_metrics, trajectory_peaks
@@ -182,6 +183,10 @@ class FlyConfig:
         return out
 
 
+#: Share of a flyable limit (tilt, thrust, body rate) from which a failed flight's warning names it.
+LIMIT_SHARE_HINT = 0.9
+
+
 class FlyStatus(enum.Enum):
     """Outcome of a mission."""
 
@@ -250,18 +255,37 @@ class FlyResult:
     @property
     def warnings(self) -> list[str]:
         """Sentences on what the status does not say: a generator that returned its fallback,
-        flatness-limit violations with their reason, a flown clearance inside the safety margin."""
+        flatness-limit violations with their reason, a failed flight's reference at the vehicle's
+        limits, a flown clearance inside the safety margin."""
         out: list[str] = []
         if self.generation is not None:
             if self.generation.fallback:
                 out.append(f"generation: {self.generation.generator} {FALLBACK_WARNING}: {self.generation.fallback}")
             out.extend(f"feasibility: {v}" for v in self.generation.feasibility_violations)
+        out.extend(self._limit_hint())
         clearance, margin = self.metrics.min_clearance_m, self.problem.grid.margin
         if math.isfinite(clearance) and clearance < margin:
             shown = next((t for d in (3, 6, 9) if float(t := f"{clearance:.{d}f}") < margin), f"{clearance!r}")
             out.append(f"the flight came {shown} m from an obstacle or bound, inside the {margin:g} m "
                        f"{INSIDE_MARGIN}")
         return out
+
+    def _limit_hint(self) -> list[str]:
+        """For a flight that failed in the air: the flyable limit its reference came nearest (as a
+        share of it), when that leaves the controller almost no authority to correct errors."""
+        if self.status not in (FlyStatus.COLLISION, FlyStatus.MISSED_GOAL, FlyStatus.DIVERGED) \
+                or self.trajectory is None:
+            return []
+        rep, limits = check_feasibility(self.trajectory), FeasibilityLimits()
+        shares = {"tilt": rep.max_tilt_rad / limits.max_tilt_rad, "thrust": rep.max_thrust_n / rep.thrust_limit_n,
+                  "body-rate": rep.max_body_rate_rad_s / limits.max_body_rate_rad_s}
+        name, share = max(shares.items(), key=lambda kv: kv[1])
+        if not share >= LIMIT_SHARE_HINT:
+            return []
+        off = self.controller_params.get("feedforward") is False
+        return [f"the reference uses {share:.0%} of the vehicle's {name} limit, leaving the controller almost no "
+                "authority to correct its errors" + ("; the controller's body-rate feed-forward is off "
+                                                     "(--controller-param feedforward=true)" if off else "")]
 
     def summary(self) -> dict[str, Any]:
         """The flat record printed by ``quadopt fly --json`` and stored by studies (JSON-able):

@@ -314,3 +314,17 @@ def test_flies_in_the_pipeline():
     s = r.summary()
     assert s["trajectory"] == "timeopt" and s["times"] == "optimised" and s["accel"] is None
 
+
+
+def test_a_failed_flight_at_the_vehicles_limits_names_the_limit():
+    """timeopt at its defaults uses nearly all of the tilt limit: with the feed-forward off se3 cannot
+    track it, and the warning says which limit and what to turn on; with it on the flight succeeds."""
+    from quadopt.flatness import FeasibilityLimits, check_feasibility
+    from quadopt.pipeline import FlyConfig, fly
+    off = fly(FlyConfig(world="maze1", trajectory="timeopt"))
+    on = fly(FlyConfig(world="maze1", trajectory="timeopt", controller_params={"feedforward": True}))
+    share = check_feasibility(off.trajectory).max_tilt_rad / FeasibilityLimits().max_tilt_rad
+    assert not off.success and share > 0.9 and on.success
+    hint = [w for w in off.warnings if "of the vehicle's tilt limit" in w]
+    assert hint and hint[0].startswith(f"the reference uses {share:.0%}") and "feedforward=true" in hint[0]
+    assert not any("of the vehicle's" in w for w in on.warnings)
