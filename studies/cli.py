@@ -40,7 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask cluster, e.g. tcp://HOST:8786 "
                    "(needs quadopt[cluster])")
     r.add_argument("--retry-errors", action="store_true", help="run again the runs recorded with status error")
-    r.add_argument("--dry-run", action="store_true", help="validate the spec and print its size; run nothing")
+    r.add_argument("--dry-run", action="store_true",
+                   help="validate the spec and the output folder and print the spec's size; run nothing")
     r.add_argument("--max-runs", type=int, metavar="N", help="refuse a study of more runs than this "
                    "(default 1,000,000, about 1 GB while it runs)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -108,11 +109,10 @@ def _run(args: argparse.Namespace) -> int:
         raise StudyError(f"--max-runs must be a whole number of runs >= 1, got {args.max_runs}")
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
-    if not args.dry_run:
-        try:  # before any run: a folder that cannot be written would lose every record
-            check_output_dir(out, "--out", create=False)
-        except OutputError as exc:
-            raise StudyError(str(exc)) from None
+    try:  # before any run (and in a dry run): a folder that cannot be written would lose every record
+        check_output_dir(out, "--out", create=False)
+    except OutputError as exc:
+        raise StudyError(str(exc)) from None
     if args.dry_run:
         if args.json:
             sys.stdout.write(json.dumps({"status": "checked", "study": spec.name, "source": spec.source,

@@ -412,6 +412,8 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     assert r.returncode == 2 and "is a file, not a folder" in r.stderr
     r = cli("study", "run", "margin_vs_accel", "--dry-run")
     assert r.returncode == 0 and "144 runs" in r.stdout
+    r = cli("study", "run", "margin_vs_accel", "--dry-run", "--out", str(tmp_path / "afile" / "o"))
+    assert r.returncode == 2 and "--out" in r.stderr  # the output folder is checked in a dry run too
     r = cli("study", "run", "margin_vs_accel", "--dry-run", "--json")
     d = json.loads(r.stdout)
     assert r.returncode == 0 and (d["status"], d["n_points"], d["repeats"], d["n_runs"]) == ("checked", 72, 2, 144)
