@@ -598,13 +598,10 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
         ParameterError: lists of different lengths, a negative seed, or a bad duration or x0.
     """
     for name, value, kind in (("config", config, SimConfig), ("model", model, VehicleParams),
-                              ("world", world, World), ("loop", loop, AttitudeLoop),
-                              ("limits", limits, FeasibilityLimits)):
+                              ("controller", controller, Controller), ("world", world, World),
+                              ("loop", loop, AttitudeLoop), ("limits", limits, FeasibilityLimits)):
         if value is not None:
             expect_type(value, kind, f"sim: {name}")
-    if controller is not None and not hasattr(controller, "compiled"):
-        raise ParameterError(f"sim: controller must be a Controller (quadopt.make_controller), got "
-                             f"{type(controller).__name__} {controller!r:.60}")
     for tr in trajs:
         expect_type(tr, Trajectory, "sim: the reference")
     for pl in plants or ():
