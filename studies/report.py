@@ -14,7 +14,7 @@ import csv
 import json
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -494,13 +494,8 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
         lines += ["## Flights inside their safety margin", "",
                   f"{len(inside)} of the {n_ok} successful runs came closer to an obstacle or bound than the margin "
                   "their path was planned with (the path kept it; the tracking error did not):", ""]
-        rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys]
-                + [str(r.repeat), _mm(r.metrics.get("margin")), _mm(r.metrics.get("min_clearance_m"))]
-                for r in inside[:50]]
-        lines += _table(["run"] + keys + ["repeat", "margin [mm]", "min clearance [mm]"], rows)
-        if len(inside) > 50:
-            lines.append(f"\n... {len(inside) - 50} more in runs.csv")
-        lines.append("")
+        lines += _run_table(inside, keys, ("margin [mm]", "min clearance [mm]"),
+                            lambda r: [_mm(r.metrics.get("margin")), _mm(r.metrics.get("min_clearance_m"))])
     fell_back = [r for r in records if r.metrics.get("trajectory_fallback") is True]
     if fell_back:
         gens = ", ".join(f"`{g}`" for g in dict.fromkeys(str(r.params.get("trajectory")) for r in fell_back))
@@ -508,31 +503,36 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                   f"{len(fell_back)} of the {len(records)} runs flew the fallback trajectory of their generator "
                   f"({gens}), not its own (timeopt: the minimum-snap initial guess); they are counted as that "
                   "generator's runs above (`trajectory_fallback` in runs.csv):", ""]
-        rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat), _fallback_reason(r)]
-                for r in fell_back[:50]]
-        lines += _table(["run"] + keys + ["repeat", "why"], rows)
-        if len(fell_back) > 50:
-            lines.append(f"\n... {len(fell_back) - 50} more in runs.csv")
-        lines.append("")
+        lines += _run_table(fell_back, keys, ("why",), lambda r: [_fallback_reason(r)])
     bad = [r for r in records if r.status != "success"]
     if bad:
         lines += ["## Runs that did not succeed", ""]
-        rows = []
-        for r in bad[:50]:
-            msg = str(r.message or "").replace("|", "/").replace("\n", " ")[:160]
-            rows.append([r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat), r.status, msg])
-        lines += _table(["run"] + keys + ["repeat", "status", "message"], rows)
-        if len(bad) > 50:
-            lines.append(f"\n... {len(bad) - 50} more in runs.csv")
-        lines.append("")
+        lines += _run_table(bad, keys, ("status", "message"),
+                            lambda r: [r.status, _table_text(str(r.message or ""))])
     return "\n".join(lines)
+
+
+def _run_table(records: Sequence[RunRecord], keys: Sequence[str], columns: Sequence[str],
+               cells: Callable[[RunRecord], list[str]], most: int = 50) -> list[str]:
+    """Lines of a table of ``records`` (the first ``most``): run id, the values of ``keys``, the
+    repeat, then ``columns`` filled by ``cells``; the number left out is said below it."""
+    rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat)] + cells(r) for r in records[:most]]
+    lines = _table(["run", *keys, "repeat", *columns], rows)
+    if len(records) > most:
+        lines.append(f"\n... {len(records) - most} more in runs.csv")
+    return [*lines, ""]
+
+
+def _table_text(text: str) -> str:
+    """``text`` fit for a Markdown table cell: no pipe, no line break, at most 160 characters."""
+    return text.replace("|", "/").replace("\n", " ")[:160]
 
 
 def _world_grids(records: Sequence[RunRecord], set_keys: set[str]) -> list[str]:
     """For a margin or resolution the spec neither fixes nor sweeps: each world's value as its
     runs flew it (the world file's, else the report's default), e.g. "maze1: margin 0.3 m"."""
     out = []
-    for key, what in (("margin", "margin"), ("resolution", "resolution")):
+    for key in ("margin", "resolution"):
         if key in set_keys:
             continue
         per_world: dict[str, list[str]] = {}
@@ -546,7 +546,7 @@ def _world_grids(records: Sequence[RunRecord], set_keys: set[str]) -> list[str]:
             if text not in seen:
                 seen.append(text)
         if per_world:
-            out.append(f"{what} " + ", ".join(f"{w} {' / '.join(v)}" for w, v in per_world.items()))
+            out.append(f"{key} " + ", ".join(f"{w} {' / '.join(v)}" for w, v in per_world.items()))
     return out
 
 
@@ -558,7 +558,7 @@ def _mm(value_m: Any) -> str:
 def _fallback_reason(rec: RunRecord) -> str:
     """The reason a run's generator returned its fallback, from its warnings (for a table cell)."""
     text = next((str(w) for w in rec.metrics.get("warnings") or [] if FALLBACK_WARNING in str(w)), "")
-    return text.split(": ", 2)[-1].replace("|", "/").replace("\n", " ")[:160]
+    return _table_text(text.split(": ", 2)[-1])
 
 
 def write_study_report(out_dir: Path) -> list[Path]:

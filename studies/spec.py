@@ -541,13 +541,14 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
     seen_plants: set[str] = set()
     seen_plugins: set[str] = set()
     seen_problems: set[str] = set()
+    world_paths = dict(spec.world_paths)
     for p in spec.points():
         swept = {k: p[k] for k in spec.swept_keys if k in p}
         where = ", ".join(f"{k} = {v!r}" for k, v in swept.items()) or "the fixed values"
         table = "sweep" if spec.sweep else "study"
         key = ", ".join(k for k, _ in spec.sweep) or None
         try:
-            cfg = config_for(p, 0, dict(spec.world_paths).get(p["world"], ""))
+            cfg = config_for(p, 0, world_paths.get(p["world"], ""))
         except (QuadoptError, TypeError, ValueError) as exc:
             raise c.fail(table, key, f"at {where}: {exc}") from None
         pk = json.dumps(cfg.plant, sort_keys=True)
