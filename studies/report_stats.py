@@ -1375,19 +1375,35 @@ def _block_directions(cells: Mapping[tuple, list[float]]) -> tuple[int, int, int
     return n, up, down
 
 
-def _drop_hopeless(family: list[list[Any]], alpha: float) -> None:
+@dataclass(slots=True)
+class _FamilyRow:
+    """One category's trend numbers while its Holm family is settled (internal): its cells and
+    what :func:`_trend_numbers` gives of them."""
+
+    category: str
+    cells: dict[tuple, list[float]]
+    means: tuple[float, ...]
+    n_runs: int
+    n_cells: int
+    rho: float
+    p: float
+    decided: Direction | None
+    floor: float
+    n_corrected: int = 1
+
+
+def _drop_hopeless(family: list[_FamilyRow], alpha: float) -> None:
     """Untest the trends of a Holm family that could not be significant: with m tests, the best a
     trend can get is m times its smallest p. Each such one becomes TOO_FEW_ORDERS with that
-    corrected floor; the others stay in the family (rows: key, metric, category, means, runs,
-    cells, rho, p, decided, floor, family size)."""
-    tested = [r for r in family if math.isfinite(r[7])]
+    corrected floor; the others stay in the family."""
+    tested = [r for r in family if math.isfinite(r.p)]
     m = len(tested)
     for r in tested:
-        if m * r[9] > alpha:
-            r[6] = r[7] = math.nan
-            r[8] = Direction.TOO_FEW_ORDERS
-            r[9] = min(1.0, m * r[9])
-            r[10] = m
+        if m * r.floor > alpha:
+            r.rho = r.p = math.nan
+            r.decided = Direction.TOO_FEW_ORDERS
+            r.floor = min(1.0, m * r.floor)
+            r.n_corrected = m
 
 
 def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpec], alpha: float = ALPHA
@@ -1395,33 +1411,32 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
     """Every :attr:`MetricSpec.trend` metric of ``metrics`` against every swept numeric key of
     ``design``, per category, over ``runs``; significant at ``alpha`` after the Holm correction,
     moving when its adjusted means also change by more than the metric's tolerance."""
-    raw = []
+    out = []
     for key in design.numeric_keys:
         rows = _trend_rows(runs, design, key)
-        for m in metrics:
-            if m.trend:
-                cells = {cat: _trend_cells(rows[cat], m) for cat in design.categories}
-                family = [[key, m, cat, *_trend_numbers(cells[cat], design.values[key]), 1]
-                          for cat in design.categories]
-                _drop_hopeless(family, alpha)
-                raw += [(*r, pa, _block_directions(cells[r[2]]), _filled(cells[r[2]], design.values[key], r[3]))
-                        for r, pa in zip(family, holm([r[7] for r in family]))]
-    out = []
-    for key, m, cat, means, n_runs, n_cells, rho, p, decided, floor, n_family, pa, (nb, up, down), (grid, filled) \
-            in raw:
-        t = Trend(key=key, metric=m.key, category=cat, x=design.values[key], means=means, n_runs=n_runs,
-                  n_cells=n_cells, rho=rho, p_value=p, p_adjusted=pa, direction=Direction.NO_SIGNIFICANT_TREND,
-                  n_blocks=nb, n_rising=up, n_falling=down, smallest_p=floor, n_corrected=n_family,
-                  n_grid_cells=grid, n_filled=filled)
-        if decided is not None:
-            d = decided
-        elif pa >= alpha:
-            d = Direction.NO_SIGNIFICANT_TREND
-        elif m.tolerance is not None and not t.change > m.tolerance:
-            d = Direction.BELOW_TOLERANCE
-        else:
-            d = Direction.RISES if rho > 0 else Direction.FALLS
-        out.append(dataclasses.replace(t, direction=d))
+        values = design.values[key]
+        for m in (m for m in metrics if m.trend):
+            family = []
+            for cat in design.categories:
+                cells = _trend_cells(rows[cat], m)
+                family.append(_FamilyRow(cat, cells, *_trend_numbers(cells, values)))
+            _drop_hopeless(family, alpha)
+            for r, pa in zip(family, holm([r.p for r in family])):
+                nb, up, down = _block_directions(r.cells)
+                grid, filled = _filled(r.cells, values, r.means)
+                t = Trend(key=key, metric=m.key, category=r.category, x=values, means=r.means, n_runs=r.n_runs,
+                          n_cells=r.n_cells, rho=r.rho, p_value=r.p, p_adjusted=pa,
+                          direction=Direction.NO_SIGNIFICANT_TREND, n_blocks=nb, n_rising=up, n_falling=down,
+                          smallest_p=r.floor, n_corrected=r.n_corrected, n_grid_cells=grid, n_filled=filled)
+                if r.decided is not None:
+                    d = r.decided
+                elif pa >= alpha:
+                    d = Direction.NO_SIGNIFICANT_TREND
+                elif m.tolerance is not None and not t.change > m.tolerance:
+                    d = Direction.BELOW_TOLERANCE
+                else:
+                    d = Direction.RISES if r.rho > 0 else Direction.FALLS
+                out.append(dataclasses.replace(t, direction=d))
     return tuple(out)
 
 
