@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
+from quadopt.errors import OutputError
 from quadopt.metrics import first_crossing
 from quadopt.outputs import save_figure
 from quadopt.pipeline import FlyResult
@@ -21,7 +22,8 @@ from quadopt.plots import plot_plan
 from quadopt.sim import Flight
 from quadopt.step import AXES, StepResponse
 
-__all__ = ["plot_step_response", "plot_mission", "plot_positions", "plot_velocities", "plot_attitude",
+__all__ = ["FIGURE_KINDS", "check_figure_folder",
+           "plot_step_response", "plot_mission", "plot_positions", "plot_velocities", "plot_attitude",
            "plot_body_rates", "write_flight_figures", "figure_prefix"]
 
 _AXIS_NAMES = ("x", "y", "z")
@@ -148,6 +150,28 @@ def figure_prefix(result: FlyResult) -> str:
     return "_".join(str(p).replace("/", "-").replace(" ", "-") for p in parts)
 
 
+#: The figures of a flight, by the end of their file names (``{prefix}_{kind}.png``).
+FIGURE_KINDS = ("3d", "position", "velocity", "orientation", "angular_velocity")
+
+
+def check_figure_folder(out_dir: Path | str, option: str = "--plot") -> None:
+    """Refuse, before the flight, a folder ``out_dir`` holding something that is not a regular file
+    under a name a flight's figure could take (``*_position.png`` a folder, say), which
+    :func:`write_flight_figures` could not replace; ``option`` names it in the message.
+
+    Raises:
+        OutputError: such an entry exists.
+    """
+    folder = Path(out_dir)
+    if not folder.is_dir():
+        return
+    for kind in FIGURE_KINDS:
+        for entry in folder.glob(f"*_{kind}.png"):
+            if not entry.is_file():
+                raise OutputError(f"{option} {out_dir}: {entry.name} is not a regular file (a folder?), and a "
+                                  "figure of this flight may take that name; move it or name another folder")
+
+
 def write_flight_figures(result: FlyResult, out_dir: Path | str, prefix: str = "") -> list[Path]:
     """Write the report's figures for the mission ``result`` into the existing folder ``out_dir``;
     returns the files written (atomically).
@@ -157,11 +181,11 @@ def write_flight_figures(result: FlyResult, out_dir: Path | str, prefix: str = "
     """
     out = Path(out_dir)
     name = prefix or figure_prefix(result)
-    figs = {"3d": plot_mission(result)}
+    figs = {FIGURE_KINDS[0]: plot_mission(result)}
     f = result.flight
     if f is not None:
-        figs.update(position=plot_positions(f, f"XYZ position, {name}"),
-                    velocity=plot_velocities(f, f"Linear velocity, {name}"),
-                    orientation=plot_attitude(f, f"Orientation, {name}"),
-                    angular_velocity=plot_body_rates(f, f"Angular velocity, {name}"))
+        figs.update(zip(FIGURE_KINDS[1:], (plot_positions(f, f"XYZ position, {name}"),
+                                           plot_velocities(f, f"Linear velocity, {name}"),
+                                           plot_attitude(f, f"Orientation, {name}"),
+                                           plot_body_rates(f, f"Angular velocity, {name}"))))
     return [save_figure(fig, out / f"{name}_{kind}.png") for kind, fig in figs.items()]

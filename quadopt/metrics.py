@@ -9,6 +9,7 @@ as in python-control's ``step_info``. Crossing times are linearly interpolated b
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
@@ -24,7 +25,7 @@ if TYPE_CHECKING:
     from quadopt.world import World
 
 __all__ = ["StepInfo", "step_info", "first_crossing", "TrackingErrors", "tracking_errors", "MissionMetrics",
-           "mission_metrics", "trajectory_peaks",
+           "mission_metrics", "trajectory_peaks", "flight_clearance",
            "METRIC_KEYS"]
 
 
@@ -189,14 +190,18 @@ class MissionMetrics:
 
     The JSON keys of ``quadopt fly --json`` and of study records are these field names
     (:data:`METRIC_KEYS`); per-axis arrays become ``{"x", "y", "z"}`` objects. NaN where undefined
-    (no flight, no trajectory).
+    (no flight, no trajectory). The tracking errors are over the whole logged flight after any
+    pre-roll: the trajectory, then the hover of :attr:`~quadopt.sim.SimConfig.settle_time_s` at its
+    end (up to the collision or divergence of a flight that failed).
 
     Attributes:
         reached_goal: the flight completed and ended within the goal tolerance.
         collided: the flight hit an obstacle or left the bounds.
         goal_error_m: distance from the final position to the goal, m.
         flight_time_s: duration of the trajectory, s.
-        min_clearance_m: smallest distance from the flown path to an un-inflated obstacle or bound, m.
+        min_clearance_m: smallest signed distance from the flown path (its logged positions and, for
+            a collision, the impact point) to an un-inflated obstacle or bound, m; at most 0 for a
+            collision (:func:`flight_clearance`).
         position_rmse_m: root-mean-square 3-D position error against the reference, m.
         max_position_error_m: largest 3-D position error, m.
         max_horizontal_error_m: largest x-y position error, m.
@@ -270,6 +275,16 @@ def trajectory_peaks(traj: Trajectory) -> tuple[float, float]:
     return traj.peak_norm(1), traj.peak_norm(2)
 
 
+def flight_clearance(flight: Flight, world: World) -> float:
+    """Smallest signed distance from ``flight``'s path to ``world``'s un-inflated obstacles and bounds, m:
+    over its logged positions and, for a collision, its impact point (at most 0: the colliding step
+    touched a block or left the bounds; negative by the depth the impact point is inside)."""
+    c = float(world.clearance(flight.position).min()) if flight.position.size else math.inf
+    if flight.impact_position is not None:
+        c = min(c, float(world.clearance(flight.impact_position)), 0.0)
+    return c
+
+
 def mission_metrics(plan: PlanResult, generation: GenerationResult | None, flight: Flight | None,
                     world: World, goal: np.ndarray, goal_tolerance_m: float,
                     peaks: tuple[float, float] | None = None) -> MissionMetrics:
@@ -311,7 +326,7 @@ def mission_metrics(plan: PlanResult, generation: GenerationResult | None, fligh
     return MissionMetrics(
         **base, reached_goal=bool(flight.success and goal_error <= goal_tolerance_m),
         collided=flight.status is FlightStatus.COLLISION, goal_error_m=goal_error,
-        min_clearance_m=float(world.clearance(flight.position).min()),
+        min_clearance_m=flight_clearance(flight, world),
         position_rmse_m=tr.position_rmse_m, max_position_error_m=tr.max_position_error_m,
         max_horizontal_error_m=float(np.linalg.norm(e[:, :2], axis=1).max()),
         max_vertical_error_m=float(np.abs(e[:, 2]).max()), mean_z_error_m=float(e[:, 2].mean()),

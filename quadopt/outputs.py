@@ -77,22 +77,30 @@ def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] |
     return p
 
 
-def check_output_dir(path: str | Path, option: str, create: bool = True) -> Path:
+def check_output_dir(path: str | Path, option: str, create: bool = True, parents: bool = False) -> Path:
     """Refuse, before any work, a folder ``path`` that cannot be written; create it when it is
-    missing and its parent exists (``create``). ``option`` names it in the message.
+    missing and its parent exists (``create``), or, with ``parents``, missing folders above it
+    too (as ``mkdir -p``). ``option`` names it in the message.
 
     Raises:
-        OutputError: ``path`` is a file, its parent folder is missing, or it is not writable.
+        OutputError: ``path`` (or, with ``parents``, a folder above it) is a file, its parent
+            folder is missing (without ``parents``), or it is not writable.
     """
     p = Path(path)
     what = f"{option} {path}"
     if p.exists() and not p.is_dir():
         raise OutputError(f"{what}: is a file, not a folder")
     if not p.exists():
-        _writable_dir(_resolved(p, what).parent, what)
+        above = _resolved(p, what).parent
+        if parents:
+            while not above.exists():
+                above = above.parent
+            if not above.is_dir():
+                raise OutputError(f"{what}: {above} is a file, not a folder")
+        _writable_dir(above, what)
         if create:
             try:
-                p.mkdir()
+                p.mkdir(parents=parents)
             except OSError as exc:
                 raise OutputError(f"{what}: cannot create the folder: {exc.strerror or exc}") from None
         return p

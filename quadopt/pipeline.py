@@ -264,7 +264,7 @@ class FlyResult:
             out.extend(f"feasibility: {v}" for v in self.generation.feasibility_violations)
         out.extend(self._limit_hint())
         clearance, margin = self.metrics.min_clearance_m, self.problem.grid.margin
-        if math.isfinite(clearance) and clearance < margin:
+        if math.isfinite(clearance) and clearance < margin and not self.metrics.collided:  # a collision says more
             shown = next((t for d in (3, 6, 9) if float(t := f"{clearance:.{d}f}") < margin), f"{clearance!r}")
             out.append(f"the flight came {shown} m from an obstacle or bound, inside the {margin:g} m "
                        f"{INSIDE_MARGIN}")

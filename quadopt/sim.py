@@ -153,6 +153,9 @@ class Flight:
         controller_log_names: their names, with units, (L,).
         controller_step_time_s: wall time of each controller call, s, (N,) (Python path; None
             on the compiled path, where the call is inside the kernel).
+        impact_position: on a collision, the position that ended the first physics step touching
+            an obstacle or leaving the bounds, m, (3,) (between the samples of ``position``, which
+            stop at the last offboard tick before it); None otherwise.
 
     Flights of one batch that fly the same trajectory share their ``ref_*`` arrays.
     """
@@ -181,6 +184,7 @@ class Flight:
     controller_log: np.ndarray | None = None
     controller_log_names: tuple[str, ...] = ()
     controller_step_time_s: np.ndarray | None = None
+    impact_position: np.ndarray | None = None
 
     @property
     def success(self) -> bool:
@@ -204,8 +208,8 @@ class Flight:
         """This flight from its first sample at or after ``t0`` (s) on (e.g. the mission after a
         pre-roll hover); status, message and end time stay the flight's."""
         i = int(np.searchsorted(self.t, t0 - 1e-9))
-        arrays = {f.name: getattr(self, f.name)[i:] for f in dataclasses.fields(self)
-                  if isinstance(getattr(self, f.name), np.ndarray) and getattr(self, f.name).shape[:1] == self.t.shape}
+        arrays = {f.name: getattr(self, f.name)[i:] for f in dataclasses.fields(self) if f.name != "impact_position"
+                  and isinstance(getattr(self, f.name), np.ndarray) and getattr(self, f.name).shape[:1] == self.t.shape}
         return dataclasses.replace(self, **arrays)
 
     @property
@@ -283,7 +287,8 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
     Updates ``x`` and the ring buffer; ``counters`` = [physics steps taken]; ``path`` is scratch of
     shape (n_att n_phys + 3, 3) (the period's positions, then the broad phase's box). Divergence
     is checked at every step; collision after the period, step by step up to the divergence (the
-    same first event as checking each step as it is taken). Returns (status code, ring-buffer head).
+    same first event as checking each step as it is taken); on a collision ``path[0]`` holds the
+    position that ended the colliding step. Returns (status code, ring-buffer head).
     """
     _command_matrix(cmd, rdes)
     for a in range(3):
@@ -322,6 +327,8 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
                                   path[last:])
         if hit != _OK:
             counters[0] += i
+            for a in range(3):
+                path[0, a] = path[i, a]
             return hit, head
     counters[0] += m
     return status, head
@@ -338,8 +345,9 @@ def _command_ok(cmd):  # pragma: no cover - compiled
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
               dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
-              log_c):  # pragma: no cover - compiled
-    """Fly one flight with the compiled controller ``step``; returns (status, ticks, steps, end time)."""
+              log_c, impact):  # pragma: no cover - compiled
+    """Fly one flight with the compiled controller ``step``; returns (status, ticks, steps, end time)
+    and, on a collision, writes the position that ended the colliding step into ``impact`` (3,)."""
     n_ticks = ref.shape[0]
     n_log = log_c.shape[1]
     x = x0.copy()
@@ -380,6 +388,9 @@ def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, late
                                 ncmd, rdes, path, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax,
                                 counters)
         if status != _OK:
+            if status == _COLLISION or status == _OUT_OF_BOUNDS:
+                for a in range(3):
+                    impact[a] = path[0, a]
             return status, ticks, counters[0], counters[0] * dt
     return status, ticks, counters[0], counters[0] * dt
 
@@ -394,28 +405,29 @@ _RESULT = types.Tuple((types.int64, types.int64, types.int64, types.float64))
 
 @numba.njit(_RESULT(_STEP, _F2, _F1, _F1, _F1, _F1, _F1, _F1, _F2, types.int64, types.int64, types.int64,
                     types.float64, types.float64, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean,
-                    types.float64, types.float64, _F2, _F2, _F2, _F2), cache=True, nogil=True, error_model="numpy")
+                    types.float64, types.float64, _F2, _F2, _F2, _F2, _F1), cache=True, nogil=True,
+         error_model="numpy")
 def _fly_one(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys, dt, t0,
              dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
-             log_c):  # pragma: no cover - compiled
+             log_c, impact):  # pragma: no cover - compiled
     """One flight (explicit signature: compiled once for every controller, cached on disk)."""
     return _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, latency_steps, n_att, n_phys,
                      dt, t0, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd,
-                     log_meas, log_c)
+                     log_meas, log_c, impact)
 
 
 @numba.njit(types.void(_STEP, _F3, _I1, _F2, _F2, _F1, _F1, _F1, _F1, _F3, _I1, types.int64, types.int64,
                        types.float64, _F1, types.float64, _F2, _F2, _I1, _F1, _F1, _F1, types.boolean, types.float64,
-                       types.float64, _F3, _F3, _F3, _F3, _F2), cache=True, parallel=True, error_model="numpy")
+                       types.float64, _F3, _F3, _F3, _F3, _F2, _F2), cache=True, parallel=True, error_model="numpy")
 def _fly_batch(step, refs, n_ticks, x0s, plants, model, onboard, cparams, cstate, noises, latencies, n_att, n_phys,
                dt, t0s, dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
-               log_c, out):  # pragma: no cover - compiled
+               log_c, out, impacts):  # pragma: no cover - compiled
     for f in numba.prange(refs.shape[0]):
         n = n_ticks[f]
         s, ticks, steps, tend = _fly_core(step, refs[f, :n], x0s[f], plants[f], model, onboard, cparams, cstate,
                                           noises[f, :n], latencies[f], n_att, n_phys, dt, t0s[f], dt_pos, blo, bhi,
                                           bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x[f, :n],
-                                          log_cmd[f, :n], log_meas[f, :n], log_c[f, :n])
+                                          log_cmd[f, :n], log_meas[f, :n], log_c[f, :n], impacts[f])
         out[f, 0] = s
         out[f, 1] = ticks
         out[f, 2] = steps
@@ -520,11 +532,12 @@ class _Logs:
 
 
 def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall: float, logs: _Logs,
-            config: SimConfig, controller: Controller, log_names: tuple[str, ...],
+            config: SimConfig, controller: Controller, log_names: tuple[str, ...], impact: np.ndarray,
             step_times: np.ndarray | None = None, message: str | None = None) -> Flight:
     msg = _MESSAGES[code] if message is None else message
+    hit = code in (_COLLISION, _OUT_OF_BOUNDS)
     if code != _OK:
-        pos = logs.x[ticks - 1, 0:3]
+        pos = impact if hit else logs.x[ticks - 1, 0:3]
         msg = f"{msg} at t = {p.t[0] + t_end:.3f} s near {(np.round(pos, 3) + 0.0).tolist()}"  # no -0.0
         if code in (_DIVERGED_SPEED, _DIVERGED_RATE):
             msg += f" (limits {config.max_speed} m/s, {config.max_body_rate} rad/s)"
@@ -538,7 +551,8 @@ def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall:
         status=_status(code), message=msg, end_time_s=float(p.t[0] + t_end), sim_wall_time_s=wall,
         physics_steps=int(steps), controller=controller.spec.name,
         commands_body_rates=bool(controller.commands_body_rates), controller_log=logs.ctrl[:n],
-        controller_log_names=log_names, controller_step_time_s=None if step_times is None else step_times[:n])
+        controller_log_names=log_names, controller_step_time_s=None if step_times is None else step_times[:n],
+        impact_position=np.array(impact, dtype=float) if hit else None)
 
 
 def default_controller() -> Controller:
@@ -647,6 +661,7 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
     logs = [_Logs(np.zeros((n_max, STATE_SIZE)), np.zeros((n_max, CMD_SIZE)), np.zeros((n_max, 3)),
                   np.zeros((n_max, n_log))) for _ in range(nf)]
     out = np.zeros((nf, 4))
+    impacts = np.full((nf, 3), np.nan)
     t0 = time.perf_counter()
     if parallel and nf > 1:
         refs = np.zeros((nf, n_max, REF_SIZE))
@@ -663,7 +678,7 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
                    cc.state0, noises, np.array([p.latency_steps for p in preps], dtype=np.int64),
                    config.attitude_substeps, config.physics_substeps, dt, np.array([p.t[0] for p in preps]), dt_pos,
                    blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed, config.max_body_rate, lx, lc, lm, lg,
-                   out)
+                   out, impacts)
         logs = [_Logs(lx[i], lc[i], lm[i], lg[i]) for i in range(nf)]
     else:
         for i, p in enumerate(preps):
@@ -671,10 +686,10 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
             out[i] = _fly_one(cc.step, p.ref, p.x0, p.plant, model, onboard, cc.params, cc.state0, p.noise,
                               p.latency_steps, config.attitude_substeps, config.physics_substeps, dt, float(p.t[0]),
                               dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check, config.max_speed,
-                              config.max_body_rate, lg_.x, lg_.cmd, lg_.meas, lg_.ctrl)
+                              config.max_body_rate, lg_.x, lg_.cmd, lg_.meas, lg_.ctrl, impacts[i])
     wall = (time.perf_counter() - t0) / nf
     return [_flight(p, int(out[i, 1]), int(out[i, 0]), int(out[i, 2]), float(out[i, 3]), wall, logs[i], config,
-                    controller, cc.log_names) for i, p in enumerate(preps)]
+                    controller, cc.log_names, impacts[i]) for i, p in enumerate(preps)]
 
 
 def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, config: SimConfig,
@@ -730,4 +745,5 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
             break
     wall = time.perf_counter() - t0
     steps = int(counters[0])
-    return _flight(p, ticks, code, steps, steps * dt, wall, logs, config, controller, names, step_times, message)
+    return _flight(p, ticks, code, steps, steps * dt, wall, logs, config, controller, names, path[0], step_times,
+                   message)

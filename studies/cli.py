@@ -110,7 +110,7 @@ def _run(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
     try:  # before any run (and in a dry run): a folder that cannot be written would lose every record
-        check_output_dir(out, "--out", create=False)
+        check_output_dir(out, "--out", create=False, parents=True)
     except OutputError as exc:
         raise StudyError(str(exc)) from None
     if args.dry_run:

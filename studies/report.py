@@ -183,6 +183,15 @@ def _test_numbers(t: PairedTest, m: MetricSpec, adjusted: bool) -> str:
             f"{t.statistic:g}, {p}")
 
 
+def _holm_words(c: Comparison) -> str:
+    n = sum(math.isfinite(x.p_value) for x in c.tests)
+    return f" after the Holm correction over {n} tests" if n > 1 else ""
+
+
+def _better_worse(t: PairedTest) -> str:
+    return f"better in {t.n_better} of {_count(t.n_pairs, 'pair')}, worse in {t.n_worse}"
+
+
 def comparison_sentence(c: Comparison) -> str:
     """The sentence summary.md gives for ``c``, chosen by its verdict and filled with its numbers."""
     s = _comparison_sentence(c)
@@ -199,7 +208,10 @@ def _comparison_sentence(c: Comparison) -> str:
         return f"{head}: nothing to compare ({only})."
     t = c.headline
     several = len(c.tests) > 1
-    means = f"mean {_value(t.mean_best, m)} for `{t.best}`, {_value(t.mean_other, m)} for `{t.other}`"
+    over = "over the runs every category has" if c.ranked_on == "common pairs" else "over its own runs"
+    mean = "mean magnitude" if c.better is Better.CLOSER_TO_ZERO else "mean"
+    means = (f"{mean} {_value(c.means[0], m)} for `{t.best}`, {_value(c.means[c.ranking.index(t.other)], m)} for "
+             f"`{t.other}` ({over})")
     if all(x.verdict is Verdict.NO_DIFFERENCE for x in c.tests):
         every = "both" if len(c.ranking) == 2 else f"all {len(c.ranking)}"
         return (f"{head}: no difference: {_names(c.ranking)} ({every}) give the same value in every pair "
@@ -227,6 +239,12 @@ def _comparison_sentence(c: Comparison) -> str:
              f"non-zero paired difference, {_diff(t.mean_difference, m)}, is within the metric's "
              f"{_value(m.tolerance or 0.0, m)} tolerance ({means}; {_test_numbers(t, m, several)}); no winner "
              "claimed.")
+    elif t.verdict is Verdict.UNTESTABLE:
+        s = (f"{head}: not testable between `{t.best}` and `{t.other}`: "
+             f"{_count(t.n_nonzero, 'non-zero paired difference')} allow p ≥ {_p(t.smallest_p)} at best"
+             f"{_holm_words(c)}, not below α = {c.alpha:g}, whatever the differences; {means}; {_better_worse(t)}; "
+             "no winner claimed, nor an absence of a difference (more repeats, worlds or swept values would "
+             "allow a test).")
     elif t.verdict is Verdict.TOO_FEW_PAIRS:
         s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: "
              f"{_count(t.n_nonzero, 'non-zero paired difference')} of {_count(t.n_pairs, 'pair')} (the Wilcoxon "
@@ -242,6 +260,7 @@ def _comparison_sentence(c: Comparison) -> str:
         beaten = [x for x in rest if x.verdict is Verdict.WINNER]
         nsd = [x for x in rest if x.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE]
         few = [x for x in rest if x.verdict is Verdict.TOO_FEW_PAIRS]
+        untestable = [x for x in rest if x.verdict is Verdict.UNTESTABLE]
         same = [x for x in rest if x.verdict is Verdict.NO_DIFFERENCE]
         small = [x for x in rest if x.verdict is Verdict.BELOW_TOLERANCE]
         parts = []
@@ -254,6 +273,9 @@ def _comparison_sentence(c: Comparison) -> str:
                          f"(Holm-adjusted p {'= 1' if low >= 1.0 else '≥ ' + _p(low)})")
         if few:
             parts.append(f"too few pairs against {_names([x.other for x in few])}")
+        if untestable:
+            parts.append(f"not testable against {_names([x.other for x in untestable])} (too few pairs for "
+                         "significance after the correction)")
         if same:
             parts.append(f"the same values as {_names([x.other for x in same])}")
         if small:
@@ -445,10 +467,12 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                   "index form a pair; a block whose repeats reproduce one value in both (a deterministic metric such "
                   "as flight time) gives one pair, and a swept key that leaves every pair exactly as it is (the plant "
                   "for the flight time) is not counted as more pairs. The categories are ranked by their mean over "
-                  "the pairs every "
-                  "category has; the first is tested against each other one with the two-sided Wilcoxon signed-rank "
+                  "the pairs every category has (the means quoted); "
+                  "the first is tested against each other one with the two-sided Wilcoxon signed-rank "
                   f"test, Holm-corrected over those tests (not across metrics), at α = {a.alpha:g}. A test needs "
-                  f"{MIN_PAIRS} non-zero paired differences. Effect size: the matched-pairs rank-biserial "
+                  f"{MIN_PAIRS} non-zero paired differences, and is not testable when even differences all of one "
+                  "sign could not be significant after the correction (n differences give p ≥ 2/2^n, times the "
+                  "tests). Effect size: the matched-pairs rank-biserial "
                   "correlation r "
                   "(+1: the first is better in every pair) and the median paired difference (positive: the first is "
                   "better). A significant difference whose mean non-zero paired difference is within the metric's "

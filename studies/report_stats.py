@@ -56,7 +56,8 @@ from scipy import stats as sps
 from quadopt.errors import StudyError
 
 __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
-           "PARETO_METRICS", "MIN_PAIRS", "ALPHA", "Run", "dotted_name", "runs_from_records", "StudyDesign",
+           "PARETO_METRICS", "MIN_PAIRS",
+           "smallest_signed_rank_p", "ALPHA", "Run", "dotted_name", "runs_from_records", "StudyDesign",
            "study_design",
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
@@ -454,6 +455,11 @@ class Verdict(Enum):
     BELOW_TOLERANCE = "below tolerance"
     """Significant by rank, but the mean non-zero paired difference is not above the metric's
     tolerance (too small to matter, or even against the first-ranked): no winner is claimed."""
+    UNTESTABLE = "not testable"
+    """A test ran, but no outcome of these pairs could be significant: the smallest p-value their
+    number allows (:func:`smallest_signed_rank_p`), Holm-corrected over the comparison's tests
+    (:attr:`PairedTest.smallest_p`), is not below alpha. Neither a winner nor the absence of a
+    difference is claimed."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -479,8 +485,10 @@ class PairedTest:
             the conditions where the two agree, show none).
         mean_best: ``best``'s mean over the pairs, SI.
         mean_other: ``other``'s mean over the pairs, SI.
+        smallest_p: the smallest Holm-adjusted p-value these pairs could reach, whatever the signs
+            of their differences (NaN: not tested); UNTESTABLE when not below alpha.
         verdict: WINNER (``best`` significantly better, by more than the metric's tolerance),
-            BELOW_TOLERANCE, NO_SIGNIFICANT_DIFFERENCE, TOO_FEW_PAIRS or NO_DIFFERENCE.
+            BELOW_TOLERANCE, NO_SIGNIFICANT_DIFFERENCE, UNTESTABLE, TOO_FEW_PAIRS or NO_DIFFERENCE.
     """
 
     best: str
@@ -497,6 +505,7 @@ class PairedTest:
     mean_best: float
     mean_other: float
     verdict: Verdict
+    smallest_p: float = math.nan
 
     @property
     def n_nonzero(self) -> int:
@@ -519,7 +528,9 @@ class Comparison:
         better: which way it improves.
         ranking: the categories, best first (by their mean over the pairs every category has;
             over each one's own runs where no pair has every category).
-        means: each ranked category's mean over those pairs (or runs), SI.
+        means: each ranked category's mean over those pairs (or runs), SI; for
+            :attr:`Better.CLOSER_TO_ZERO`, the mean magnitude (signed values of opposite signs
+            would cancel and rank an error that swings both ways as none).
         ranked_on: "common pairs" or "own runs": what :attr:`ranking` is based on.
         tests: the first against each other, in :attr:`ranking` order.
         verdict: WINNER when every test is; otherwise the runner-up test's verdict, or
@@ -633,6 +644,24 @@ def signed_rank_test(d: np.ndarray) -> tuple[float, float]:
     k = np.arange(counts.size)
     extreme = np.abs(k - centre) >= abs(2 * t_plus - centre) - 1e-9
     return min(t_plus, t_minus), float(min(1.0, counts[extreme].sum() / counts.sum()))
+
+
+def smallest_signed_rank_p(n: int) -> float:
+    """The smallest two-sided p-value Wilcoxon's signed-rank test gives ``n`` non-zero differences:
+    2 / 2^n, every difference of one sign (ties in the magnitudes only raise it)."""
+    return min(1.0, 2.0 ** (1 - n)) if n > 0 else 1.0
+
+
+def _holm_floors(tests: Sequence[PairedTest]) -> list[float]:
+    """The smallest Holm-adjusted p-value each of ``tests`` could reach, whatever its differences'
+    signs (NaN where not tested): each adjusted p is at least the number of tests times the
+    smallest p any of them allows, and at least its own smallest p."""
+    floors = [smallest_signed_rank_p(t.n_nonzero) if math.isfinite(t.p_value) else math.nan for t in tests]
+    tested = [f for f in floors if math.isfinite(f)]
+    if not tested:
+        return floors
+    least = len(tested) * min(tested)
+    return [min(1.0, max(least, f)) if math.isfinite(f) else f for f in floors]
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -758,8 +787,10 @@ def _compare(runs: Sequence[Run], keyed: Sequence[tuple[str, tuple]], key: str, 
     missing = tuple(c for c in cats if not values[c])
     common = set.intersection(*(set(values[c]) for c in have)) if have else set()
 
+    size = abs if metric.better is Better.CLOSER_TO_ZERO else float  # a signed error: magnitudes cannot cancel
+
     def mean_of(c: str) -> float:  # in the runs' order, so that it repeats to the last bit
-        return float(np.mean([v for k, v in values[c].items() if not common or k in common]))
+        return float(np.mean([size(v) for k, v in values[c].items() if not common or k in common]))
 
     means = {c: mean_of(c) for c in have}
     order = sorted(have, key=lambda c: (float(metric.better.oriented(np.asarray(means[c]))), have.index(c)))
@@ -767,15 +798,17 @@ def _compare(runs: Sequence[Run], keyed: Sequence[tuple[str, tuple]], key: str, 
              for c in order[1:]]
     adjusted = holm([t.p_value for t in tests])
     settled = []
-    for t, pa in zip(tests, adjusted):
+    for t, pa, floor in zip(tests, adjusted, _holm_floors(tests)):
         verdict = t.verdict
-        if math.isfinite(pa):
+        if floor >= alpha:  # False for NaN (not tested)
+            verdict = Verdict.UNTESTABLE
+        elif math.isfinite(pa):
             verdict = Verdict.WINNER if pa < alpha and t.rank_biserial > 0 else Verdict.NO_SIGNIFICANT_DIFFERENCE
             if verdict is Verdict.WINNER and metric.tolerance is not None \
                     and not t.mean_difference > metric.tolerance:
                 verdict = Verdict.BELOW_TOLERANCE
         settled.append(PairedTest(**{**{f: getattr(t, f) for f in PairedTest.__dataclass_fields__},
-                                     "p_adjusted": pa, "verdict": verdict}))
+                                     "p_adjusted": pa, "smallest_p": floor, "verdict": verdict}))
     if not settled:
         verdict = Verdict.TOO_FEW_PAIRS
     elif all(t.verdict is Verdict.WINNER for t in settled):

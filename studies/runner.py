@@ -499,7 +499,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     out = Path(out_dir)
     created = not out.exists()
     try:
-        check_output_dir(out, "study output folder")
+        check_output_dir(out, "study output folder", parents=True)
     except OutputError as exc:
         raise StudyError(str(exc)) from None
     with _exclusive(out):

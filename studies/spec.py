@@ -27,6 +27,8 @@ A spec names the worlds, planners and trajectory generators to combine, fixes an
     [planner_params]          # fixed parameters, given to every planner of the study
     [trajectory_params]       # fixed parameters, given to every generator of the study
     [controller_params]       # fixed parameters, given to every controller of the study
+    [controller_params.mpc]   # a sub-table named for one of the study's plugins: its own parameters
+    horizon_s = 0.5           # (swept as "controller_params.mpc.horizon_s")
 
 Everything is validated once, in :func:`spec_from_mapping`, before anything runs: unknown
 tables or keys, wrong types, bad values, unknown worlds, planners, generators or plant keys,
@@ -44,7 +46,7 @@ import logging
 import math
 import os
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
@@ -143,6 +145,8 @@ SWEEPABLE: dict[str, Callable[[Any], Any]] = {
 
 #: Plugin parameters a study sets through FlyConfig fields instead (one parameter, one place):
 #: the pipeline overrides them, and the records name them by the FlyConfig field.
+#: The point key naming the plugin of each parameter table.
+_PLUGIN_KIND = {"planner_params": "planner", "trajectory_params": "trajectory", "controller_params": "controller"}
 _PLUGIN_RESERVED = {("trajectory_params", "accel"): "the accel key of [study] or [sweep]",
                     ("trajectory_params", "times"): "the times key of [study] or [sweep]",
                     ("planner_params", "seed"): "[study] seed and repeats"}
@@ -194,16 +198,23 @@ def config_for(params: dict[str, Any], seed: int, world_path: str = "") -> FlyCo
     """The FlyConfig of a parameter point (as in :attr:`RunSpec.params`) with ``seed``, flying the
     world file ``world_path`` when given (else the point's ``world``)."""
     kw: dict[str, Any] = {"plant": {}, "planner_params": {}, "trajectory_params": {}, "controller_params": {}}
+    own: dict[tuple[str, str], Any] = {}
     for key, value in params.items():
         group, dot, sub = key.partition(".")
         if key == "plant":  # a named plant; plant.KEY entries refine it
             kw["plant"] = {**PLANT_PRESETS[value], **kw["plant"]}
+        elif dot and group in _PLUGIN_KIND and "." in sub:  # NAME.KEY: for the plugin NAME alone
+            name, _, k = sub.rpartition(".")
+            if params.get(_PLUGIN_KIND[group]) == name:
+                own[group, k] = value
         elif dot:
             kw[group][sub] = value
         elif key in ("resolution", "start", "goal") and isinstance(value, list):
             kw[key] = tuple(value)
         else:
             kw[key] = value
+    for (group, k), value in own.items():  # a plugin's own value over the one every plugin gets
+        kw[group][k] = value
     if world_path:
         kw["world"] = world_path
     return FlyConfig(seed=seed, **kw)
@@ -447,14 +458,8 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         if k not in PLANT_KEYS:
             raise c.fail("plant", k, f"unknown plant key; known: {', '.join(PLANT_KEYS)}")
     plant = tuple((k, c.value("plant", k, v, _plant_value(k))) for k, v in data.get("plant", {}).items())
-    p_params = tuple(data.get("planner_params", {}).items())
-    t_params = tuple(data.get("trajectory_params", {}).items())
-    c_params = tuple(data.get("controller_params", {}).items())
-    for table, params in (("planner_params", p_params), ("trajectory_params", t_params),
-                          ("controller_params", c_params)):
-        for k, _ in params:
-            if (table, k) in _PLUGIN_RESERVED:
-                raise c.fail(table, k, f"use {_PLUGIN_RESERVED[table, k]} instead (one parameter, one place)")
+    names = {"planner_params": planners, "trajectory_params": trajectories, "controller_params": controllers}
+    p_params, t_params, c_params = (_plugin_params(c, t, data.get(t, {}), names[t]) for t in _PARAM_TABLES)
 
     sweep: list[tuple[str, tuple[Any, ...]]] = []
     fixed_keys = ({k for k, _ in fixed} | {f"plant.{k}" for k, _ in plant}
@@ -471,8 +476,12 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                 raise c.fail("sweep", key, f"unknown plant key {sub!r}; known: {', '.join(PLANT_KEYS)}")
             check = _plant_value(sub)
         elif dot and group in _PARAM_TABLES and sub:
-            if (group, sub) in _PLUGIN_RESERVED:
-                raise c.fail("sweep", key, f"use {_PLUGIN_RESERVED[group, sub]} instead (one parameter, one place)")
+            own, _, param = sub.rpartition(".")
+            if own and own not in names[group]:
+                raise c.fail("sweep", key, f"{own!r} is not one of this study's {_PLUGIN_KIND[group]}s "
+                             f"({', '.join(names[group])}); \"{group}.NAME.KEY\" sweeps a parameter of NAME alone")
+            if (group, param) in _PLUGIN_RESERVED:
+                raise c.fail("sweep", key, f"use {_PLUGIN_RESERVED[group, param]} instead (one parameter, one place)")
             check = lambda v: v  # noqa: E731 - checked against every plugin below
         elif not dot and key in fly_fields:
             check = SWEEPABLE.get(key, lambda v: v)
@@ -491,6 +500,7 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
             raise c.fail("sweep", key, f"lists a value twice: {values!r}")
         sweep.append((key, checked))
 
+    _warn_refined_presets(c, plant, sweep)
     spec = StudySpec(name=name, source=source, description=description, worlds=worlds, planners=planners,
                      trajectories=trajectories, repeats=repeats, seed=seed, fixed=fixed, plant=plant,
                      planner_params=p_params, trajectory_params=t_params, controllers=controllers,
@@ -508,6 +518,40 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         raise c.fail("sweep" if spec.sweep else "study", None, str(exc)) from None
     _check_points(spec, c, check_problems)
     return spec
+
+
+def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequence[str]
+                   ) -> tuple[tuple[str, Any], ...]:
+    """A plugin parameter table's entries as (key, value): ``KEY`` for every plugin of the study,
+    ``NAME.KEY`` from a sub-table ``[table.NAME]`` for the plugin NAME alone."""
+    out: list[tuple[str, Any]] = []
+    for k, v in given.items():
+        if isinstance(v, dict):
+            if k not in plugins:
+                raise c.fail(table, k, f"a sub-table holds the parameters of one of this study's "
+                             f"{_PLUGIN_KIND[table]}s ({', '.join(plugins)}); {k!r} is none of them")
+            out.extend((f"{k}.{name}", value) for name, value in v.items())
+        else:
+            out.append((k, v))
+    for k, _ in out:
+        if (table, k.rpartition(".")[2]) in _PLUGIN_RESERVED:
+            raise c.fail(table, k, f"use {_PLUGIN_RESERVED[table, k.rpartition('.')[2]]} instead "
+                         "(one parameter, one place)")
+    return tuple(out)
+
+
+def _warn_refined_presets(c: _Checker, plant: Sequence[tuple[str, float]],
+                          sweep: Sequence[tuple[str, tuple[Any, ...]]]) -> None:
+    """Warn where a fixed ``[plant]`` key or a swept ``plant.KEY`` replaces a value a swept named
+    plant sets: its runs fly the refined plant but keep the preset's name."""
+    names = next((values for key, values in sweep if key == "plant"), ())
+    given = [(f"[plant] {k} = {v!r}", k, v) for k, v in plant]
+    given += [(f"the swept \"plant.{key[6:]}\"", key[6:], None) for key, _ in sweep if key.startswith("plant.")]
+    for name in names:
+        for where, k, v in given:
+            if k in PLANT_PRESETS[name] and v != PLANT_PRESETS[name][k]:
+                logger.warning("%s: %s replaces %s's %s = %g in its runs, which are still labelled %s",
+                               c.source, where, name, k, PLANT_PRESETS[name][k], name)
 
 
 def _plant_preset(value: Any) -> str:

@@ -130,7 +130,9 @@ def test_a_failed_json_command_still_prints_one_json_object(argv, code):
     r = subprocess.run([sys.executable, "-m", "quadopt", *argv], capture_output=True, text=True, timeout=120)
     assert r.returncode == code and r.stderr.count("\n") == 1
     d = json.loads(r.stdout)
-    assert d == {"status": "error", "exit_code": code, "message": r.stderr.split(": ", 1)[1].rstrip("\n")}
+    command, message = r.stderr.rstrip("\n").split(": ", 1)
+    assert d == {"status": "error", "exit_code": code, "command": command, "message": message}
+    assert command == f"quadopt {argv[0]}"
 
 
 def test_study_run_json_with_report_is_one_object(tmp_path):

@@ -66,6 +66,6 @@ def test_the_study_spec_example_is_a_valid_spec() -> None:
     text = README.read_text(encoding="utf-8")
     block = text.split("**A study spec**")[1].split("```toml")[1].split("```")[0]
     spec = spec_from_mapping(tomllib.loads(block.replace("my_world.json", "maze2")), source="<README>")
-    assert spec.n_runs == 2 * 2 * 2 * 2 * 2 * 2 * 2 * 3
-    swept = {"margin", "accel", "plant.mocap_latency_s", "controller_params.feedforward", "plant"}
+    assert spec.n_runs == 2 * 2 * 2 * 2 * 2 * 2 * 3
+    swept = {"margin", "accel", "plant.mocap_latency_s", "controller_params.feedforward"}
     assert swept <= set(spec.swept_keys)

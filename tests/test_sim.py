@@ -129,9 +129,11 @@ def _slab_hit(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> b
 def test_collision_is_the_first_physics_step_that_touches() -> None:
     """The flight with a world is the flight without one up to the first RK4 step whose straight
     segment touches a block or leaves the bounds (found by replaying the last offboard period
-    step by step with the public onboard loop and RK4 step, and testing every block)."""
+    step by step with the public onboard loop and RK4 step, and testing every block); that step's
+    end is the impact point, and the flight's clearance is at most zero."""
     from quadopt.control import Command, attitude_control
     from quadopt.dynamics import rk4_step
+    from quadopt.metrics import flight_clearance
 
     rng = np.random.default_rng(7)
     blocks = []
@@ -151,7 +153,7 @@ def test_collision_is_the_first_physics_step_that_touches() -> None:
         n = hit.t.size
         np.testing.assert_array_equal(hit.position, free.position[:n])
         if hit.status is FlightStatus.COMPLETED:
-            assert n == free.t.size
+            assert n == free.t.size and hit.impact_position is None
             # no chord between logged positions crosses a block shrunk by 1 mm (the path between
             # two ticks is within micrometres of the chord)
             for lo, hi in zip(w.blocks_lower + 1e-3, w.blocks_upper - 1e-3):
@@ -172,10 +174,16 @@ def test_collision_is_the_first_physics_step_that_touches() -> None:
                 out = bool(np.any(x[0:3] < w.bounds_lower) or np.any(x[0:3] > w.bounds_upper))
                 touch = any(_slab_hit(p0, x[0:3], lo, hi) for lo, hi in zip(w.blocks_lower, w.blocks_upper))
                 if want is None and (out or touch):
-                    want = (j * cfg.physics_substeps + s + 1, "bounds" if out else "obstacle")
+                    want = (j * cfg.physics_substeps + s + 1, "bounds" if out else "obstacle", x[0:3].copy())
         assert want is not None, "the collision is in the last logged period"
         assert hit.end_time_s == pytest.approx(hit.t[k] + want[0] * dt, abs=1e-12)
         assert want[1] in hit.message
+        # the impact point is the end of that step; the clearance is at most zero there, though every
+        # logged position (the ticks before it) is clear
+        np.testing.assert_allclose(hit.impact_position, want[2], rtol=0, atol=1e-12)
+        assert f"near {(np.round(want[2], 3) + 0.0).tolist()}" in hit.message
+        assert flight_clearance(hit, w) == min(float(w.clearance(hit.position).min()),
+                                               float(w.clearance(want[2])), 0.0) <= 0.0
         seen[want[1]] += 1
     assert min(seen.values()) >= 4, seen
 

@@ -305,6 +305,49 @@ def test_the_winner_sentence_follows_the_numbers() -> None:
     assert math.isnan(c.p_value) and math.isnan(c.statistic)
 
 
+def test_pairs_too_few_to_be_significant_after_the_correction_are_not_called_no_difference() -> None:
+    """a beats b, c and d in all 6 pairs: exact Wilcoxon p = 2/2^6 = 0.031 each (scipy), so a beats b
+    alone; against three, Holm multiplies the smallest p by 3 (0.094): no outcome of 6 pairs could be
+    significant, and the report says the comparison is not testable, not that there is no difference."""
+    import scipy.stats as sps
+
+    gaps = {"a": 0.0, "b": 0.01, "c": 0.02, "d": 0.03}
+    def fn(cat, world, point, rep, extra):
+        return {"max_position_error_m": 0.05 + gaps[cat] + 1e-4 * rep + 1e-3 * int(world[1:])}
+
+    small = dict(worlds=("w1", "w2"), sweep={"accel": (1.0,)}, repeats=3)
+    assert sps.wilcoxon(np.full(6, 0.01), method="exact").pvalue == pytest.approx(2 / 2 ** 6)
+    c, s = _verdict_and_sentence(synthetic(fn, cats=("a", "b"), **small))
+    assert c.winner == "a" and c.headline.smallest_p == pytest.approx(2 / 64)
+    c, s = _verdict_and_sentence(synthetic(fn, cats=("a", "b", "c", "d"), **small))
+    assert [t.verdict for t in c.tests] == [Verdict.UNTESTABLE] * 3 and c.verdict is Verdict.UNTESTABLE
+    assert c.headline.smallest_p == pytest.approx(3 * 2 / 64) and c.headline.p_adjusted == pytest.approx(3 * 2 / 64)
+    assert "not testable between `a` and `b`: 6 non-zero paired differences allow p ≥ 0.094 at best after the " \
+           "Holm correction over 3 tests" in s and "no significant difference" not in s
+    assert "not testable against `c` and `d`" in s
+    # twice the worlds: 12 pairs, p = 2/2^12 x 3, a wins
+    c, s = _verdict_and_sentence(synthetic(fn, cats=("a", "b", "c", "d"),
+                                           **{**small, "worlds": ("w1", "w2", "w3", "w4")}))
+    assert c.winner == "a" and "wins" in s
+
+
+def test_a_comparison_quotes_the_means_it_ranks_on() -> None:
+    """A deterministic block (its repeats the same) counts once as a pair but every run counts in
+    the ranking mean and the pooled table: the sentence quotes those means, not the pairs'."""
+    def fn(cat, world, point, rep, extra):
+        noisy = world == "w2"
+        return {"max_position_error_m": (0.02 if cat == "a" else 0.05) * (3.0 if noisy else 1.0)
+                + (1e-4 * rep if noisy else 0.0)}
+
+    recs = synthetic(fn, worlds=("w1", "w2"), sweep={"accel": (1.0, 2.0, 3.0)}, repeats=3)
+    c, s = _verdict_and_sentence(recs)
+    a = [r.metrics["max_position_error_m"] for r in recs if r.params["trajectory"] == "a"]
+    b = [r.metrics["max_position_error_m"] for r in recs if r.params["trajectory"] == "b"]
+    assert c.means == pytest.approx((np.mean(a), np.mean(b)))
+    assert c.headline.mean_best != pytest.approx(np.mean(a))  # the pairs weigh w1 less
+    assert f"mean {np.mean(a) * 1e3:.1f} mm for `a`, {np.mean(b) * 1e3:.1f} mm for `b`" in s
+
+
 def test_a_key_that_changes_no_pair_is_not_counted_as_evidence() -> None:
     """Flight time is set by the trajectory: sweeping the plant's mass beside it repeats each pair
     exactly, so each (world, accel) comparison counts once, not once per mass; a noisy metric keeps
@@ -338,6 +381,17 @@ def test_higher_and_closer_to_zero_are_better_where_declared() -> None:
     c, s = _verdict_and_sentence(synthetic(offset), "mean_z_error_m")
     assert c.winner == "a" and c.headline.median_difference == pytest.approx(0.006, abs=5e-4)
     assert "closer to zero" in s
+
+    def swing(cat, world, point, rep, extra):  # b swings +-90 mm (mean near 0), a sits 10 mm low
+        z = -0.010 if cat == "a" else (0.090 if point["accel"] == 1.0 else -0.090)
+        return {"mean_z_error_m": z + 1e-4 * rng.standard_normal()}
+
+    recs = synthetic(swing)
+    c, s = _verdict_and_sentence(recs, "mean_z_error_m")
+    b = [r.metrics["mean_z_error_m"] for r in recs if r.params["trajectory"] == "b"]
+    assert abs(np.mean(b)) < 0.001 < 0.09 == pytest.approx(np.mean(np.abs(b)), abs=1e-3)  # the signed mean cancels
+    assert c.ranking[0] == "a" and c.winner == "a" and c.means[1] == pytest.approx(np.mean(np.abs(b)))
+    assert "mean magnitude 10.0 mm for `a`, 90.0 mm for `b`" in s
 
 
 def test_a_deterministic_metric_gives_one_pair_per_block() -> None:

@@ -405,8 +405,8 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     assert r.returncode == 2 and "no run records" in r.stderr
     r = cli("study", "report", str(tmp_path / "missing"))
     assert r.returncode == 2 and "not a study folder" in r.stderr
-    r = cli("study", "run", "margin_vs_accel", "--out", str(tmp_path / "no" / "such" / "dir"))
-    assert r.returncode == 2 and "does not exist" in r.stderr and "Traceback" not in r.stderr
+    r = cli("study", "run", "margin_vs_accel", "--out", str(tmp_path / "no" / "such" / "dir"), "--dry-run")
+    assert r.returncode == 0 and not (tmp_path / "no").exists()  # folders above are made by a run (mkdir -p)
     (tmp_path / "afile").write_text("x")
     r = cli("study", "run", "margin_vs_accel", "--out", str(tmp_path / "afile"))
     assert r.returncode == 2 and "is a file, not a folder" in r.stderr
@@ -532,8 +532,8 @@ def test_losing_the_race_for_a_new_folder_leaves_the_winners_folder(tmp_path: Pa
     held = []
     real = outputs.check_output_dir
 
-    def a_wins(path, option, create=True):
-        result = real(path, option, create=create)
+    def a_wins(path, option, create=True, parents=False):
+        result = real(path, option, create=create, parents=parents)
         f = open(Path(path) / ".lock", "w")  # noqa: SIM115 - held to the end of the test, as sweep A would
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         (Path(path) / "study.json").write_text("{}")
@@ -545,3 +545,16 @@ def test_losing_the_race_for_a_new_folder_leaves_the_winners_folder(tmp_path: Pa
         run_study(small_spec(), out, workers=0, progress=False)
     assert (out / "study.json").is_file()
     held[0].close()
+
+
+def test_a_study_folder_is_created_with_the_folders_above_it(tmp_path: Path, capsys) -> None:
+    """`quadopt study run NAME --out runs/NAME` works where runs/ does not exist yet (mkdir -p),
+    and a file in the way is refused before any run."""
+    from quadopt.cli import main
+
+    out = tmp_path / "runs" / "deeper" / "s"
+    s = run_study(small_spec(), out, workers=0, progress=False)
+    assert s.n_recorded == s.n_runs == len(list(read_records(out))) == small_spec().n_runs
+    (tmp_path / "file").write_text("x")
+    assert main(["study", "run", "latency", "--out", str(tmp_path / "file" / "s"), "--dry-run", "--json"]) == 2
+    assert "is a file, not a folder" in json.loads(capsys.readouterr().out)["message"]

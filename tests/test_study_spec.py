@@ -27,6 +27,71 @@ def write(tmp_path: Path, text: str, name: str = "spec.toml") -> Path:
     return p
 
 
+def test_a_plugin_sub_table_sets_the_parameters_of_that_plugin_alone(tmp_path: Path) -> None:
+    spec = load_spec(write(tmp_path, """
+        [study]
+        name = "pp"
+        worlds = ["maze1"]
+        trajectories = ["minsnap"]
+        controllers = ["se3", "mpc"]
+        [controller_params.se3]
+        feedforward = true
+        [controller_params.mpc]
+        horizon_s = 0.5
+        [sweep]
+        "controller_params.se3.kp_z" = [11.0, 20.0]
+        """))
+    got = {(r.params["controller"], r.params["controller_params.se3.kp_z"]): r.config().controller_params
+           for r in spec.runs()}
+    assert got["se3", 11.0] == {"feedforward": True, "kp_z": 11.0}  # no horizon_s: se3 has none
+    assert got["se3", 20.0] == {"feedforward": True, "kp_z": 20.0}
+    assert got["mpc", 11.0] == got["mpc", 20.0] == {"horizon_s": 0.5}  # nor feedforward or kp_z: mpc has neither
+    # a plugin's own value wins over the one every plugin gets
+    spec = load_spec(write(tmp_path, BASE + """
+        controllers = ["se3", "se3-adaptive"]
+        [controller_params]
+        feedforward = true
+        [controller_params.se3-adaptive]
+        feedforward = false
+        """, "both.toml"))
+    assert {r.params["controller"]: r.config().controller_params["feedforward"] for r in spec.runs()} \
+        == {"se3": True, "se3-adaptive": False}
+    # a sub-table or sweep key naming no plugin of the study, and a reserved key inside one, are refused
+    for text, words in (('[controller_params.mcp]\nhorizon_s = 0.5\n', "'mcp' is none of them"),
+                        ('[sweep]\n"controller_params.lqr.k" = [1.0, 2.0]\n', "'lqr' is not one of this study's"),
+                        ('[trajectory_params.minsnap]\naccel = 2.0\n', "use the accel key")):
+        with pytest.raises(StudyError, match=words):
+            load_spec(write(tmp_path, BASE + 'controllers = ["se3", "mpc"]\n' + text, "bad.toml"))
+
+
+def test_a_plant_key_that_replaces_a_named_plants_value_is_warned_about(tmp_path: Path, caplog) -> None:
+    from quadopt.studies.hardware import PLANT_PRESETS
+
+    hw = PLANT_PRESETS["hardware-like"]
+    assert hw["mocap_latency_s"] != 0.0  # so [plant] mocap_latency_s = 0 replaces it
+    spec = load_spec(write(tmp_path, BASE + """
+        [sweep]
+        plant = ["nominal", "hardware-like"]
+        "plant.mass_scale" = [1.0, 1.1]
+        [plant]
+        mocap_latency_s = 0.0
+        """))
+    run = next(r for r in spec.runs() if r.params["plant"] == "hardware-like")
+    assert run.config().plant["mocap_latency_s"] == 0.0  # the refinement wins, as documented
+    text = caplog.text
+    assert "[plant] mocap_latency_s = 0.0 replaces hardware-like's mocap_latency_s" in text
+    assert 'the swept "plant.mass_scale" replaces hardware-like\'s mass_scale' in text
+    assert "nominal's" not in text  # it sets nothing
+    caplog.clear()
+    load_spec(write(tmp_path, BASE + f"""
+        [sweep]
+        plant = ["nominal", "hardware-like"]
+        [plant]
+        mocap_latency_s = {hw["mocap_latency_s"]!r}
+        """, "same.toml"))
+    assert "replaces" not in caplog.text  # the same value changes nothing
+
+
 def test_grid_size_order_and_plant_keys(tmp_path: Path) -> None:
     spec = load_spec(write(tmp_path, BASE + """
         time_limit_s = 0.5

@@ -136,6 +136,23 @@ def test_fly_defaults_export_and_plot(capsys, tmp_path):
     assert len(out["figures"]) == 5
     for fig in map(Path, out["figures"]):
         assert fig.parent == plots and fig.is_file() and fig.stat().st_size > 5_000
+    from quadopt.flight_plots import FIGURE_KINDS  # the names the check before a flight guards
+    names = [Path(f).name for f in out["figures"]]
+    assert all(any(n.endswith(f"_{k}.png") for k in FIGURE_KINDS) for n in names)
+    assert all(any(n.endswith(f"_{k}.png") for n in names) for k in FIGURE_KINDS)
+
+
+def test_a_folder_named_like_a_figure_is_refused_before_the_flight(capsys, tmp_path, monkeypatch):
+    import quadopt.pipeline
+
+    def no_flight(*a, **k):
+        raise AssertionError("flew before checking the figure folder")
+
+    monkeypatch.setattr(quadopt.pipeline, "fly", no_flight)
+    (tmp_path / "maze1_astar_minsnap_se3_a1.5_position.png").mkdir()
+    assert main(["fly", "--json", "--plot", str(tmp_path)]) == 2
+    assert "maze1_astar_minsnap_se3_a1.5_position.png is not a regular file" in json.loads(
+        capsys.readouterr().out)["message"]
 
 
 def test_a_mission_that_crashed_is_not_exported(capsys, tmp_path):

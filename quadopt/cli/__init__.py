@@ -5,8 +5,8 @@ Each built-in subcommand lives in its own public module of this package and expo
 with :mod:`pkgutil`, in alphabetical order. Other distributions
 add subcommands through the entry-point group ``quadopt.commands`` (a callable taking the
 subparsers object). Exit codes: 0 success, 2 bad input or an output that cannot be written
-(one line on stderr; under ``--json`` also ``{"status": "error", "exit_code", "message"}`` on
-stdout), 3 no path, 4 a flight, step or generation that failed (collision,
+(one line on stderr; under ``--json`` also ``{"status": "error", "exit_code", "command",
+"message"}`` on stdout), 3 no path, 4 a flight, step or generation that failed (collision,
 divergence, missed goal, controller failure, infeasible), 1 an internal error (a bug: one line
 on stderr, the traceback with ``-vv``), 130 interrupted.
 """
@@ -117,7 +117,7 @@ def _failed(args: argparse.Namespace, code: int, message: str) -> int:
     sys.stderr.write(f"quadopt {args.command}: {message}\n")
     if getattr(args, "json", False):
         sys.stdout.write(json.dumps({"status": "error" if code != 130 else "interrupted", "exit_code": code,
-                                     "message": message}) + "\n")
+                                     "command": f"quadopt {args.command}", "message": message}) + "\n")
     return code
 
 

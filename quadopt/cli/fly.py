@@ -69,7 +69,10 @@ def run(args: argparse.Namespace) -> int:
 
     # every output is checked before the work starts
     if args.plot:
+        from quadopt.flight_plots import check_figure_folder
+
         check_output_dir(args.plot, "--plot", create=False)
+        check_figure_folder(args.plot)
     check_export_options(args)
     config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, controller=args.controller,
                        accel=args.accel, margin=args.margin, resolution=resolution_arg(args.resolution),

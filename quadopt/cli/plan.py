@@ -30,8 +30,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "without one (astar) ignores it with a warning")
     p.add_argument("--pruning", choices=[m.value for m in PruningMethod], default=PruningMethod.FEWEST.value,
                    help="how the dense path becomes waypoints (default: fewest; greedy is the report's pass)")
-    p.add_argument("--param", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
-                   help="planner parameters (`quadopt planners` lists them), e.g. range=0.5")
+    p.add_argument("--param", "--planner-param", dest="param", nargs="+", action="extend", default=[],
+                   metavar="KEY=VALUE",
+                   help="planner parameters (`quadopt planners` lists them), e.g. range=0.5 (also --planner-param, "
+                        "as quadopt fly names it)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="FILE", help="write a 3D view of the world, path and waypoints")
     p.set_defaults(func=_plan)

@@ -14,7 +14,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add the ``step`` subcommand to the subparsers ``sub``."""
     p = sub.add_parser("step", help="simulate a step response (default: the report's controller)",
                        description="Hover at --start, then step --size metres along --axis; report rise "
-                                   "time (10-90 %), settling time (2 % band), overshoot and steady-state error. "
+                                   "time (10-90 %), settling time (2 % band), overshoot (all three against the "
+                                   "response's final value, as python-control's step_info) and the steady-state "
+                                   "error (the final value against the command). "
                                    "Exit 0 settled, 2 bad input, 4 a response that did not settle or a flight "
                                    "that diverged.")
     p.add_argument("--axis", choices=("x", "y", "z"), default="y", help="step axis (default: y)")
@@ -67,8 +69,8 @@ def run(args: argparse.Namespace) -> int:
     elif r.success:
         sys.stdout.write(
             f"step {r.size_m:g} m in {r.axis}: rise {i.rise_time_s:.3f} s, settling {i.settling_time_s:.3f} s, "
-            f"overshoot {i.overshoot_pct:.2f} %, steady-state error {i.steady_state_error_m:+.4f} m "
-            f"({i.steady_state_error_pct:+.2f} %)\n")
+            f"overshoot {i.overshoot_pct:.2f} % (against its final value); steady-state error "
+            f"{i.steady_state_error_m:+.4f} m ({i.steady_state_error_pct:+.2f} % of the command)\n")
         if math.isfinite(r.ideal.rise_time_s):  # the PD models exist for controllers with se3's gains
             sys.stdout.write(
                 f"ideal s^2+Kd s+Kp: rise {r.ideal.rise_time_s:.3f} s, settling {r.ideal.settling_time_s:.3f} s; "

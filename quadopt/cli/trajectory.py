@@ -40,8 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--times", choices=[t.value for t in TimeAllocation],
                    help="segment time allocation (default: the generator's)")
     p.add_argument("--yaw", type=float, default=0.0, help="constant yaw, rad (default: 0)")
-    p.add_argument("--param", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
-                   help="other generator parameters (`quadopt trajectories` lists them), e.g. collision=repair")
+    p.add_argument("--param", "--trajectory-param", dest="param", nargs="+", action="extend", default=[],
+                   metavar="KEY=VALUE",
+                   help="other generator parameters (`quadopt trajectories` lists them), e.g. collision=repair (also "
+                        "--trajectory-param, as quadopt fly names it)")
     add_world_options(p, default_world=None, query=False)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--export-crazyflie", metavar="FILE", help="write the trajectory as a Crazyswarm CSV")
