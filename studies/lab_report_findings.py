@@ -1044,10 +1044,12 @@ class AdaptiveAnswer:
         limit_adapted: the compared one.
         claim_baseline: the margin claim with the report's controller.
         claim_adapted: with the compared one: the answer to "does it hold once the offset is removed".
-        clearance: per margin flown by both: (margin, smallest clearance with the report's controller,
-            with the compared one), m.
-        clearance_gained: HOLDS when the compared controller's smallest clearance exceeds the report's
-            controller's by more than :data:`ERROR_TIE_M` at every margin, PARTLY at some, DOES_NOT_HOLD at none.
+        clearance: per maze and margin flown by both: (margin, maze, smallest clearance with the
+            report's controller, with the compared one), m: compared maze by maze, since the
+            smallest clearance over the mazes may come from different mazes for the two.
+        clearance_gained: HOLDS when the compared controller's clearance exceeds the report's
+            controller's by more than :data:`ERROR_TIE_M` in every maze at every margin, PARTLY in
+            some, DOES_NOT_HOLD in none.
     """
 
     baseline: str
@@ -1060,13 +1062,13 @@ class AdaptiveAnswer:
     limit_adapted: LimitConclusion
     claim_baseline: MarginClaim
     claim_adapted: MarginClaim
-    clearance: tuple[tuple[float, float, float], ...] = ()
+    clearance: tuple[tuple[float, str, float, float], ...] = ()
     clearance_gained: Verdict = Verdict.NOT_TESTED
 
     @property
-    def clearance_gains(self) -> tuple[tuple[float, float], ...]:
-        """(margin, compared minus report's smallest clearance), m."""
-        return tuple((m, a - b) for m, b, a in self.clearance)
+    def clearance_gains(self) -> tuple[tuple[float, str, float], ...]:
+        """(margin, maze, compared minus report's smallest clearance), m."""
+        return tuple((m, w, a - b) for m, w, b, a in self.clearance)
 
 
 @dataclass(frozen=True, slots=True)
@@ -1303,10 +1305,12 @@ def _conclude_adaptive(base: LimitConclusion, other: LimitConclusion, claim_base
                     Limit.UNDEFINED: Verdict.NOT_TESTED}[base.limit]
     clearance = []
     for m in study_base.margins:
-        tb, to = study_base.tightest((m,)), study_other.tightest((m,))
-        if tb is not None and to is not None:
-            clearance.append((m, tb.min_clearance_m, to.min_clearance_m))
-    gained = [a - b > ERROR_TIE_M for _, b, a in clearance]
+        other_rows = {r.world: r for r in study_other.at(m)}
+        for rb in study_base.at(m):
+            ro = other_rows.get(rb.world)
+            if ro is not None and math.isfinite(rb.min_clearance_m) and math.isfinite(ro.min_clearance_m):
+                clearance.append((m, rb.world, rb.min_clearance_m, ro.min_clearance_m))
+    gained = [a - b > ERROR_TIE_M for _, _, b, a in clearance]
     gain = (Verdict.NOT_TESTED if not gained else Verdict.HOLDS if all(gained) else
             Verdict.PARTLY if any(gained) else Verdict.DOES_NOT_HOLD)
     return AdaptiveAnswer(baseline=base.controller, adapted=other.controller, offset_baseline_m=ob,

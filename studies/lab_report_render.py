@@ -494,21 +494,32 @@ def adaptive_sentences(a: AdaptiveAnswer) -> list[str]:
 
 
 def clearance_sentence(a: AdaptiveAnswer) -> str:
-    """What removing the offset does to the smallest clearance per margin (the answer object ``a``)."""
+    """What removing the offset does to the smallest clearance, maze by maze at each margin (the
+    answer object ``a``)."""
     if a.clearance_gained is Verdict.NOT_TESTED:
-        return "The clearances of the two controllers were not compared (no margin flown by both)."
-    pairs = ", ".join(f"{b:.3f} → {x:.3f} m at {m:g} m" for m, b, x in a.clearance)
-    gained = [m for m, d in a.clearance_gains if d > ERROR_TIE_M]
-    others = [m for m, _ in a.clearance_gains if m not in gained]
+        return "The clearances of the two controllers were not compared (no maze flown by both at one margin)."
     tie = _m(ERROR_TIE_M)
-    lead = f"Going from `{a.baseline}` to `{a.adapted}` the smallest clearance goes {pairs}: "
+    by_margin: dict[float, list[str]] = {}
+    for m, w, d in a.clearance_gains:
+        by_margin.setdefault(m, []).append(f"{w} {d:+.3f}")
+    changes = "; ".join(f"at {m:g} m {', '.join(parts)} m" for m, parts in by_margin.items())
+    n = len(a.clearance_gains)
+    gained = [(m, w) for m, w, d in a.clearance_gains if d > ERROR_TIE_M]
+    lost = [(m, w) for m, w, d in a.clearance_gains if d < -ERROR_TIE_M]
+    lead = f"Maze by maze, going from `{a.baseline}` to `{a.adapted}` changes the smallest clearance by {changes}: "
+    losses = (f"; it loses more than {tie} in {len(lost)} ({_pairs_named(lost)})" if lost else "")
     if a.clearance_gained is Verdict.HOLDS:
-        return lead + (f"removing the offset gains more than {tie} of clearance at every margin: the altitude "
-                       "offset cost clearance wherever it was flown.")
+        return lead + (f"removing the offset gains more than {tie} of clearance in every maze at every margin: the "
+                       "altitude offset cost clearance wherever it was flown.")
     if a.clearance_gained is Verdict.PARTLY:
-        return lead + (f"removing the offset gains more than {tie} of clearance at {_margins(gained)}, not at "
-                       f"{_margins(others)}: the altitude offset cost clearance at some margins only.")
-    return lead + f"removing the offset gains no more than {tie} of clearance at any margin."
+        return lead + (f"removing the offset gains more than {tie} of clearance in {len(gained)} of the {n} mazes and "
+                       f"margins ({_pairs_named(gained)}){losses}: the altitude offset cost clearance in some "
+                       "places only.")
+    return lead + f"removing the offset gains no more than {tie} of clearance in any maze at any margin{losses}."
+
+
+def _pairs_named(pairs: list[tuple[float, str]]) -> str:
+    return ", ".join(f"{w} at {m:g} m" for m, w in pairs)
 
 
 def _word(v: Verdict) -> str:
@@ -571,7 +582,8 @@ def _why_untracked(f: ExtensionFindings, generator: str) -> str:
     if over:
         best = min(over, key=lambda s: s.max_xy_error_m)
         parts.append(f"at {len(over)} of {len(settings)} bounds the largest x/y error exceeded "
-                     f"{f.threshold_m:.2f} m (smallest: {_m(best.max_xy_error_m)} at {best.accel_m_s2:g} m/s²)")
+                     f"{f.threshold_m:.2f} m (smallest: {_beside(best.max_xy_error_m, f.threshold_m)} m at "
+                     f"{best.accel_m_s2:g} m/s²)")
     return "; ".join(parts) if parts else "no flights"
 
 
@@ -631,6 +643,16 @@ def extension_sentences(f: ExtensionFindings, c: ExtensionConclusion) -> list[st
     return out
 
 
+def _beside(value: float, threshold: float) -> str:
+    """``value`` with the decimals (3 to 6) that show on which side of ``threshold`` it lies
+    (0.1002, not 0.100, beside a 0.10 m bound)."""
+    for d in range(3, 7):
+        shown = round(value, d)
+        if (shown > threshold) == (value > threshold) and (shown == threshold) == (value == threshold):
+            break
+    return f"{value:.{d}f}"
+
+
 def extension_table(f: ExtensionFindings) -> list[str]:
     """Per generator and acceleration bound: total flight time and largest x/y error (bold: tracked)."""
     lines = ["| generator | " + " | ".join(f"{a:g} m/s²" for a in f.accels_m_s2) + " |",
@@ -639,11 +661,11 @@ def extension_table(f: ExtensionFindings) -> list[str]:
         cells = []
         for s in f.settings(g):
             if not math.isfinite(s.total_flight_time_s):
-                cells.append(f"{s.n_success}/{s.n_mazes} ok")
+                cells.append(f"{s.n_success}/{s.n_mazes} within limits")
                 continue
-            text = f"{s.total_flight_time_s:.1f} s, {s.max_xy_error_m:.3f} m"
+            text = f"{s.total_flight_time_s:.1f} s, {_beside(s.max_xy_error_m, f.threshold_m)} m"
             if s.n_success < s.n_mazes:
-                text += f" ({s.n_success}/{s.n_mazes} ok)"
+                text += f" ({s.n_success}/{s.n_mazes} within limits)"
             cells.append(f"**{text}**" if s.tracked else text)
         lines.append(f"| `{g}` | " + " | ".join(cells) + " |")
     return lines
@@ -839,7 +861,8 @@ def render_markdown(f: LabReportFindings, c: Conclusions) -> str:
                "bang-bang's nominal acceleration, minimum jerk's and snap's acceleration limit, timeopt's extra bound "
                f"besides the flatness limits; records: {_study_link(f, 'extension_study')}). Total flight time over "
                "the mazes and largest x/y error; bold where tracked (every maze at the goal, no collision, inside the "
-               "flatness limits, x/y within the report's bound):", ""]
+               "flatness limits, x/y within the report's bound); \"a/b within limits\": of b mazes, a ended at the goal with a "
+               "trajectory inside the flatness limits:", ""]
         md += extension_table(e) + [""]
         md += [line for ref in e.figures for line in _figure(ref)]
         md += [" ".join(extension_sentences(e, c.extension)), ""]

@@ -349,23 +349,36 @@ def test_the_reports_limiting_factor_flips_with_which_error_is_larger(z, limit, 
 
 
 def test_clearance_gain_flips_with_the_clearances() -> None:
-    def rows(ctrl: str, extra: float) -> MarginFindings:
+    def rows(ctrl: str, extra: float, worlds: tuple[str, ...] = ("maze1",)) -> MarginFindings:
         m = _rows(ctrl, xy=0.145, z=0.02, mean_z=0.0)
-        return replace(m, rows=tuple(replace(r, min_clearance_m=r.min_clearance_m + extra) for r in m.rows))
+        return replace(m, rows=tuple(replace(r, world=w, min_clearance_m=r.min_clearance_m + extra
+                                             + (0.1 if w == "maze2" else 0.0)) for r in m.rows for w in worlds))
 
     gained = conclude(_findings(adaptive=rows("se3-adaptive", 0.05))).adaptive[0]
     same = conclude(_findings(adaptive=rows("se3-adaptive", 0.0))).adaptive[0]
     assert gained.clearance_gained is Verdict.HOLDS and same.clearance_gained is Verdict.DOES_NOT_HOLD
-    assert gained.clearance_gains[0] == pytest.approx((0.3, 0.05))
-    assert "0.280 → 0.330 m at 0.3 m" in render.clearance_sentence(gained)
-    assert "gains more than 0.010 m of clearance at every margin" in render.clearance_sentence(gained)
-    assert "gains no more than 0.010 m of clearance at any margin" in render.clearance_sentence(same)
+    assert gained.clearance_gains[0] == pytest.approx((0.3, "maze1", 0.05))
+    assert "at 0.3 m maze1 +0.050 m" in render.clearance_sentence(gained)
+    assert "gains more than 0.010 m of clearance in every maze at every margin" in render.clearance_sentence(gained)
+    assert "gains no more than 0.010 m of clearance in any maze at any margin." in render.clearance_sentence(same)
     m = rows("se3-adaptive", 0.0)
     part = replace(m, rows=tuple(replace(r, min_clearance_m=r.min_clearance_m + (0.05 if r.margin_m == 0.2 else 0))
                                  for r in m.rows))
     a = conclude(_findings(adaptive=part)).adaptive[0]
     assert a.clearance_gained is Verdict.PARTLY
-    assert "at 0.2 m, not at 0.3, 0.15 m" in render.clearance_sentence(a)
+    assert "in 1 of the 3 mazes and margins (maze1 at 0.2 m)" in render.clearance_sentence(a)
+    # maze by maze, not the smallest over the mazes: the baseline's tightest maze is maze1 and the
+    # compared one's is maze1 too, but in maze2 (0.1 m clearer for both) the compared one loses
+    # 0.03 m at every margin while gaining 0.05 m in maze1: part, with the losses named
+    base = rows("se3", 0.0, ("maze1", "maze2"))
+    other = replace(base, controller="se3-adaptive",
+                    rows=tuple(replace(r, controller="se3-adaptive",
+                                       min_clearance_m=r.min_clearance_m + (0.05 if r.world == "maze1" else -0.03))
+                               for r in base.rows))
+    a = conclude(_findings(se3=base, adaptive=other)).adaptive[0]
+    assert a.clearance_gained is Verdict.PARTLY and len(a.clearance) == 6
+    s = render.clearance_sentence(a)
+    assert "in 3 of the 6 mazes and margins" in s and "it loses more than 0.010 m in 3 (maze2 at 0.3 m" in s
 
 
 def test_latency_sentence_flips_with_the_crossing() -> None:

@@ -81,7 +81,12 @@ def test_an_error_over_the_threshold_a_collision_or_a_violation_is_not_tracked()
     assert not s.tracked and (s.n_success, s.n_mazes) == (1, 2)
     bad = _findings(BASE_T, BASE_E, (_run("timeopt", "maze1", 3.0, 8.0, 0.05, feasible=False),))
     assert not bad.setting("timeopt", 3.0).tracked
-    assert "(1/2 ok)" in " ".join(render.extension_table(hit))
+    assert "(1/2 within limits)" in " ".join(render.extension_table(hit))
+    # an error just over the bound shows the decimals that put it over: 0.1002, not 0.100
+    near = _findings(BASE_T, {**BASE_E, "timeopt": (0.03, 0.04, 0.100222)})
+    assert not near.setting("timeopt", 3.0).tracked and "0.1002 m" in " ".join(render.extension_table(near))
+    assert render._beside(0.0999, 0.1) == "0.0999" and render._beside(0.1, 0.1) == "0.100"
+    assert render._beside(0.25, 0.1) == "0.250"
 
 
 def test_nothing_tracked_is_not_tested_and_a_missing_trajectory_has_no_total() -> None:
