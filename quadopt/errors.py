@@ -8,6 +8,8 @@ not exceptions; these are for input that cannot be used.
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class QuadoptError(Exception):
     """Base class of every quadopt exception."""
@@ -65,3 +67,29 @@ def expect_type(value: object, kind: type | tuple[type, ...], name: str,
         article = "an" if wanted[0] in "AEIOU" else "a"
         raise (error or ParameterError)(f"{name} must be {article} {wanted}, got {type(value).__name__} "
                                         f"{value!r:.60}")
+
+
+def as_floats(value: object, name: str, error: type[QuadoptError] | None = None) -> Any:
+    """``value`` as a float numpy array (a number gives a 0-d array), or ``error`` (default
+    :class:`ParameterError`) naming ``name``: text, ``None`` or anything else that is not numbers."""
+    import numpy as np  # here, so that importing the errors costs nothing
+
+    if value is None or isinstance(value, (str, bytes)):
+        raise (error or ParameterError)(f"{name} must be numbers, got {type(value).__name__} {value!r:.60}")
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise (error or ParameterError)(f"{name} must be numbers, got {type(value).__name__} "
+                                        f"{value!r:.60}") from None
+
+
+def expect_number(value: object, name: str, error: type[QuadoptError] | None = None) -> None:
+    """Refuse ``value`` unless it is a real number (a numpy scalar counts; a bool does not).
+
+    Raises:
+        ``error`` (default :class:`ParameterError`): naming ``name`` and what was given.
+    """
+    import numbers
+
+    if isinstance(value, bool) or type(value).__name__ == "bool_" or not isinstance(value, numbers.Real):
+        raise (error or ParameterError)(f"{name} must be a number, got {type(value).__name__} {value!r:.60}")

@@ -46,28 +46,69 @@ def read_json(path: str | Path, what: str, error: type[QuadoptError]) -> Any:
         what: how messages name it (``"world file"``, ``"--waypoints"``).
         error: the exception type to raise.
     Raises:
-        error: the file cannot be read, is not UTF-8, is not valid JSON, or is nested too deeply
-            to parse; the message names ``path`` and the problem.
+        error: the file cannot be read, is not a regular file (a folder, a device, a FIFO), is not
+            UTF-8, is not valid JSON, holds a key twice, or is nested too deeply to parse; the
+            message names ``path`` and the problem.
+        ResourceLimitError: parsing it would exceed the memory limit (standard input is read only
+            up to that).
     """
     label = "standard input" if str(path) == "-" else str(path)
     try:
         if str(path) == "-":
-            raw = sys.stdin.buffer.read()
+            raw = _read_limited(sys.stdin.buffer, label)
         else:
-            check_memory(f"reading {label} ({Path(path).stat().st_size / 1e6:.3g} MB of JSON)",
-                         Path(path).stat().st_size * BYTES_PER_JSON_BYTE, "give a smaller file")
-            raw = Path(path).read_bytes()
+            p = Path(path)
+            if p.exists() and not p.is_file():
+                kind = "a folder" if p.is_dir() else "not a regular file (a device, FIFO or socket)"
+                raise error(f"{label}: {what} is {kind}; name a JSON file")
+            check_memory(f"reading {label} ({p.stat().st_size / 1e6:.3g} MB of JSON)",
+                         p.stat().st_size * BYTES_PER_JSON_BYTE, "give a smaller file")
+            raw = p.read_bytes()
         text = raw.decode("utf-8-sig")  # a byte-order mark is tolerated
     except OSError as exc:
         raise error(f"{label}: cannot read {what}: {exc.strerror or exc}") from None
     except UnicodeDecodeError as exc:
         raise error(f"{label}: {what} is not a UTF-8 text file (byte {exc.start}: {exc.reason})") from None
     try:
-        return json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise error(f"{label}: {what} holds the key {exc.args[0]!r} twice in one object; which one is meant "
+                    "is not clear") from None
     except json.JSONDecodeError as exc:
         raise error(f"{label}: {what} is malformed JSON at line {exc.lineno} column {exc.colno}: {exc.msg}") from None
     except RecursionError:
         raise error(f"{label}: {what} is nested too deeply to parse (thousands of levels); "
                     "no valid input nests like that") from None
-    except ValueError as exc:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
-        raise error(f"{label}: {what} holds a number Python cannot read: {exc}") from None
+    except ValueError:  # an integer of more digits than Python converts (sys.get_int_max_str_digits)
+        raise error(f"{label}: {what} holds a number Python cannot read (an integer of more than "
+                    f"{sys.get_int_max_str_digits()} digits)") from None
+
+
+class _DuplicateKey(ValueError):
+    pass
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise _DuplicateKey(k)
+        out[k] = v
+    return out
+
+
+#: Standard input is read in pieces of this many bytes, its memory checked after each.
+_STDIN_CHUNK = 1 << 20
+
+
+def _read_limited(stream: Any, label: str) -> bytes:
+    """All of ``stream``, refused (ResourceLimitError) as soon as parsing what was read would exceed
+    the memory limit: an endless or huge input is not read to the end."""
+    parts: list[bytes] = []
+    n = 0
+    while chunk := stream.read(_STDIN_CHUNK):
+        parts.append(chunk)
+        n += len(chunk)
+        check_memory(f"reading {label} (over {n / 1e6:.3g} MB of JSON so far)", n * BYTES_PER_JSON_BYTE,
+                     "give a smaller input")
+    return b"".join(parts)

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from quadopt.errors import ParameterError
+from quadopt.errors import ParameterError, as_floats
 from quadopt.resources import check_memory
 from quadopt.world import World
 
@@ -42,7 +42,7 @@ def as_resolution(resolution: float | Sequence[float] | np.ndarray) -> np.ndarra
     Raises:
         ParameterError: wrong length, non-positive or non-finite value.
     """
-    r = np.asarray(resolution, dtype=float)
+    r = as_floats(resolution, "resolution")
     if r.ndim == 0:
         r = np.repeat(r, 3)
     if r.shape != (3,) or not np.all(np.isfinite(r)) or np.any(r <= 0):

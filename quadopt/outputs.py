@@ -21,7 +21,8 @@ from typing import IO, Any
 
 from quadopt.errors import OutputError
 
-__all__ = ["OutputError", "check_output_file", "check_output_dir", "atomic_write", "write_text", "write_json",
+__all__ = ["OutputError", "check_output_file", "check_output_dir", "check_files_replaceable",
+           "atomic_write", "write_text", "write_json",
            "save_figure", "FIGURE_FORMATS"]
 
 #: Figure formats matplotlib writes without extra packages.
@@ -106,6 +107,25 @@ def check_output_dir(path: str | Path, option: str, create: bool = True, parents
         return p
     _writable_dir(p, what)
     return p
+
+
+def check_files_replaceable(folder: str | Path, option: str, names: tuple[str, ...] = (),
+                            patterns: tuple[str, ...] = ()) -> None:
+    """Refuse, before any work, a folder ``folder`` whose files ``names`` (or any entry matching
+    ``patterns``, glob) exist as something a write cannot replace (a folder, a device); a missing
+    folder or file passes. ``option`` names the folder in the message.
+
+    Raises:
+        OutputError: such an entry exists.
+    """
+    f = Path(folder)
+    if not f.is_dir():
+        return
+    entries = [f / n for n in names] + [e for pat in patterns for e in f.glob(pat)]
+    for e in entries:
+        if (e.exists() or e.is_symlink()) and not _resolved(e, f"{option} {folder}").is_file():
+            raise OutputError(f"{option} {folder}: {e.name} is not a regular file (a folder?) and would be "
+                              "written; move it or name another folder")
 
 
 def _resolved(path: Path, what: str) -> Path:

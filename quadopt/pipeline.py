@@ -31,7 +31,7 @@ import numpy as np
 
 from quadopt import plugin
 from quadopt.control import Controller
-from quadopt.errors import ParameterError, PlanningError, QuadoptError, expect_type
+from quadopt.errors import ParameterError, PlanningError, QuadoptError, expect_number, expect_type
 from quadopt.flatness import FeasibilityLimits, check_feasibility
 from quadopt.generation import FALLBACK_WARNING, GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
@@ -126,11 +126,22 @@ class FlyConfig:
                 raise ParameterError(f"{name} must be a registered name (a string), got {getattr(self, name)!r}")
         for name in ("margin", "time_limit_s", "settle_time_s", "preroll_s", "goal_tolerance_m", "accel"):
             value = getattr(self, name)  # numpy scalars count as numbers; each is kept as a float
-            if value is None:
+            if value is None and name in ("margin", "time_limit_s", "accel"):  # None: the default
                 continue
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
                 raise ParameterError(f"{name} must be a number, got {value!r}")
             object.__setattr__(self, name, float(value))
+        for name in ("start", "goal"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            try:
+                point = np.asarray(value, dtype=float)
+            except (TypeError, ValueError):
+                point = np.zeros(0)
+            if isinstance(value, (str, bytes)) or point.shape != (3,) or not np.all(np.isfinite(point)):
+                raise ParameterError(f"{name} must be three finite numbers x, y, z (m), got {value!r:.60}")
+            object.__setattr__(self, name, tuple(float(v) for v in point))
         if self.accel is not None and not (math.isfinite(self.accel) and self.accel > 0):
             raise ParameterError(f"accel must be a positive number of m/s^2, got {self.accel!r}")
         if self.margin is not None and not (math.isfinite(self.margin) and self.margin >= 0):
@@ -352,6 +363,15 @@ def plan(problem: PlanningProblem, planner: str = "astar", *, time_limit_s: floa
         the planner's result with its waypoints.
     """
     expect_type(problem, PlanningProblem, "plan: problem")
+    if time_limit_s is not None:
+        expect_number(time_limit_s, "plan: time_limit_s")
+        if not (math.isfinite(time_limit_s) and time_limit_s > 0):
+            raise ParameterError(f"plan: time_limit_s must be a positive number of seconds, got {time_limit_s!r}")
+    try:
+        pruning = PruningMethod(pruning)
+    except ValueError:
+        raise ParameterError(f"plan: pruning must be one of {[m.value for m in PruningMethod]}, got "
+                             f"{pruning!r}") from None
     cls = plugin.load(plugin.PLANNERS, planner)
     return cls(**seeded(cls.spec, params, seed)).solve(problem, time_limit=time_limit_s).pruned(problem.grid, pruning)
 

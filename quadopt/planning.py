@@ -21,7 +21,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from quadopt.errors import PlanningError
+from quadopt.errors import PlanningError, as_floats
 from quadopt.occupancy import OccupancyGrid, as_resolution
 from quadopt.plugin import Params, PluginSpec
 from quadopt.pruning import PruningMethod, prune
@@ -58,7 +58,11 @@ def grid_options(world: World, resolution: float | Sequence[float] | np.ndarray 
     """
     res = as_resolution(resolution if resolution is not None else
                         (world.resolution if world.resolution is not None else REPORT_RESOLUTION_M))
-    m = float(margin if margin is not None else (world.margin if world.margin is not None else REPORT_MARGIN_M))
+    m = as_floats(margin if margin is not None else (world.margin if world.margin is not None else REPORT_MARGIN_M),
+                  "margin", PlanningError)
+    if m.shape != () or isinstance(margin, bool):
+        raise PlanningError(f"margin must be one number (m), got {margin!r}")
+    m = float(m)
     if not (np.isfinite(m) and m >= 0):
         raise PlanningError(f"margin must be a finite number >= 0 (m), got {m!r}")
     return res, m
@@ -76,7 +80,7 @@ def seeded(spec: PluginSpec, params: Mapping[str, Any], seed: int | None) -> dic
 def _query_point(name: str, value: Sequence[float] | np.ndarray | None, world: World) -> np.ndarray:
     if value is None:
         raise PlanningError(f"no {name} given and world {world.name!r} defines none")
-    p = np.asarray(value, dtype=float)
+    p = as_floats(value, name, PlanningError)
     if p.shape != (3,) or not np.all(np.isfinite(p)):
         raise PlanningError(f"{name} must be three finite numbers (x, y, z in m), got {value!r}")
     for a in range(3):

@@ -206,6 +206,8 @@ def load(group: str, name: str) -> Any:
     Raises:
         PluginError: no such name (the message lists the available ones), or it failed to load.
     """
+    if not isinstance(name, str):
+        raise PluginError(f"a {_KINDS.get(group, group)} is named by a string, got {type(name).__name__} {name!r:.60}")
     if name not in _entry_points(group):
         kind = _KINDS.get(group, group)
         raise PluginError(f"unknown {kind} {name!r}; available: {', '.join(names(group)) or 'none'}")

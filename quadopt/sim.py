@@ -50,7 +50,7 @@ from quadopt.control import (
     pack_model,
 )
 from quadopt.dynamics import P_WMAX, P_WMIN, STATE_SIZE, FlightState, _rk4, hover_state, pack_plant
-from quadopt.errors import ControllerError, ParameterError, expect_type
+from quadopt.errors import ControllerError, ParameterError, expect_number, expect_type
 from quadopt.flatness import FeasibilityLimits
 from quadopt.occupancy import box_index, box_near_indexed, segment_hits_indexed
 from quadopt.resources import check_memory
@@ -90,6 +90,9 @@ class SimConfig:
     settle_time_s: float = 2.0
 
     def __post_init__(self) -> None:
+        for f in ("physics_rate_hz", "attitude_rate_hz", "position_rate_hz", "max_speed", "max_body_rate",
+                  "settle_time_s"):
+            expect_number(getattr(self, f), f"sim: {f}")
         for f in ("physics_rate_hz", "attitude_rate_hz", "position_rate_hz", "max_speed", "max_body_rate"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
@@ -611,6 +614,8 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
     Raises:
         ParameterError: lists of different lengths, a negative seed, or a bad duration or x0.
     """
+    if isinstance(trajs, (str, bytes)) or not isinstance(trajs, Sequence):
+        raise ParameterError(f"sim: the references must be a sequence of Trajectory, got {type(trajs).__name__}")
     for name, value, kind in (("config", config, SimConfig), ("model", model, VehicleParams),
                               ("controller", controller, Controller), ("world", world, World),
                               ("loop", loop, AttitudeLoop), ("limits", limits, FeasibilityLimits)):

@@ -9,7 +9,7 @@ import numpy as np
 
 from quadopt.control import AttitudeLoop, Controller, attitude_loop
 from quadopt.dynamics import FlightState
-from quadopt.errors import ParameterError
+from quadopt.errors import ParameterError, expect_number
 from quadopt.linear import attitude_coupled_step, ideal_step
 from quadopt.metrics import StepInfo, step_info
 from quadopt.sim import Flight, FlightStatus, SimConfig, default_controller, simulate
@@ -107,8 +107,10 @@ def step_response(axis: str = "y", size: float = 1.0, duration: float = 8.0, pla
     Raises:
         ParameterError: an unknown axis, a zero or non-finite size, or a duration under 2 s.
     """
-    if axis not in AXES:
+    if not isinstance(axis, str) or axis not in AXES:
         raise ParameterError(f"axis must be one of x, y, z, got {axis!r}")
+    for name, value in (("size", size), ("duration", duration), ("settling_band", settling_band)):
+        expect_number(value, f"step: {name}")
     if not (np.isfinite(size) and size != 0):
         raise ParameterError(f"step size must be a non-zero finite number of metres, got {size!r}")
     if not (np.isfinite(duration) and duration >= 2.0):

@@ -19,7 +19,7 @@ from typing import cast
 
 import numpy as np
 
-from quadopt.errors import ParameterError
+from quadopt.errors import ParameterError, expect_type
 
 __all__ = ["VehicleParams", "MocapParams", "Plant", "crazyflie2", "make_plant", "PLANT_KEYS"]
 
@@ -181,6 +181,8 @@ def make_plant(model: VehicleParams | None = None, /, **overrides: float) -> Pla
     Raises:
         ParameterError: an unknown key (the message lists the known ones) or a bad value.
     """
+    if model is not None:
+        expect_type(model, VehicleParams, "make_plant: model")
     model = model or crazyflie2()
     unknown = sorted(set(overrides) - set(PLANT_KEYS))
     if unknown:

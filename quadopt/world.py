@@ -27,7 +27,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from quadopt.errors import WorldError, expect_type
+from quadopt.errors import ParameterError, WorldError, as_floats, expect_type
 from quadopt.jsonable import read_json
 from quadopt.outputs import write_text
 
@@ -216,7 +216,11 @@ class World:
     @classmethod
     def empty(cls, extents: list[float] | np.ndarray, name: str = "empty") -> World:
         """A world with bounds ``[xmin, xmax, ymin, ymax, zmin, zmax]`` (m) and no obstacles."""
-        return cls.from_dict({"bounds": {"extents": list(map(float, extents))}}, name=name)
+        e = as_floats(extents, "World.empty: extents", WorldError)
+        if e.shape != (6,):
+            raise WorldError(f"World.empty: extents must be six numbers [xmin, xmax, ymin, ymax, zmin, zmax] (m), "
+                             f"got {extents!r:.60}")
+        return cls.from_dict({"bounds": {"extents": e.tolist()}}, name=name)
 
     # ------------------------------------------------------------------ output
     def to_dict(self) -> dict[str, Any]:
@@ -275,7 +279,9 @@ class World:
         go in chunks, and each chunk visits the blocks nearest its bounding box first, stopping
         where no block can be nearer (exact, not sampled). A NaN point gives NaN.
         """
-        p = np.asarray(points, dtype=float)
+        p = as_floats(points, "clearance: points")
+        if p.ndim == 0 or p.shape[-1] != 3:
+            raise ParameterError(f"clearance: points must have shape (..., 3) (x, y, z in m), got shape {p.shape}")
         q = np.ascontiguousarray(p.reshape(-1, 3))
         out = np.minimum(q - self.bounds_lower, self.bounds_upper - q).min(axis=-1)
         finite = np.isfinite(q).all(axis=1)
@@ -473,5 +479,9 @@ def load_world(world: str | Path | World) -> World:
         ref = resources.files(_WORLD_PACKAGE).joinpath(f"{name}.json")
         with resources.as_file(ref) as p:
             return World.from_file(p, name=name)
+    if path.exists():
+        kind = "a folder" if path.is_dir() else "not a regular file (a device, FIFO or socket)"
+        raise WorldError(f"{name}: is {kind}, not a world file; name a JSON file or a shipped world "
+                         f"({', '.join(shipped_worlds())})")
     raise WorldError(f"{name}: no such world file, and not a shipped world "
                      f"(shipped: {', '.join(shipped_worlds())})")

@@ -11,6 +11,7 @@ import contextlib
 import json
 import signal
 import sys
+from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -107,12 +108,20 @@ def _run(args: argparse.Namespace) -> int:
 
     if args.max_runs is not None and args.max_runs < 1:
         raise StudyError(f"--max-runs must be a whole number of runs >= 1, got {args.max_runs}")
+    for option, value in (("--out", args.out), ("--scheduler", args.scheduler)):
+        if value is not None and not value.strip():
+            raise StudyError(f"{option}: empty; name a {'folder' if option == '--out' else 'scheduler address'} "
+                             "or leave the option out")
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
     try:  # before any run (and in a dry run): a folder that cannot be written would lose every record
         check_output_dir(out, "--out", create=False, parents=True)
     except OutputError as exc:
         raise StudyError(str(exc)) from None
+    if args.report:
+        from quadopt.studies.report import check_report_outputs
+
+        check_report_outputs(out)
     if args.dry_run:
         if args.json:
             sys.stdout.write(json.dumps({"status": "checked", "study": spec.name, "source": spec.source,
@@ -162,10 +171,12 @@ def _run(args: argparse.Namespace) -> int:
                          "messages: " + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
         if every:
             return EXIT_FAILED
-    if summary.n_recorded and not summary.status_counts.get("success", 0):
-        counts = ", ".join(f"{v} {k}" for k, v in sorted(summary.status_counts.items()))
-        sys.stderr.write(f"quadopt study run: none of the {summary.n_recorded} runs succeeded ({counts}); the records "
-                         "are kept and reported like any others\n")
+    statuses = read_statuses(out)  # every recorded run of this spec, run now or before (a resume)
+    mine = Counter(statuses[r.run_id] for r in spec.runs() if r.run_id in statuses)
+    if mine and not mine.get("success", 0):
+        counts = ", ".join(f"{v} {k}" for k, v in sorted(mine.items()))
+        sys.stderr.write(f"quadopt study run: none of the {mine.total()} recorded runs of the spec succeeded "
+                         f"({counts}); the records are kept and reported like any others\n")
         return EXIT_FAILED
     return EXIT_FAILED if summary.n_lost else EXIT_OK
 
@@ -194,7 +205,9 @@ def _lab_report(args: argparse.Namespace) -> int:
     opts = LabReportOptions.from_args(mazes=args.mazes, margins=args.margins, repeats=args.repeats,
                                       workers=args.workers, progress=not args.no_progress,
                                       controllers=args.controllers, generators=args.generators)
-    check_output_dir(args.out, "--out")
+    if not args.out.strip():
+        raise StudyError("--out: empty; name a folder or leave the option out (default: ./report)")
+    check_output_dir(args.out, "--out", parents=True)
     report = write_lab_report(Path(args.out), opts)
     sys.stdout.write(report.table1_text + "\n")
     for answer in report.conclusions.adaptive:

@@ -37,10 +37,10 @@ import numpy as np
 from quadopt import plugin
 from quadopt.control import attitude_loop
 from quadopt.controllers.se3 import se3_gains
-from quadopt.errors import PluginError, StudyError
+from quadopt.errors import OutputError, PluginError, StudyError
 from quadopt.generation import REPORT_ACCEL_M_S2
 from quadopt.metrics import tracking_errors
-from quadopt.outputs import atomic_write, save_figure
+from quadopt.outputs import atomic_write, check_files_replaceable, save_figure
 from quadopt.pipeline import FlyConfig, FlyResult, fly, make_controller
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 from quadopt.studies.hardware import HARDWARE_PLANT, HardwarePlant
@@ -640,11 +640,32 @@ def compute_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions(
         extension=extension, wall_time_s=time.perf_counter() - t0)
 
 
+def check_lab_report_outputs(out_dir: Path) -> None:
+    """Refuse, before any flight, a folder in which the report's files could not be written
+    (``report.md`` or a figure a folder, say, or its studies' reports).
+
+    Args:
+        out_dir: the report's folder (a missing one passes).
+    Raises:
+        StudyError: such a file.
+    """
+    from quadopt.studies.report import check_report_outputs
+
+    try:
+        check_files_replaceable(out_dir, "report --out", ("report.md",))
+        check_files_replaceable(out_dir / "figures", "report --out", patterns=("*.png",))
+    except OutputError as exc:
+        raise StudyError(str(exc)) from None
+    for name in ("margin_study", "latency_study", "extension_study"):
+        check_report_outputs(out_dir / name)
+
+
 def write_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions()) -> LabReport:
     """Reproduce the lab report into ``out_dir`` (report.md, figures/, margin_study/, latency_study/)
     with the options ``opts``: compute the findings, conclude, render; returns what was written."""
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
+    check_lab_report_outputs(out_dir)
     findings = compute_lab_report(out_dir, opts)
     conclusions = conclude(findings)
     path = out_dir / "report.md"

@@ -861,8 +861,8 @@ def render_markdown(f: LabReportFindings, c: Conclusions) -> str:
                "bang-bang's nominal acceleration, minimum jerk's and snap's acceleration limit, timeopt's extra bound "
                f"besides the flatness limits; records: {_study_link(f, 'extension_study')}). Total flight time over "
                "the mazes and largest x/y error; bold where tracked (every maze at the goal, no collision, inside the "
-               "flatness limits, x/y within the report's bound); \"a/b within limits\": of b mazes, a ended at the goal with a "
-               "trajectory inside the flatness limits:", ""]
+               "flatness limits, x/y within the report's bound); \"a/b within limits\": of b mazes, a ended at "
+               "the goal with a trajectory inside the flatness limits:", ""]
         md += extension_table(e) + [""]
         md += [line for ref in e.figures for line in _figure(ref)]
         md += [" ".join(extension_sentences(e, c.extension)), ""]

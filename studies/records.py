@@ -231,6 +231,10 @@ class RecordStore:
         self.close()
 
 
+#: The largest file of the earlier layout read as a run's record, bytes.
+MAX_LEGACY_RECORD_BYTES = 10 * 10**6
+
+
 def _legacy_records(out_dir: Path, clean: bool) -> Iterator[RunRecord]:
     """Records of the earlier layout, ``runs/<run_id>.json`` (unreadable ones skipped with a warning)."""
     runs = out_dir / LEGACY_RUNS_DIR
@@ -242,6 +246,10 @@ def _legacy_records(out_dir: Path, clean: bool) -> Iterator[RunRecord]:
                 path.unlink(missing_ok=True)
             continue
         if path.suffix != ".json":
+            continue
+        if not path.is_file() or path.stat().st_size > MAX_LEGACY_RECORD_BYTES:
+            logger.warning("studies: skipping %s: not a regular file of at most %d MB (a run's record is a few kB)",
+                           path, MAX_LEGACY_RECORD_BYTES // 10**6)
             continue
         try:
             rec = RunRecord.from_dict(json.loads(path.read_text(encoding="utf-8")))

@@ -21,7 +21,7 @@ from typing import Any
 from quadopt.errors import OutputError, StudyError
 from quadopt.generation import FALLBACK_WARNING
 from quadopt.metrics import INSIDE_MARGIN
-from quadopt.outputs import atomic_write, check_output_dir, save_figure, write_text
+from quadopt.outputs import atomic_write, check_files_replaceable, check_output_dir, save_figure, write_text
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
 from quadopt.studies.report_figures import study_figures
 from quadopt.studies.report_stats import (
@@ -49,7 +49,7 @@ from quadopt.studies.report_stats import (
 )
 
 __all__ = ["load_records", "load_rows", "write_study_report", "render_summary", "comparison_sentence",
-           "trend_cell", "trend_sentence", "trend_section", "FIGURE_PATTERNS"]
+           "trend_cell", "trend_sentence", "trend_section", "FIGURE_PATTERNS", "check_report_outputs"]
 
 logger = logging.getLogger(__name__)
 
@@ -585,6 +585,21 @@ def _fallback_reason(rec: RunRecord) -> str:
     return _table_text(text.split(": ", 2)[-1])
 
 
+def check_report_outputs(out_dir: Path) -> None:
+    """Refuse, before any run or analysis, a study folder in which the report's files could not be
+    written (``summary.md`` a folder, say).
+
+    Args:
+        out_dir: the study folder (a missing one passes).
+    Raises:
+        StudyError: such a file.
+    """
+    try:
+        check_files_replaceable(out_dir, "study report", ("runs.csv", "summary.md"), FIGURE_PATTERNS)
+    except OutputError as exc:
+        raise StudyError(str(exc)) from None
+
+
 def write_study_report(out_dir: Path) -> list[Path]:
     """Write ``runs.csv``, ``summary.md`` and the figures into the study folder ``out_dir``; returns
     their paths (runs.csv, summary.md, then the figures). Figures of an earlier report that this
@@ -599,6 +614,7 @@ def write_study_report(out_dir: Path) -> list[Path]:
         check_output_dir(out_dir, "study report", create=False)
     except OutputError as exc:
         raise StudyError(str(exc)) from None
+    check_report_outputs(out_dir)
     csv_path = out_dir / "runs.csv"
     _write_csv(csv_path, [_row(r) for r in records])  # the rows are freed before the analysis
     analysis = analyse(runs_from_records(records))

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -45,9 +46,10 @@ from pathlib import Path
 from typing import Any
 
 import quadopt
-from quadopt.errors import StudyError
+from quadopt.errors import QuadoptError, StudyError
 from quadopt.jsonable import to_jsonable
 from quadopt.pipeline import FlyConfig, config_to_dict, fly_batch
+from quadopt.resources import check_memory
 from quadopt.studies.records import (
     STUDY_FILE,
     RecordStore,
@@ -57,12 +59,16 @@ from quadopt.studies.records import (
     write_study_file,
 )
 from quadopt.studies.spec import RunSpec, StudySpec
+from quadopt.world import World, load_world, world_digest
 
-__all__ = ["run_point", "run_batch", "run_each", "run_study", "SweepSummary", "warm_up", "package_version",
-           "InlineExecutor", "BATCH_RUNS"]
+__all__ = ["run_point", "run_batch", "WorldChangedError", "run_each", "run_study", "SweepSummary", "warm_up",
+           "package_version", "InlineExecutor", "BATCH_RUNS"]
 
 #: Most runs in one batch (one task of the pool): they share plans, trajectories and simulator calls.
 BATCH_RUNS = 64
+#: Memory of one pool worker with its kernels loaded and a batch in flight, bytes (measured about
+#: 230 MB resident per worker on a 1440-run sweep with 8 workers).
+WORKER_BYTES = 250e6
 #: Fewest batches per worker a sweep is cut into (see :func:`batches`).
 BATCHES_PER_WORKER = 8
 
@@ -96,6 +102,37 @@ def _error(run: RunSpec, exc: BaseException, config: dict[str, Any], wall_s: flo
     return _record(run, "error", message, config, {}, tb, wall_s, started)
 
 
+class WorldChangedError(StudyError):
+    """A world's content is not the one its runs' ids were made from (the file was edited during
+    the sweep): its runs are not flown, so no record holds a flight of other content than its id says."""
+
+
+def _flown_worlds(runs: Sequence[RunSpec], configs: Sequence[FlyConfig | None]) -> dict[int, World]:
+    """Each run's world, loaded once per file and checked against the digest its id was made
+    from (:attr:`RunSpec.world_digest`), by run index: the runs fly these objects, not the file again.
+
+    Raises:
+        WorldChangedError: a world's content changed since the spec was read.
+    """
+    loaded: dict[str, World] = {}
+    out: dict[int, World] = {}
+    for i, (run, cfg) in enumerate(zip(runs, configs)):
+        if cfg is None or not run.world_digest or not isinstance(cfg.world, str):
+            continue
+        w = loaded.get(cfg.world)
+        if w is None:
+            try:
+                w = loaded[cfg.world] = load_world(cfg.world)
+            except QuadoptError:  # gone or unreadable: each run records that error when it flies
+                continue
+            if world_digest(w) != run.world_digest:
+                raise WorldChangedError(f"studies: world {run.params.get('world')!r} ({cfg.world}) changed since the "
+                                        "study started: its runs are not flown; run the study again to fly the new "
+                                        "content (as new runs)")
+        out[i] = w
+    return out
+
+
 def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
     """Fly the runs of a batch with :func:`quadopt.pipeline.fly_batch` (sharing plans,
     trajectories and simulator calls) and return one record per run, in order; never raises
@@ -103,6 +140,10 @@ def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
 
     Each record's ``wall_time_s`` is its share of the batch's wall time. A run that raises is a
     record with status ``"error"``, its message and traceback; the others are unaffected.
+
+    Raises:
+        WorldChangedError: a world file's content is not the one the runs' ids were made from
+            (edited during the sweep); nothing of the batch is flown.
     """
     started = _now()
     t0 = time.perf_counter()
@@ -114,14 +155,17 @@ def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
         except Exception as exc:  # a run that cannot be posed is recorded, not fatal
             configs.append(None)
             errors[i] = exc
+    worlds = _flown_worlds(runs, configs)
     valid = [i for i, c in enumerate(configs) if c is not None]
+    flown = [dataclasses.replace(c, world=worlds[i]) if i in worlds else c
+             for i, c in ((i, configs[i]) for i in valid)]
     try:
-        results = fly_batch([configs[i] for i in valid], return_exceptions=True)
+        results = fly_batch(flown, return_exceptions=True)
     except Exception:  # noqa: BLE001 - an unexpected failure: fly the runs one by one to isolate it
         results = []
-        for i in valid:
+        for c in flown:
             try:
-                results.append(fly_batch([configs[i]], return_exceptions=True)[0])
+                results.append(fly_batch([c], return_exceptions=True)[0])
             except Exception as exc:  # noqa: BLE001
                 results.append(exc)
     share = (time.perf_counter() - t0) / max(len(runs), 1)
@@ -496,6 +540,9 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
 
+    if executor is None and not scheduler and workers:  # before the folder: no pool that cannot fit
+        check_memory(f"{workers} worker processes of about {WORKER_BYTES / 1e6:.0f} MB each", workers * WORKER_BYTES,
+                     "use fewer --workers")
     out = Path(out_dir)
     created = not out.exists()
     try:
@@ -539,6 +586,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     compute = 0.0
     t_first = t_last = None
     n_lost = 0
+    changed: set[str] = set()
     label, n_workers = "none", 0
     if pending:
         backend = _backend(workers, scheduler, executor, spec.trajectories, mp_context, connect_timeout_s)
@@ -576,6 +624,12 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                     except cf.BrokenExecutor as exc:
                         broken.extend(unit)
                         logger.debug("studies: %d runs lost with the pool: %s", len(unit), exc)
+                        continue
+                    except WorldChangedError as exc:
+                        n_lost += len(unit)
+                        if str(exc) not in changed:
+                            changed.add(str(exc))
+                            logger.warning("%s", exc)
                         continue
                     except Exception as exc:  # noqa: BLE001 - a worker died or the cluster lost it
                         n_lost += len(unit)

@@ -180,6 +180,9 @@ class RunSpec:
             ``controller_params.KEY`` entries (JSON-able).
         world_path: the world file the run flies (resolved against the spec's folder, else the
             working folder); empty for a shipped world.
+        world_digest: :func:`quadopt.world.world_digest` of the world's content when the spec was
+            read (part of the run id): the run flies that content or none
+            (:func:`quadopt.studies.runner.run_batch` checks it).
     """
 
     run_id: str
@@ -188,6 +191,7 @@ class RunSpec:
     seed: int
     params: dict[str, Any]
     world_path: str = ""
+    world_digest: str = ""
 
     def config(self) -> FlyConfig:
         """The mission of this run."""
@@ -329,7 +333,8 @@ class StudySpec:
             for r in range(self.repeats):
                 rid = _run_id(key, r, self.seed)
                 out.append(RunSpec(run_id=rid, study=self.name, repeat=r, seed=_run_seed(r, self.seed),
-                                   params=p, world_path=paths.get(p["world"], "")))
+                                   params=p, world_path=paths.get(p["world"], ""),
+                                   world_digest=digests.get(p["world"], "")))
         return out
 
 
@@ -496,7 +501,7 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         if not values:
             raise c.fail("sweep", key, "empty list: a sweep needs at least one value")
         checked = tuple(c.value("sweep", key, v, check) for v in values)
-        if len(set(map(repr, checked))) != len(checked):
+        if len(set(map(_value_key, checked))) != len(checked):
             raise c.fail("sweep", key, f"lists a value twice: {values!r}")
         sweep.append((key, checked))
 
@@ -518,6 +523,13 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         raise c.fail("sweep" if spec.sweep else "study", None, str(exc)) from None
     _check_points(spec, c, check_problems)
     return spec
+
+
+def _value_key(v: Any) -> str:
+    """What makes two swept values the same one: 2 and 2.0 are, True and 1 are not."""
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return repr(float(v))
+    return json.dumps(v, sort_keys=True, default=repr)
 
 
 def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequence[str]

@@ -6,8 +6,9 @@ from __future__ import annotations
 import pytest
 
 import quadopt
-from quadopt.errors import ParameterError, TrajectoryError, WorldError
+from quadopt.errors import ParameterError, PlanningError, PluginError, TrajectoryError, WorldError
 from quadopt.pipeline import fly_batch
+from quadopt.vehicle import make_plant
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +33,21 @@ CASES = [
     (lambda m: quadopt.generate(m[2].waypoints, grid=m[0]), ParameterError, "grid must be an OccupancyGrid"),
     (lambda m: quadopt.generate(print), TrajectoryError, "waypoints must be an (n, 3) array of numbers"),
     (lambda m: quadopt.load_world(123), WorldError, "load_world: world must be a str or Path, got int"),
+    (lambda m: quadopt.plan(m[1], pruning="bogus"), ParameterError, "plan: pruning must be one of"),
+    (lambda m: quadopt.plan(m[1], time_limit_s="1"), ParameterError, "plan: time_limit_s must be a number"),
+    (lambda m: quadopt.plan(m[1], planner=[]), PluginError, "a planner is named by a string, got list"),
+    (lambda m: quadopt.generate(m[2].waypoints, generator=None), PluginError, "named by a string, got NoneType"),
+    (lambda m: quadopt.PlanningProblem.from_world(m[0], start="1,1,1"), PlanningError, "start must be numbers"),
+    (lambda m: quadopt.PlanningProblem.from_world(m[0], margin=[]), PlanningError, "margin must be one number"),
+    (lambda m: quadopt.PlanningProblem.from_world(m[0], resolution="a"), ParameterError, "resolution must be numbers"),
+    (lambda m: quadopt.FlyConfig(preroll_s=None), ParameterError, "preroll_s must be a number"),
+    (lambda m: quadopt.FlyConfig(start="x"), ParameterError, "start must be three finite numbers"),
+    (lambda m: make_plant("crazyflie"), ParameterError, "make_plant: model must be a VehicleParams, got str"),
+    (lambda m: quadopt.SimConfig(max_speed="x"), ParameterError, "sim: max_speed must be a number"),
+    (lambda m: m[0].clearance([1.0, 2.0]), ParameterError, "points must have shape (..., 3)"),
+    (lambda m: quadopt.World.empty("x"), WorldError, "extents must be numbers"),
+    (lambda m: quadopt.step_response(size="1"), ParameterError, "step: size must be a number"),
+    (lambda m: quadopt.simulate_batch(None), ParameterError, "the references must be a sequence of Trajectory"),
 ]
 
 

@@ -145,3 +145,16 @@ def test_study_run_json_with_report_is_one_object(tmp_path):
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["n_recorded"] == 2 and any(p.endswith("summary.md") for p in d["report_files"])
+
+
+def test_listings_under_json_are_one_object(capsys) -> None:
+    from quadopt.cli import main
+    from quadopt.world import shipped_worlds
+
+    assert main(["worlds", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert isinstance(d, dict) and [w["name"] for w in d["worlds"]] == list(shipped_worlds())
+    for group in ("planners", "trajectories", "controllers"):
+        assert main([group, "--json"]) == 0
+        d = json.loads(capsys.readouterr().out)
+        assert isinstance(d, dict) and list(d) == [group] and d[group]

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 import quadopt.studies.runner as runner
+from quadopt.errors import StudyError
 from quadopt.outputs import write_json
 from quadopt.pipeline import FlyConfig, fly
 from quadopt.studies.records import LEGACY_RUNS_DIR, RUNS_DB, STUDY_FILE, TIMING_METRICS, RecordStore, read_records
@@ -460,7 +461,8 @@ def test_a_sweep_whose_every_run_fails_exits_4_with_one_summary_line_and_resumes
     assert r.returncode == 4 and r.stderr.count("\n") == 1
     assert r.stderr.startswith("quadopt study run: every one of the 2 runs raised an error") and "GB limit" in r.stderr
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # the limit lifted: nothing new without
-    assert r.returncode == 0 and "2 runs recorded earlier with status error were not run again" in r.stderr
+    assert r.returncode == 4 and "2 runs recorded earlier with status error were not run again" in r.stderr
+    assert "none of the 2 recorded runs of the spec succeeded (2 error)" in r.stderr  # still none: still failed
     r = subprocess.run(cmd + ["--retry-errors"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and "2 run now (2 success)" in r.stdout
 
@@ -482,7 +484,7 @@ def test_a_sweep_in_which_no_run_succeeds_exits_4(tmp_path) -> None:
                         "--workers", "0", "--no-progress"], capture_output=True, text=True, timeout=300,
                        env=dict(os.environ))
     assert r.returncode == 4, r.stderr
-    assert r.stderr.count("\n") == 1 and "none of the 2 runs succeeded (2 no_path)" in r.stderr
+    assert r.stderr.count("\n") == 1 and "none of the 2 recorded runs of the spec succeeded (2 no_path)" in r.stderr
     assert "nan" not in r.stdout and "runs/s" in r.stdout
 
 
@@ -558,3 +560,83 @@ def test_a_study_folder_is_created_with_the_folders_above_it(tmp_path: Path, cap
     (tmp_path / "file").write_text("x")
     assert main(["study", "run", "latency", "--out", str(tmp_path / "file" / "s"), "--dry-run", "--json"]) == 2
     assert "is a file, not a folder" in json.loads(capsys.readouterr().out)["message"]
+
+
+def test_a_world_file_edited_during_a_sweep_is_not_flown_under_the_old_ids(tmp_path: Path, caplog) -> None:
+    """A run's id covers its world's content when the spec was read; a worker finding other content
+    flies none of that world's runs (a re-run flies the new content as new runs) and the flights it
+    does fly are of the content it checked, not of the file read again."""
+    from quadopt.studies.runner import WorldChangedError
+    from quadopt.world import load_world
+
+    src = load_world("maze1").to_dict()
+    wfile = tmp_path / "mine.json"
+    wfile.write_text(json.dumps(src))
+    spec = spec_from_mapping({"study": {"name": "edit", "worlds": [str(wfile)], "trajectories": ["bangbang"],
+                                        "repeats": 1}, "sweep": {"margin": [0.2, 0.3]}}, source="<test>")
+    runs = spec.runs()
+    assert all(r.world_digest for r in runs)
+    before = run_batch(runs[:1])[0]
+    moved = dict(src, goal=[0.6, 3.4, 1.0])
+    wfile.write_text(json.dumps(moved))
+    with pytest.raises(WorldChangedError, match="changed since the study started"):
+        run_batch(runs[:1])
+    s = run_study(spec, tmp_path / "out", workers=0, progress=False)
+    assert (s.n_recorded, s.n_lost) == (0, 2) and "changed since the study started" in caplog.text
+    # the new content is new runs, flown to its own goal
+    again = spec_from_mapping({"study": {"name": "edit", "worlds": [str(wfile)], "trajectories": ["bangbang"],
+                                         "repeats": 1}, "sweep": {"margin": [0.2, 0.3]}}, source="<test>")
+    assert {r.run_id for r in again.runs()}.isdisjoint({r.run_id for r in runs})
+    after = run_batch(again.runs()[:1])[0]
+    assert after.metrics["pruned_length_m"] < before.metrics["pruned_length_m"] - 1.0
+
+
+def test_a_report_file_that_cannot_be_written_is_refused_before_any_run(tmp_path: Path, capsys) -> None:
+    from quadopt.cli import main
+    from quadopt.studies.lab_report import check_lab_report_outputs
+
+    for name in ("summary.md", "runs.csv", "lines_vs_margin.png"):
+        out = tmp_path / name.replace(".", "_")
+        (out / name).mkdir(parents=True)
+        assert main(["study", "run", "margin_vs_accel", "--out", str(out), "--report", "--json"]) == 2
+        assert f"{name} is not a regular file" in json.loads(capsys.readouterr().out)["message"]
+        assert not (out / RUNS_DB).exists()  # nothing ran
+        assert main(["study", "run", "margin_vs_accel", "--out", str(out), "--dry-run"]) == 0  # no report asked
+        capsys.readouterr()
+    (tmp_path / "lab" / "latency_study" / "summary.md").mkdir(parents=True)
+    with pytest.raises(StudyError, match="summary.md is not a regular file"):
+        check_lab_report_outputs(tmp_path / "lab")
+
+
+def test_a_resumed_sweep_whose_every_run_failed_still_fails_and_empty_options_are_refused(tmp_path: Path,
+                                                                                          capsys) -> None:
+    from quadopt.cli import main
+
+    spec = tmp_path / "allfail.toml"
+    spec.write_text('[study]\nname = "allfail"\nworlds = ["maze1"]\ntrajectories = ["bangbang"]\n'
+                    '[plant]\nmass_scale = 3.0\n')  # three times the mass: no flight gets off the ground
+    out = str(tmp_path / "o")
+    assert main(["study", "run", str(spec), "--out", out, "--workers", "0", "--no-progress"]) == 4
+    assert main(["study", "run", str(spec), "--out", out, "--workers", "0", "--no-progress"]) == 4  # resumed
+    assert "none of the 1 recorded runs of the spec succeeded" in capsys.readouterr().err
+    for argv in (["study", "run", str(spec), "--out", ""], ["study", "run", str(spec), "--scheduler", " "],
+                 ["report", "--out", ""]):
+        assert main([*argv, "--json"] if argv[0] == "study" else argv) == 2, argv
+        assert "empty" in capsys.readouterr().err
+
+
+def test_a_legacy_record_that_is_a_device_is_skipped_not_read(tmp_path: Path) -> None:
+    from quadopt.studies.records import read_statuses
+
+    (tmp_path / LEGACY_RUNS_DIR).mkdir()
+    (tmp_path / LEGACY_RUNS_DIR / "zero.json").symlink_to("/dev/zero")  # endless: would fill the memory
+    assert read_statuses(tmp_path) == {} and read_records(tmp_path) == {}
+
+
+def test_more_workers_than_the_memory_limit_holds_are_refused_before_the_folder(tmp_path: Path) -> None:
+    from quadopt.errors import ResourceLimitError
+
+    with pytest.raises(ResourceLimitError, match="100 worker processes"):
+        run_study(small_spec(), tmp_path / "o", workers=100, progress=False)
+    assert not (tmp_path / "o").exists()
+    assert runner.WORKER_BYTES * 100 > 2e9  # above the default limit

@@ -285,3 +285,12 @@ def test_a_study_too_large_for_memory_is_refused_before_its_runs_are_built(tmp_p
     spec.write_text(f'[study]\nname = "huge"\nrepeats = 1000\n[sweep]\n{sweep}\n')
     with pytest.raises(StudyError, match=r"would need about 100 GB, more than the 2 GB limit"):
         load_spec(spec, max_runs=10**13)
+
+
+def test_one_value_written_twice_in_a_sweep_is_refused_whatever_its_spelling(tmp_path: Path) -> None:
+    for values in ("[2, 2.0]", "[0.5, 0.50]", '["a", "a"]'):
+        with pytest.raises(StudyError, match="lists a value twice"):
+            load_spec(write(tmp_path, BASE + f'[sweep]\n"trajectory_params.max_speed" = {values}\n'))
+    one = BASE.replace('"bangbang", ', "")  # minsnap alone takes max_speed
+    spec = load_spec(write(tmp_path, one + '[sweep]\n"trajectory_params.max_speed" = [2, 3.0]\n'))
+    assert spec.n_points == 2

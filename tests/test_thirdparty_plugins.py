@@ -97,7 +97,7 @@ def _quadopt(site: Path, *argv: str, cwd: Path | None = None) -> subprocess.Comp
 def test_listed_by_the_cli(site, command, name):
     cp = _quadopt(site, command, "--json")
     assert cp.returncode == 0, cp.stderr
-    listed = {p["name"]: p for p in json.loads(cp.stdout)}
+    listed = {p["name"]: p for p in json.loads(cp.stdout)[command]}
     assert name in listed and listed[name]["params"]
     if command == "planners":
         assert "astar" in listed and "test-broken" not in listed and "test-nospec" not in listed

@@ -209,3 +209,48 @@ def test_nearly_coincident_waypoints_are_bad_input_not_a_crash(capsys, tmp_path)
     p.write_text(json.dumps([[0, 0, 1], [1, 0, 1], [1.000000000001, 0, 1], [2, 0, 1]]))
     assert main(["trajectory", "--waypoints", str(p), "--generator", "minsnap", "--json"]) == 2
     assert "numerically singular" in json.loads(capsys.readouterr().out)["message"]
+
+
+def test_endless_input_is_refused_at_the_memory_limit_not_read_to_the_end(monkeypatch, capsys) -> None:
+    import io
+    import sys as _sys
+
+    class Endless(io.RawIOBase):
+        served = 0
+
+        def readable(self) -> bool:
+            return True
+
+        def readinto(self, b) -> int:
+            Endless.served += len(b)
+            b[:] = b" " * len(b)
+            return len(b)
+
+    monkeypatch.setattr(_sys, "stdin", io.TextIOWrapper(io.BufferedReader(Endless())))
+    assert main(["--memory-limit", "0.5", "trajectory", "--waypoints", "-", "--json"]) == 2
+    assert "reading standard input" in json.loads(capsys.readouterr().out)["message"]
+    assert Endless.served < 0.5e9 / 25 + 2 * 2**20  # stopped at the limit, not at the end
+    assert main(["trajectory", "--waypoints", "/dev/zero", "--json"]) == 2
+    assert "not a regular file" in json.loads(capsys.readouterr().out)["message"]
+
+
+def test_a_trajectory_beyond_the_flyable_limits_is_not_exported(capsys, tmp_path) -> None:
+    """Flown to success in simulation (a 1 um hop), but its reference asks for body rates far beyond
+    the Crazyflie's: the hardware file is not written, and the command says so (exit 4)."""
+    from quadopt.flatness import FeasibilityLimits
+
+    w = tmp_path / "open.json"
+    w.write_text(json.dumps({"bounds": {"extents": [0, 5, 0, 5, 0, 3]}, "start": [1, 1, 1], "goal": [4, 4, 2]}))
+    csv = tmp_path / "cf.csv"
+    assert main(["fly", "--world", str(w), "--start", "1", "1", "1", "--goal", "1.000001", "1", "1", "--json",
+                 "--export-crazyflie", str(csv)]) == 4
+    out = json.loads(capsys.readouterr().out)
+    rate = float(out["feasibility_violations"][0].split("rate ")[1].split(" ")[0])
+    assert out["status"] == "success" and rate > FeasibilityLimits().max_body_rate_rad_s and not csv.exists()
+    assert any(x.startswith(f"not exported to {csv}: the trajectory exceeds") for x in out["warnings"])
+    wp = tmp_path / "wp.json"
+    wp.write_text(json.dumps([[1, 1, 1], [1.000001, 1, 1]]))
+    assert main(["trajectory", "--waypoints", str(wp), "--json", "--export-crazyflie", str(csv)]) == 4
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == "success" and out["feasibility_violations"] and not csv.exists()
+    assert out["warnings"][0].startswith(f"not exported to {csv}")

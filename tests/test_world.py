@@ -211,3 +211,18 @@ def test_a_world_keeps_its_own_read_only_arrays() -> None:
     w = World(bounds_lower=lo, bounds_upper=hi, blocks_lower=np.zeros((0, 3)), blocks_upper=np.zeros((0, 3)))
     lo[0] = 9.0  # the caller's array: changing it does not change the checked world
     assert w.bounds_lower[0] == 0.0 and not w.bounds_lower.flags.writeable
+
+
+def test_a_folder_a_device_and_a_key_given_twice_are_named_as_such(tmp_path) -> None:
+    from quadopt.errors import WorldError
+    from quadopt.world import load_world
+
+    (tmp_path / "d.json").mkdir()
+    with pytest.raises(WorldError, match="is a folder, not a world file"):
+        load_world(tmp_path / "d.json")
+    with pytest.raises(WorldError, match="not a regular file"):
+        load_world("/dev/zero")
+    dup = tmp_path / "dup.json"
+    dup.write_text('{"bounds": {"extents": [0, 5, 0, 5, 0, 3]}, "bounds": {"extents": [0, 1, 0, 1, 0, 1]}}')
+    with pytest.raises(WorldError, match="holds the key 'bounds' twice"):
+        load_world(dup)

@@ -6,6 +6,7 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,17 @@ def check_export_options(args: argparse.Namespace) -> None:
             raise ParameterError(f"--export-crazyflie-refit must be a positive number of metres, got {tol!r}")
     if path is not None:
         check_output_file(path, "--export-crazyflie")
+
+
+def export_refusal(path: str, violations: Sequence[str]) -> str | None:
+    """Why the trajectory is not exported to the hardware file ``path``, or None: a trajectory
+    outside the vehicle's flyable limits (``violations``, the feasibility check's) is not written,
+    since a Crazyflie would not fly it as planned."""
+    if not violations:
+        return None
+    return (f"not exported to {path}: the trajectory exceeds the vehicle's flyable limits ({'; '.join(violations)}), "
+            "so a Crazyflie would not fly it as planned; lower --accel, or use a generator that keeps to the "
+            "limits (timeopt)")
 
 
 def write_export(traj: Any, args: argparse.Namespace) -> dict[str, Any]:

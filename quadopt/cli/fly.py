@@ -13,6 +13,7 @@ from quadopt.cli._common import (
     add_world_options,
     check_export_options,
     export_line,
+    export_refusal,
     parse_params,
     print_json,
     resolution_arg,
@@ -87,8 +88,13 @@ def run(args: argparse.Namespace) -> int:
         result = fly(config)
     summary = result.summary()
     written = []
+    refused = None
     if args.export_crazyflie is not None and result.trajectory is not None:
-        if result.status is FlyStatus.SUCCESS:
+        violations = result.generation.feasibility_violations if result.generation is not None else ()
+        refused = export_refusal(args.export_crazyflie, violations)
+        if refused is not None:
+            summary["warnings"].append(refused)
+        elif result.status is FlyStatus.SUCCESS:
             summary.update(write_export(result.trajectory, args))
         else:  # a file for the hardware is written only for a mission that flew in simulation
             summary["warnings"].append(
@@ -124,6 +130,9 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_NO_PATH
     if result.status is not FlyStatus.SUCCESS:
         sys.stderr.write(f"quadopt fly: {result.status.value}: {result.message}\n")
+        return EXIT_FAILED
+    if refused is not None:  # the file asked for was not written
+        sys.stderr.write(f"quadopt fly: {refused}\n")
         return EXIT_FAILED
     return EXIT_OK
 

@@ -29,8 +29,8 @@ def _worlds(args: argparse.Namespace) -> int:
         rows.append({"name": name, "extents": w.extents.tolist(), "n_blocks": w.n_blocks,
                      "start": w.start, "goal": w.goal,
                      "description": str(w.extra.get("description", ""))})
-    if args.json:
-        print_json(rows)
+    if args.json:  # one object, as every --json output
+        print_json({"worlds": rows})
     else:
         for r in rows:
             print(f"{r['name']:10s} {r['n_blocks']:3d} blocks  {r['description']}")
@@ -44,10 +44,11 @@ def _plugins(args: argparse.Namespace) -> int:
              "controllers": plugin.CONTROLLERS}[args.group]
     specs = plugin.specs(group)
     if args.json:
-        print_json([{"name": s.name, "description": s.description, "capabilities": sorted(s.capabilities),
-                     "params": [{"name": p.name, "default": p.default, "low": p.low, "high": p.high,
-                                 "choices": list(p.choices), "description": p.description}
-                                for p in s.params]} for s in specs])
+        print_json({args.group: [{"name": s.name, "description": s.description,
+                                  "capabilities": sorted(s.capabilities),
+                                  "params": [{"name": p.name, "default": p.default, "low": p.low, "high": p.high,
+                                              "choices": list(p.choices), "description": p.description}
+                                             for p in s.params]} for s in specs]})
     else:
         for s in specs:
             params = ", ".join(f"{p.name}={to_jsonable(p.default)}" for p in s.params)

@@ -14,6 +14,7 @@ from quadopt.cli._common import (
     add_world_options,
     check_export_options,
     export_line,
+    export_refusal,
     parse_params,
     print_json,
     resolution_arg,
@@ -153,7 +154,11 @@ def _trajectory(args: argparse.Namespace) -> int:
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
         if args.export_crazyflie is not None:
-            out.update(write_export(traj, args))
+            refused = export_refusal(args.export_crazyflie, result.feasibility_violations)
+            if refused is None:
+                out.update(write_export(traj, args))
+            else:
+                out["warnings"] = [refused]
     if args.json:
         print_json(out)
     elif traj is not None:
@@ -170,5 +175,8 @@ def _trajectory(args: argparse.Namespace) -> int:
             sys.stdout.write("  " + export_line(out))
     if not result.success:
         sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
+        return EXIT_FAILED
+    if "warnings" in out:  # the file asked for was not written
+        sys.stderr.write(f"quadopt trajectory: {out['warnings'][0]}\n")
         return EXIT_FAILED
     return EXIT_OK
