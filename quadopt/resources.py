@@ -56,6 +56,14 @@ def check_memory(what: str, estimate_bytes: float, advice: str) -> None:
     """
     limit = memory_limit_bytes()
     if not estimate_bytes <= limit:  # NaN or inf count as over
-        raise ResourceLimitError(f"{what} would need about {estimate_bytes / 1e9:.3g} GB, more than the "
-                                 f"{limit / 1e9:g} GB limit; {advice}, or raise the limit with --memory-limit GB "
+        raise ResourceLimitError(f"{what} would need about {_size(estimate_bytes)}, more than the "
+                                 f"{_size(limit)} limit; {advice}, or raise the limit with --memory-limit GB "
                                  f"(or {MEMORY_LIMIT_ENV})")
+
+
+def _size(n_bytes: float) -> str:
+    """``n_bytes`` in the unit that reads best (``8 kB``, ``3.2 MB``, ``25 GB``)."""
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n_bytes >= scale:
+            return f"{n_bytes / scale:.3g} {unit}"
+    return f"{n_bytes:.3g} bytes"

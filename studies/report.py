@@ -196,7 +196,7 @@ def comparison_sentence(c: Comparison) -> str:
     """The sentence summary.md gives for ``c``, chosen by its verdict and filled with its numbers."""
     s = _comparison_sentence(c)
     if c.missing:
-        s += f" No values for {_names(c.missing)} (no run that counts)."
+        s += f" No values for {_names(c.missing)} ({METRIC_BY_KEY[c.metric].absent})."
     return s
 
 
@@ -341,7 +341,8 @@ def trend_section(a: StudyAnalysis) -> list[str]:
              "averaged) each block centred on its mean, tested by permuting the values within each block "
              f"({TREND_PERMUTATIONS} permutations, so p ≥ {1 / (TREND_PERMUTATIONS + 1):.0e}; with few blocks "
              "and values the smallest possible p is larger: three values in three blocks give 2/216 at best); "
-             f"p-values Holm-corrected over the categories of each key and metric ({tested} trends tested), at "
+             f"p-values Holm-corrected over the categories of each key and metric "
+             f"({_count(tested, 'trend') + ' tested' if tested else 'here no trend could be tested'}), at "
              f"α = {a.alpha:g}. A metric rises or falls when the trend is significant and its adjusted means "
              "change by more than the metric's tolerance; the blocks in which it rises and falls are counted "
              "beside. "
@@ -518,8 +519,10 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
         lines += ["## Flights inside their safety margin", "",
                   f"{len(inside)} of the {n_ok} successful runs came closer to an obstacle or bound than the margin "
                   "their path was planned with (the path kept it; the tracking error did not):", ""]
-        lines += _run_table(inside, keys, ("margin [mm]", "min clearance [mm]"),
-                            lambda r: [_mm(r.metrics.get("margin")), _mm(r.metrics.get("min_clearance_m"))])
+        swept_margin = "margin" in keys  # shown in its own column already
+        lines += _run_table(inside, keys, (() if swept_margin else ("margin [mm]",)) + ("min clearance [mm]",),
+                            lambda r: ([] if swept_margin else [_mm(r.metrics.get("margin"))])
+                            + [_mm(r.metrics.get("min_clearance_m"))])
     fell_back = [r for r in records if r.metrics.get("trajectory_fallback") is True]
     if fell_back:
         gens = ", ".join(f"`{g}`" for g in dict.fromkeys(str(r.params.get("trajectory")) for r in fell_back))

@@ -122,9 +122,10 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     held_combos = list(dict.fromkeys(s.held for ss in plot.series.values() for s in ss))
     xv = design.values[plot.x_key]
     # a small sideways offset per category, so that bars at one x do not hide each other
-    step = 0.012 * (max(xv) - min(xv)) if len(design.categories) > 2 else 0.0
+    step = 0.012 * (max(xv) - min(xv)) if len(design.categories) > 1 else 0.0
     dodge = {c: (k - (len(design.categories) - 1) / 2) * step for k, c in enumerate(design.categories)}
     ls_of = {h: LINESTYLES[i % len(LINESTYLES)] for i, h in enumerate(held_combos)}
+    missing = False
     for i, mk in enumerate(plot.metrics):
         m = METRIC_BY_KEY[mk]
         drawn: list[float] = []  # the row's values: one y scale (log or linear) for all its worlds
@@ -142,6 +143,11 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
                             marker=st.marker, linestyle=ls_of[s.held], markersize=5, capsize=3, linewidth=1.3)
                 drawn.extend(lo)
                 drawn.extend(hi)
+                empty = [x + dodge[s.category] for x in s.empty]
+                if empty:  # a value no run of the category has (every run failed there): marked, not dropped
+                    missing = True
+                    ax.plot(empty, [0.03] * len(empty), linestyle="none", marker="x", color=st.colour, markersize=7,
+                            transform=ax.get_xaxis_transform(), clip_on=False)
             ax.grid(alpha=0.3)
             if i == 0:
                 ax.set_title(_panel_title(design, panel), fontsize=10)
@@ -160,6 +166,8 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     note = "mean over repeats, bars: min to max"
     if plot.pooled_keys:
         note += f" (pooled over {', '.join(plot.pooled_keys)})"
+    if missing:
+        note += "; ×: no value there (no run that counts, e.g. every run failed)"
     _suptitle(fig, f"Against {key_label(plot.x_key)}; {note}")
     return fig
 
@@ -246,15 +254,18 @@ def plot_pareto(analysis: StudyAnalysis) -> Figure | None:
         ax.scatter(fx, fy, s=110, facecolors="none", edgecolors="black", linewidths=1.2, zorder=4)
         # points that coincide within the tolerances (a deterministic planner at two time limits) share a label
         labels: list[tuple[float, float, list[str]]] = []
+        several = len({q.category for q in front}) > 1  # then each label names its category
         for q in front:
-            if not q.point:
+            if not q.point and not several:
                 continue
             text = ", ".join(f"{v:g}" for _, v in q.point)
+            if several:
+                text = f"{q.category}: {text}" if text else q.category
             near = next((lab for lab in labels if abs(lab[0] - q.x) <= (mx.tolerance or 0)
                          and abs(lab[1] - q.y) <= (my.tolerance or 0)), None)
             if near is None:
                 labels.append((q.x, q.y, [text]))
-            else:
+            elif text not in near[2]:
                 near[2].append(text)
         for x, y, texts in labels:
             more = f" (+{len(texts) - MAX_FRONT_LABELS} more)" if len(texts) > MAX_FRONT_LABELS else ""

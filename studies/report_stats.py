@@ -112,6 +112,7 @@ class MetricSpec:
             slower by 0.01 s is not kept for being 0.2 mm more accurate); None: exact.
         log_scale: drawn on a logarithmic axis when its values span more than a decade.
         trend: its trend against each swept numeric key is tested and tabled (:func:`trends`).
+        absent: why a category may have no value of it, as the report says so.
     """
 
     key: str
@@ -129,6 +130,7 @@ class MetricSpec:
     tolerance: float | None = None
     log_scale: bool = False
     trend: bool = False
+    absent: str = "no run that counts has a value"
 
     def relevant(self, keys: Iterable[str]) -> bool:
         """Whether the metric is about one of the compared ``keys`` (see :attr:`relevant_to`)."""
@@ -176,7 +178,8 @@ METRICS: tuple[MetricSpec, ...] = (
     MetricSpec("planning_time_s", "planning time", "ms", 1e3, Better.LOWER, decimals=None, lines=True,
                relevant_to=("planner",), log_scale=True),
     MetricSpec("controller_solve_time_median_s", "median controller solve time", "ms", 1e3, Better.LOWER,
-               decimals=None, lines=True, relevant_to=("controller",), log_scale=True),
+               decimals=None, lines=True, relevant_to=("controller",), log_scale=True,
+               absent="a compiled controller is not timed: its step runs inside the flight kernel"),
 )
 METRIC_BY_KEY: dict[str, MetricSpec] = {m.key: m for m in METRICS}
 
@@ -836,6 +839,8 @@ class LineSeries:
             when there are none or they are pooled).
         x: the swept key's values, ascending.
         stats: the metric's statistics over the repeats at each x.
+        empty: the values at which the category has runs but none with a value (every run
+            failed there, say): marked in the figure, not dropped silently.
     """
 
     category: str
@@ -843,6 +848,7 @@ class LineSeries:
     held: tuple[tuple[str, float], ...]
     x: tuple[float, ...]
     stats: tuple[Summary, ...]
+    empty: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -1057,7 +1063,8 @@ def _line_plots(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[Metr
                 keep = [(x, s) for x, s in zip(xs, st) if s.n]
                 if keep:
                     lines.append(LineSeries(category=cat, panel=panel, held=h, x=tuple(x for x, _ in keep),
-                                            stats=tuple(s for _, s in keep)))
+                                            stats=tuple(s for _, s in keep),
+                                            empty=tuple(x for x, s in zip(xs, st) if not s.n)))
             if lines:
                 series[m.key] = tuple(lines)
         if series:
@@ -1104,6 +1111,9 @@ def _pareto(points: Sequence[GroupStats]) -> ParetoPlot | None:
     xm, ym = PARETO_METRICS
     pts = [p for p in points if xm in p.metrics and ym in p.metrics and p.metrics[xm].n and p.metrics[ym].n]
     if not pts:
+        return None
+    times = [p.metrics[xm].mean for p in pts]
+    if max(times) - min(times) <= (METRIC_BY_KEY[xm].tolerance or 0.0):  # one flight time: no trade-off to draw
         return None
     out = []
     for panel in dict.fromkeys(p.panel for p in pts):
@@ -1489,7 +1499,8 @@ class StudyAnalysis:
         trends: each trend metric against each swept numeric key, per category.
         line_plots: one per swept numeric key with two or more values.
         heatmaps: one per metric and pair of swept numeric keys (none with fewer than two keys).
-        pareto: the flight time vs max error scatter, or None without those metrics.
+        pareto: the flight time vs max error scatter, or None without those metrics or when every
+            point has one flight time (within its tolerance: no trade-off to draw).
         safety: min clearance against the margin, or None when the margin does not vary.
         strips: every run's value per category and world; None with one category, or when a
             numeric key is swept (the line plots show each category per world then).

@@ -81,7 +81,7 @@ def test_a_flight_that_ends_off_the_goal_is_missed_goal_exit_4() -> None:
 
 def test_the_memory_limit_refuses_work_before_it_starts() -> None:
     r = run("--memory-limit", "0.001", "fly")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "0.001 GB limit" in r.stderr
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "1 MB limit" in r.stderr
     r = run("plan", "--resolution", "0.002")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "voxels (limit" in r.stderr
     r = run("--memory-limit", "-1", "fly")

@@ -182,7 +182,7 @@ def test_a_category_that_never_succeeds_is_named_not_ranked() -> None:
     err = comps["max_position_error_m"]
     assert err.ranking == ("a",) and err.missing == ("b",) and err.verdict is Verdict.TOO_FEW_PAIRS
     assert comparison_sentence(err).endswith("nothing to compare (only `a` has values). No values for `b` "
-                                             "(no run that counts).")
+                                             "(no run that counts has a value).")
     assert comps["success_rate"].winner == "a"
 
 
@@ -532,6 +532,20 @@ def test_pareto_front_names_few_of_many_coinciding_points(tmp_path: Path) -> Non
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # matplotlib warns when the layout collapses
         save_figure(fig, tmp_path / "p.png", dpi=60)
+
+
+def test_pareto_labels_name_the_category_and_one_flight_time_draws_no_front() -> None:
+    # a (both accelerations) and b at accel 1 coincide: one place, each named; b alone is fastest at accel 2
+    def fn(cat, world, point, rep, extra):
+        fast = cat == "b" and point["accel"] == 2.0
+        return {"max_position_error_m": 0.03 + 0.02 * fast, "flight_time_s": 20.0 - 5.0 * fast}
+
+    a = analyse(runs_of(synthetic(fn, worlds=("w1",), repeats=1)))
+    texts = sorted(t.get_text() for ax in plot_pareto(a).axes for t in ax.texts)
+    assert texts == ["a: 1 | a: 2 | b: 1", "b: 2"]  # a flies both accelerations alike
+    same = analyse(runs_of(synthetic(lambda **kw: {"max_position_error_m": 0.03 + 0.01 * kw["point"]["accel"],
+                                                    "flight_time_s": 20.0}, worlds=("w1",), repeats=1)))
+    assert same.pareto is None and not any(f.name.startswith("pareto") for f in study_figures(same))
 
 
 def test_heatmap_scale_does_not_stretch_a_sub_millimetre_difference() -> None:
@@ -974,3 +988,21 @@ def test_the_margin_and_resolution_a_world_file_set_are_shown() -> None:
             "resolution w1 0.125 m, w2 0.1 m, w3 0.125 m") in md
     fixed = synthetic(fn, fixed={"planner": "astar", "margin": 0.3, "resolution": 0.125})
     assert "flown on" not in render_summary(analyse(runs_of(fixed)), {"name": "x"}, fixed)
+
+
+def test_a_value_where_every_run_of_a_category_failed_is_marked_in_the_line_plot() -> None:
+    from quadopt.studies.report_figures import plot_lines
+
+    recs = synthetic(lambda cat, world, point, rep, extra: {"max_position_error_m": 0.05 * point["accel"]},
+                     status_fn=lambda cat, world, point, rep, extra:
+                     "collision" if cat == "b" and point["accel"] == 2.0 else "success")
+    for r in recs:
+        if r.status != "success":
+            r.metrics = {}
+    a = analyse(runs_of(recs))
+    lines = {(s.category, s.panel): s for s in a.line_plots[0].series["max_position_error_m"]}
+    assert lines["b", "w1"].x == (1.0,) and lines["b", "w1"].empty == (2.0,) and lines["a", "w1"].empty == ()
+    fig = plot_lines(a, a.line_plots[0])
+    assert "×: no value there" in fig._suptitle.get_text()
+    ok = analyse(runs_of(synthetic(lambda **kw: {"max_position_error_m": 0.05})))
+    assert "×" not in plot_lines(ok, ok.line_plots[0])._suptitle.get_text()

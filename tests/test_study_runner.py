@@ -459,7 +459,8 @@ def test_a_sweep_whose_every_run_fails_exits_4_with_one_summary_line_and_resumes
     env = {**os.environ, "QUADOPT_MEMORY_LIMIT_GB": "0.001"}
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 4 and r.stderr.count("\n") == 1
-    assert r.stderr.startswith("quadopt study run: every one of the 2 runs raised an error") and "GB limit" in r.stderr
+    assert r.stderr.startswith("quadopt study run: every one of the 2 runs raised an error")
+    assert "1 MB limit" in r.stderr
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)  # the limit lifted: nothing new without
     assert r.returncode == 4 and "2 runs recorded earlier with status error were not run again" in r.stderr
     assert "none of the 2 recorded runs of the spec succeeded (2 error)" in r.stderr  # still none: still failed
