@@ -54,6 +54,11 @@ class StudyError(QuadoptError, ValueError):
     """A study specification is malformed: unknown keys, bad values or an empty sweep."""
 
 
+class WorldChangedError(StudyError):
+    """A world's content is not the one its runs' ids were made from (the file was edited during
+    the sweep): its runs are not flown, so no record holds a flight of other content than its id says."""
+
+
 def expect_type(value: object, kind: type | tuple[type, ...], name: str,
                 error: type[QuadoptError] | None = None) -> None:
     """Refuse ``value`` unless it is a ``kind`` (a public function's argument of the wrong type).

@@ -46,11 +46,10 @@ def read_json(path: str | Path, what: str, error: type[QuadoptError]) -> Any:
         what: how messages name it (``"world file"``, ``"--waypoints"``).
         error: the exception type to raise.
     Raises:
-        error: the file cannot be read, is not a regular file (a folder, a device, a FIFO), is not
-            UTF-8, is not valid JSON, holds a key twice, or is nested too deeply to parse; the
-            message names ``path`` and the problem.
-        ResourceLimitError: parsing it would exceed the memory limit (standard input is read only
-            up to that).
+        error: the file cannot be read, is a folder, is not UTF-8, is not valid JSON, holds a key
+            twice, or is nested too deeply to parse; the message names ``path`` and the problem.
+        ResourceLimitError: parsing it would exceed the memory limit (standard input, a pipe or
+            a device is read only up to that).
     """
     label = "standard input" if str(path) == "-" else str(path)
     try:
@@ -58,12 +57,15 @@ def read_json(path: str | Path, what: str, error: type[QuadoptError]) -> Any:
             raw = _read_limited(sys.stdin.buffer, label)
         else:
             p = Path(path)
-            if p.exists() and not p.is_file():
-                kind = "a folder" if p.is_dir() else "not a regular file (a device, FIFO or socket)"
-                raise error(f"{label}: {what} is {kind}; name a JSON file")
-            check_memory(f"reading {label} ({p.stat().st_size / 1e6:.3g} MB of JSON)",
-                         p.stat().st_size * BYTES_PER_JSON_BYTE, "give a smaller file")
-            raw = p.read_bytes()
+            if p.is_dir():
+                raise error(f"{label}: {what} is a folder; name a JSON file")
+            if p.exists() and not p.is_file():  # a pipe (<(quadopt plan --json)) or a device: its size is unknown
+                with p.open("rb") as stream:
+                    raw = _read_limited(stream, label)
+            else:
+                check_memory(f"reading {label} ({p.stat().st_size / 1e6:.3g} MB of JSON)",
+                             p.stat().st_size * BYTES_PER_JSON_BYTE, "give a smaller file")
+                raw = p.read_bytes()
         text = raw.decode("utf-8-sig")  # a byte-order mark is tolerated
     except OSError as exc:
         raise error(f"{label}: cannot read {what}: {exc.strerror or exc}") from None

@@ -472,16 +472,15 @@ def load_world(world: str | Path | World) -> World:
         return world
     expect_type(world, (str, Path), "load_world: world", WorldError)
     path = Path(world)
-    if path.is_file():
+    if path.exists() and not path.is_dir():  # a file, or a pipe such as <(...)
         return World.from_file(path)
     name = str(world)
     if name in shipped_worlds():
         ref = resources.files(_WORLD_PACKAGE).joinpath(f"{name}.json")
         with resources.as_file(ref) as p:
             return World.from_file(p, name=name)
-    if path.exists():
-        kind = "a folder" if path.is_dir() else "not a regular file (a device, FIFO or socket)"
-        raise WorldError(f"{name}: is {kind}, not a world file; name a JSON file or a shipped world "
+    if path.is_dir():
+        raise WorldError(f"{name}: is a folder, not a world file; name a JSON file or a shipped world "
                          f"({', '.join(shipped_worlds())})")
     raise WorldError(f"{name}: no such world file, and not a shipped world "
                      f"(shipped: {', '.join(shipped_worlds())})")

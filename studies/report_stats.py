@@ -657,14 +657,10 @@ def smallest_signed_rank_p(n: int) -> float:
 
 def _holm_floors(tests: Sequence[PairedTest]) -> list[float]:
     """The smallest Holm-adjusted p-value each of ``tests`` could reach, whatever its differences'
-    signs (NaN where not tested): each adjusted p is at least the number of tests times the
-    smallest p any of them allows, and at least its own smallest p."""
+    signs (NaN where not tested): the Holm adjustment of each test's own smallest p
+    (:func:`smallest_signed_rank_p`), since an adjusted p never falls when a raw p rises."""
     floors = [smallest_signed_rank_p(t.n_nonzero) if math.isfinite(t.p_value) else math.nan for t in tests]
-    tested = [f for f in floors if math.isfinite(f)]
-    if not tested:
-        return floors
-    least = len(tested) * min(tested)
-    return [min(1.0, max(least, f)) if math.isfinite(f) else f for f in floors]
+    return list(holm(floors))
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -46,10 +46,10 @@ from pathlib import Path
 from typing import Any
 
 import quadopt
-from quadopt.errors import QuadoptError, StudyError
+from quadopt.errors import QuadoptError, ResourceLimitError, StudyError, WorldChangedError
 from quadopt.jsonable import to_jsonable
 from quadopt.pipeline import FlyConfig, config_to_dict, fly_batch
-from quadopt.resources import check_memory
+from quadopt.resources import check_memory, memory_limit_bytes
 from quadopt.studies.records import (
     STUDY_FILE,
     RecordStore,
@@ -102,20 +102,19 @@ def _error(run: RunSpec, exc: BaseException, config: dict[str, Any], wall_s: flo
     return _record(run, "error", message, config, {}, tb, wall_s, started)
 
 
-class WorldChangedError(StudyError):
-    """A world's content is not the one its runs' ids were made from (the file was edited during
-    the sweep): its runs are not flown, so no record holds a flight of other content than its id says."""
-
-
-def _flown_worlds(runs: Sequence[RunSpec], configs: Sequence[FlyConfig | None]) -> dict[int, World]:
+def _flown_worlds(runs: Sequence[RunSpec], configs: Sequence[FlyConfig | None]
+                  ) -> tuple[dict[int, World], dict[int, BaseException]]:
     """Each run's world, loaded once per file and checked against the digest its id was made
-    from (:attr:`RunSpec.world_digest`), by run index: the runs fly these objects, not the file again.
+    from (:attr:`RunSpec.world_digest`), by run index: the runs fly these objects, never the file
+    read again unchecked; and the runs whose world could not be loaded (gone, unreadable), with
+    the error their records hold.
 
     Raises:
         WorldChangedError: a world's content changed since the spec was read.
     """
-    loaded: dict[str, World] = {}
+    loaded: dict[str, World | BaseException] = {}
     out: dict[int, World] = {}
+    failed: dict[int, BaseException] = {}
     for i, (run, cfg) in enumerate(zip(runs, configs)):
         if cfg is None or not run.world_digest or not isinstance(cfg.world, str):
             continue
@@ -123,14 +122,17 @@ def _flown_worlds(runs: Sequence[RunSpec], configs: Sequence[FlyConfig | None]) 
         if w is None:
             try:
                 w = loaded[cfg.world] = load_world(cfg.world)
-            except QuadoptError:  # gone or unreadable: each run records that error when it flies
-                continue
-            if world_digest(w) != run.world_digest:
+            except QuadoptError as exc:
+                w = loaded[cfg.world] = exc
+            if isinstance(w, World) and world_digest(w) != run.world_digest:
                 raise WorldChangedError(f"studies: world {run.params.get('world')!r} ({cfg.world}) changed since the "
                                         "study started: its runs are not flown; run the study again to fly the new "
                                         "content (as new runs)")
-        out[i] = w
-    return out
+        if isinstance(w, World):
+            out[i] = w
+        else:
+            failed[i] = w
+    return out, failed
 
 
 def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
@@ -155,7 +157,10 @@ def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
         except Exception as exc:  # a run that cannot be posed is recorded, not fatal
             configs.append(None)
             errors[i] = exc
-    worlds = _flown_worlds(runs, configs)
+    worlds, unloadable = _flown_worlds(runs, configs)
+    for i, exc in unloadable.items():
+        configs[i] = None
+        errors[i] = exc
     valid = [i for i, c in enumerate(configs) if c is not None]
     flown = [dataclasses.replace(c, world=worlds[i]) if i in worlds else c
              for i, c in ((i, configs[i]) for i in valid)]
@@ -173,6 +178,8 @@ def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
     by_index = dict(zip(valid, results))
     for i, run in enumerate(runs):
         config = config_to_dict(configs[i]) if configs[i] is not None else {}
+        if i in unloadable:
+            config = config_to_dict(run.config())
         res = errors.get(i, by_index.get(i))
         if isinstance(res, BaseException):
             out.append(_error(run, res, config, share, started))
@@ -191,6 +198,8 @@ def run_point(run: RunSpec) -> RunRecord:
     Returns:
         The record: ``quadopt fly --json``'s metrics and status, or status ``"error"`` with the
         exception's message and traceback when planning, generation or flight raised.
+    Raises:
+        WorldChangedError: the run's world file changed since the spec was read (not flown).
     """
     return run_batch([run])[0]
 
@@ -391,6 +400,13 @@ def _backend(workers: int | None, scheduler: str | None, executor: cf.Executor |
         raise StudyError(f"--workers must be >= 0 (0: run in this process), got {workers}")
     if n == 0:
         return _Backend(InlineExecutor(), "inline", 1, True, lambda: None)
+    fits = max(1, int(memory_limit_bytes() // WORKER_BYTES))
+    if workers is None and n > fits:  # the default, one per core: as many as the memory limit holds
+        logger.info("studies: %d workers (of %d cores) fit the memory limit at about %.0f MB each", fits, n,
+                    WORKER_BYTES / 1e6)
+        n = fits
+    check_memory(f"{n} worker processes of about {WORKER_BYTES / 1e6:.0f} MB each", n * WORKER_BYTES,
+                 "use fewer --workers")
     return _process_pool(n, trajectories, mp_context)
 
 
@@ -536,13 +552,12 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     Raises:
         StudyError: bad ``workers``, Dask missing or unreachable, ``out_dir`` not a folder we can
             create or write, or another sweep running in it.
+        ResourceLimitError: more ``workers`` than the memory limit holds (the default, one per
+            core, is cut to what it holds).
     """
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
 
-    if executor is None and not scheduler and workers:  # before the folder: no pool that cannot fit
-        check_memory(f"{workers} worker processes of about {WORKER_BYTES / 1e6:.0f} MB each", workers * WORKER_BYTES,
-                     "use fewer --workers")
     out = Path(out_dir)
     created = not out.exists()
     try:
@@ -553,7 +568,8 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
         try:
             return _run_locked(spec, out, workers, scheduler, executor, progress, retry_errors, run_fn, batch_size,
                                mp_context, max_pool_restarts, on_record, connect_timeout_s)
-        except StudyError:  # nothing ran (no workers, an unreachable cluster): leave no folder this call made
+        except (StudyError, ResourceLimitError):  # nothing ran (no workers, an unreachable cluster, too many
+            # workers for the memory): leave no folder this call made
             if created and {p.name for p in out.iterdir()} <= {STUDY_FILE, ".lock"}:
                 shutil.rmtree(out, ignore_errors=True)
             raise
@@ -660,6 +676,12 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                                 rec = crash_record(run)
                                 backend.close()
                                 backend = _process_pool(1, spec.trajectories, mp_context)
+                            except WorldChangedError as exc:
+                                n_lost += 1
+                                if str(exc) not in changed:
+                                    changed.add(str(exc))
+                                    logger.warning("%s", exc)
+                                continue
                             record([rec])
                     else:
                         n_lost += len(broken)

@@ -28,7 +28,7 @@ A spec names the worlds, planners and trajectory generators to combine, fixes an
     [trajectory_params]       # fixed parameters, given to every generator of the study
     [controller_params]       # fixed parameters, given to every controller of the study
     [controller_params.mpc]   # a sub-table named for one of the study's plugins: its own parameters
-    horizon_s = 0.5           # (swept as "controller_params.mpc.horizon_s")
+    horizon_s = 0.5           # (swept as "controller_params.mpc.horizon_s" in a study of mpc alone)
 
 Everything is validated once, in :func:`spec_from_mapping`, before anything runs: unknown
 tables or keys, wrong types, bad values, unknown worlds, planners, generators or plant keys,
@@ -481,10 +481,15 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                 raise c.fail("sweep", key, f"unknown plant key {sub!r}; known: {', '.join(PLANT_KEYS)}")
             check = _plant_value(sub)
         elif dot and group in _PARAM_TABLES and sub:
-            own, _, param = sub.rpartition(".")
-            if own and own not in names[group]:
+            own, dotted, param = sub.rpartition(".")
+            if dotted and own not in names[group]:
                 raise c.fail("sweep", key, f"{own!r} is not one of this study's {_PLUGIN_KIND[group]}s "
                              f"({', '.join(names[group])}); \"{group}.NAME.KEY\" sweeps a parameter of NAME alone")
+            if dotted and len(names[group]) > 1:
+                raise c.fail("sweep", key, f"sweeps a parameter of {own} alone in a study comparing "
+                             f"{len(names[group])} {_PLUGIN_KIND[group]}s: the others' runs would repeat one flight "
+                             f"at every value (and count as pairs each time); fix it in [{group}.{own}], or sweep "
+                             f"it in a study of {own} alone")
             if (group, param) in _PLUGIN_RESERVED:
                 raise c.fail("sweep", key, f"use {_PLUGIN_RESERVED[group, param]} instead (one parameter, one place)")
             check = lambda v: v  # noqa: E731 - checked against every plugin below
@@ -496,6 +501,12 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                          "\"planner_params.KEY\", \"trajectory_params.KEY\" or \"controller_params.KEY\"")
         if key in fixed_keys:
             raise c.fail("sweep", key, "is also fixed in another table; fix it or sweep it, not both")
+        if dot and group in _PARAM_TABLES:  # one parameter, one place: not generic and a plugin's own too
+            clash = sorted(k for k in fixed_keys | {k for k, _ in sweep}
+                           if k != key and _generic_and_own(f"{group}.", k, key))
+            if clash:
+                raise c.fail("sweep", key, f"{param} is also set as {clash[0]}; set it in one place (every "
+                             f"{_PLUGIN_KIND[group]}'s value, or each one's own)")
         if not isinstance(values, list):
             raise c.fail("sweep", key, f"must be a list of values, got {values!r}")
         if not values:
@@ -549,7 +560,19 @@ def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequ
         if (table, k.rpartition(".")[2]) in _PLUGIN_RESERVED:
             raise c.fail(table, k, f"use {_PLUGIN_RESERVED[table, k.rpartition('.')[2]]} instead "
                          "(one parameter, one place)")
+        both = next((g for g, _ in out if g != k and _generic_and_own("", g, k)), None)
+        if both is not None:
+            raise c.fail(table, k, f"is also given as {both}; set it in one place (every "
+                         f"{_PLUGIN_KIND[table]}'s value, or each one's own)")
     return tuple(out)
+
+
+def _generic_and_own(prefix: str, a: str, b: str) -> bool:
+    """Whether the parameter keys ``a`` and ``b`` (``prefix`` then ``KEY`` or ``NAME.KEY``) set one
+    parameter both for every plugin and for one of them."""
+    pa, _, ka = a.removeprefix(prefix).rpartition(".")
+    pb, _, kb = b.removeprefix(prefix).rpartition(".")
+    return a.startswith(prefix) and b.startswith(prefix) and ka == kb and (pa == "") != (pb == "")
 
 
 def _warn_refined_presets(c: _Checker, plant: Sequence[tuple[str, float]],

@@ -204,3 +204,24 @@ def test_fly_takes_the_controller_by_name_and_reports_its_parameters():
     base = fly(FlyConfig(world="maze1", trajectory="bangbang", plant={"mass_scale": 1.13}, preroll_s=3.0))
     assert base.summary()["mean_z_error_m"] < -0.08  # se3 sags about 0.1 m
     assert s["max_position_error_m"] <= base.summary()["max_position_error_m"]
+
+
+def test_a_collision_ends_at_one_impact_point_on_every_path() -> None:
+    """The compiled single flight, the parallel batch and the Python controller path stop at the
+    same impact point, with the same clearance (at most zero); Flight.since keeps it."""
+    from quadopt.metrics import flight_clearance
+    from quadopt.sim import simulate_batch
+    from quadopt.world import World
+
+    w = World.from_dict({"bounds": {"extents": [-1, 5, -1, 1, 0, 2]}, "blocks": [{"extents": [2, 2.2, -1, 1, 0, 2]}]})
+    traj = line([0, 0, 1], [4, 0, 1], 4.0)
+    one = simulate(traj, world=w)
+    batch = simulate_batch([traj, traj], world=w, seeds=[0, 0])
+    py = simulate(traj, world=w, controller=_PythonPath(SE3()))
+    for f in (one, *batch, py):
+        assert f.impact_position is not None and 2.0 <= f.impact_position[0] < 2.0 + 0.01  # inside, one step
+        np.testing.assert_array_equal(f.impact_position, one.impact_position)
+        assert flight_clearance(f, w) == flight_clearance(one, w) <= 0.0 < float(w.clearance(f.position).min())
+    late = one.since(1.0)
+    np.testing.assert_array_equal(late.impact_position, one.impact_position)
+    assert simulate(traj).impact_position is None

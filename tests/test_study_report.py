@@ -325,6 +325,17 @@ def test_pairs_too_few_to_be_significant_after_the_correction_are_not_called_no_
     assert "not testable between `a` and `b`: 6 non-zero paired differences allow p ≥ 0.094 at best after the " \
            "Holm correction over 3 tests" in s and "no significant difference" not in s
     assert "not testable against `c` and `d`" in s
+    # unequal pair counts: 10 differences against b, 6 against c and d: the floors are Holm's of
+    # 2/2^10, 2/2^6, 2/2^6 (0.0059, 0.0625, 0.0625): b can be beaten, c and d cannot
+    from quadopt.studies.report_stats import PairedTest, _holm_floors, holm, smallest_signed_rank_p
+
+    def t(n):
+        return PairedTest("a", "x", n, n, 0, 0.0, 0.5, math.nan, 1.0, 0.01, 0.01, 0.0, 0.01, Verdict.WINNER)
+
+    floors = _holm_floors([t(10), t(6), t(6)])
+    assert floors == pytest.approx(list(holm([smallest_signed_rank_p(n) for n in (10, 6, 6)])))
+    assert floors == pytest.approx([3 * 2 / 2 ** 10, 2 * 2 / 2 ** 6, 2 * 2 / 2 ** 6])
+    assert floors[0] < 0.05 < floors[1]
     # twice the worlds: 12 pairs, p = 2/2^12 x 3, a wins
     c, s = _verdict_and_sentence(synthetic(fn, cats=("a", "b", "c", "d"),
                                            **{**small, "worlds": ("w1", "w2", "w3", "w4")}))

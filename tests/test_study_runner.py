@@ -592,6 +592,30 @@ def test_a_world_file_edited_during_a_sweep_is_not_flown_under_the_old_ids(tmp_p
     assert after.metrics["pruned_length_m"] < before.metrics["pruned_length_m"] - 1.0
 
 
+def test_a_world_file_unreadable_at_the_check_is_an_error_never_read_again_unchecked(tmp_path: Path,
+                                                                                     monkeypatch) -> None:
+    """A writer that truncates, then rewrites: the check sees half a file. The run is recorded as
+    that error; the simulator never gets the path to read again (it would read the new content)."""
+    from quadopt.world import World, load_world
+
+    wfile = tmp_path / "mine.json"
+    wfile.write_text(json.dumps(load_world("maze1").to_dict()))
+    spec = spec_from_mapping({"study": {"name": "t", "worlds": [str(wfile)], "trajectories": ["bangbang"],
+                                        "repeats": 1}}, source="<test>")
+    real = runner.fly_batch
+
+    def only_checked(configs, **kw):
+        assert all(isinstance(c.world, World) for c in configs), "a world file read again unchecked"
+        return real(configs, **kw)
+
+    monkeypatch.setattr(runner, "fly_batch", only_checked)
+    assert run_batch(spec.runs())[0].status == "success"  # checked content is flown
+    wfile.write_text('{"bounds": {"ext')  # half written
+    rec = run_batch(spec.runs())[0]
+    assert rec.status == "error" and rec.message.startswith("WorldError:") and "malformed JSON" in rec.message
+    assert rec.config["world"] == str(wfile)
+
+
 def test_a_report_file_that_cannot_be_written_is_refused_before_any_run(tmp_path: Path, capsys) -> None:
     from quadopt.cli import main
     from quadopt.studies.lab_report import check_lab_report_outputs
@@ -634,10 +658,19 @@ def test_a_legacy_record_that_is_a_device_is_skipped_not_read(tmp_path: Path) ->
     assert read_statuses(tmp_path) == {} and read_records(tmp_path) == {}
 
 
-def test_more_workers_than_the_memory_limit_holds_are_refused_before_the_folder(tmp_path: Path) -> None:
+def test_more_workers_than_the_memory_limit_holds_are_refused_and_the_default_is_cut(tmp_path: Path,
+                                                                                      monkeypatch) -> None:
     from quadopt.errors import ResourceLimitError
 
     with pytest.raises(ResourceLimitError, match="100 worker processes"):
         run_study(small_spec(), tmp_path / "o", workers=100, progress=False)
-    assert not (tmp_path / "o").exists()
+    assert not (tmp_path / "o").exists()  # the folder it made is gone again
     assert runner.WORKER_BYTES * 100 > 2e9  # above the default limit
+    started = []
+    monkeypatch.setattr(runner, "_process_pool", lambda n, *a: started.append(n) or runner._Backend(
+        runner.InlineExecutor(), "inline", n, True, lambda: None))
+    monkeypatch.setattr(runner, "_cpu_count", lambda: 64)  # the default on a big machine: what the limit holds
+    run_study(small_spec(), tmp_path / "p", progress=False)
+    assert started == [int(2e9 // runner.WORKER_BYTES)]
+    s = run_study(small_spec(), tmp_path / "p", workers=100, progress=False)  # nothing left to run: no pool
+    assert s.n_skipped == s.n_runs and started == [int(2e9 // runner.WORKER_BYTES)]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
 
@@ -36,26 +37,38 @@ def test_a_plugin_sub_table_sets_the_parameters_of_that_plugin_alone(tmp_path: P
         controllers = ["se3", "mpc"]
         [controller_params.se3]
         feedforward = true
+        kp_z = 20.0
         [controller_params.mpc]
         horizon_s = 0.5
-        [sweep]
-        "controller_params.se3.kp_z" = [11.0, 20.0]
         """))
-    got = {(r.params["controller"], r.params["controller_params.se3.kp_z"]): r.config().controller_params
-           for r in spec.runs()}
-    assert got["se3", 11.0] == {"feedforward": True, "kp_z": 11.0}  # no horizon_s: se3 has none
-    assert got["se3", 20.0] == {"feedforward": True, "kp_z": 20.0}
-    assert got["mpc", 11.0] == got["mpc", 20.0] == {"horizon_s": 0.5}  # nor feedforward or kp_z: mpc has neither
-    # a plugin's own value wins over the one every plugin gets
+    got = {r.params["controller"]: r.config().controller_params for r in spec.runs()}
+    assert got["se3"] == {"feedforward": True, "kp_z": 20.0}  # no horizon_s: se3 has none
+    assert got["mpc"] == {"horizon_s": 0.5}  # nor feedforward or kp_z: mpc has neither
+    # swept in a study of that plugin alone
+    one = load_spec(write(tmp_path, BASE + '[sweep]\n"controller_params.se3.kp_z" = [11.0, 20.0]\n', "one.toml"))
+    assert sorted({r.config().controller_params["kp_z"] for r in one.runs()}) == [11.0, 20.0]
+    # each plugin's own value: two plugins may have one each
     spec = load_spec(write(tmp_path, BASE + """
         controllers = ["se3", "se3-adaptive"]
-        [controller_params]
+        [controller_params.se3]
         feedforward = true
         [controller_params.se3-adaptive]
         feedforward = false
         """, "both.toml"))
     assert {r.params["controller"]: r.config().controller_params["feedforward"] for r in spec.runs()} \
         == {"se3": True, "se3-adaptive": False}
+    # one parameter, one place: not for every plugin and for one of them too, fixed or swept; and a
+    # parameter of one plugin is not swept beside others, whose runs would repeat one flight per value
+    two = BASE + 'controllers = ["se3", "se3-adaptive"]\n'
+    for text, words in (("[controller_params]\nfeedforward = true\n[controller_params.se3]\nfeedforward = false\n",
+                         "feedforward: is also given as se3.feedforward"),
+                        ('[controller_params.se3]\nfeedforward = true\n'
+                         '[sweep]\n"controller_params.feedforward" = [false, true]\n',
+                         "is also set as controller_params.se3.feedforward"),
+                        ('[sweep]\n"controller_params.se3.kp_z" = [11.0, 20.0]\n', "the others' runs would repeat"),
+                        ('[sweep]\n"controller_params..kp_z" = [11.0, 20.0]\n', "'' is not one of this study's")):
+        with pytest.raises(StudyError, match=re.escape(words)):
+            load_spec(write(tmp_path, two + text, "clash.toml"))
     # a sub-table or sweep key naming no plugin of the study, and a reserved key inside one, are refused
     for text, words in (('[controller_params.mcp]\nhorizon_s = 0.5\n', "'mcp' is none of them"),
                         ('[sweep]\n"controller_params.lqr.k" = [1.0, 2.0]\n', "'lqr' is not one of this study's"),

@@ -226,12 +226,13 @@ def test_endless_input_is_refused_at_the_memory_limit_not_read_to_the_end(monkey
             b[:] = b" " * len(b)
             return len(b)
 
+    monkeypatch.setenv("QUADOPT_MEMORY_LIMIT_GB", "2")  # --memory-limit below sets it: restored after the test
     monkeypatch.setattr(_sys, "stdin", io.TextIOWrapper(io.BufferedReader(Endless())))
     assert main(["--memory-limit", "0.5", "trajectory", "--waypoints", "-", "--json"]) == 2
     assert "reading standard input" in json.loads(capsys.readouterr().out)["message"]
     assert Endless.served < 0.5e9 / 25 + 2 * 2**20  # stopped at the limit, not at the end
-    assert main(["trajectory", "--waypoints", "/dev/zero", "--json"]) == 2
-    assert "not a regular file" in json.loads(capsys.readouterr().out)["message"]
+    assert main(["--memory-limit", "0.01", "trajectory", "--waypoints", "/dev/zero", "--json"]) == 2
+    assert "reading /dev/zero" in json.loads(capsys.readouterr().out)["message"]
 
 
 def test_a_trajectory_beyond_the_flyable_limits_is_not_exported(capsys, tmp_path) -> None:

@@ -213,15 +213,28 @@ def test_a_world_keeps_its_own_read_only_arrays() -> None:
     assert w.bounds_lower[0] == 0.0 and not w.bounds_lower.flags.writeable
 
 
-def test_a_folder_a_device_and_a_key_given_twice_are_named_as_such(tmp_path) -> None:
+def test_a_folder_a_device_and_a_key_given_twice_are_named_as_such(tmp_path, monkeypatch) -> None:
+    import json
+    import os
+    import threading
+
     from quadopt.errors import WorldError
     from quadopt.world import load_world
 
     (tmp_path / "d.json").mkdir()
     with pytest.raises(WorldError, match="is a folder, not a world file"):
         load_world(tmp_path / "d.json")
-    with pytest.raises(WorldError, match="not a regular file"):
+    from quadopt.errors import ResourceLimitError
+
+    monkeypatch.setenv("QUADOPT_MEMORY_LIMIT_GB", "0.01")  # an endless device is read up to the limit
+    with pytest.raises(ResourceLimitError, match="reading /dev/zero"):
         load_world("/dev/zero")
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)  # a pipe, as <(quadopt ...) gives: read, not refused
+    writer = threading.Thread(target=lambda: fifo.write_text(json.dumps(load_world("maze1").to_dict())))
+    writer.start()
+    assert load_world(fifo).n_blocks == load_world("maze1").n_blocks
+    writer.join()
     dup = tmp_path / "dup.json"
     dup.write_text('{"bounds": {"extents": [0, 5, 0, 5, 0, 3]}, "bounds": {"extents": [0, 1, 0, 1, 0, 1]}}')
     with pytest.raises(WorldError, match="holds the key 'bounds' twice"):

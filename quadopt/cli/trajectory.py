@@ -147,6 +147,7 @@ def _trajectory(args: argparse.Namespace) -> int:
         "feasibility_violations": list(result.feasibility_violations),
     }
     traj = result.trajectory
+    refused = None
     if traj is not None:
         report = check_feasibility(traj)
         out.update(duration_s=traj.duration, n_pieces=traj.n_segments, degree=traj.degree,
@@ -176,7 +177,7 @@ def _trajectory(args: argparse.Namespace) -> int:
     if not result.success:
         sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
-    if "warnings" in out:  # the file asked for was not written
-        sys.stderr.write(f"quadopt trajectory: {out['warnings'][0]}\n")
+    if refused is not None:  # the file asked for was not written
+        sys.stderr.write(f"quadopt trajectory: {refused}\n")
         return EXIT_FAILED
     return EXIT_OK
