@@ -33,7 +33,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
-from quadopt.errors import OutputError, TrajectoryError
+from quadopt.errors import InfeasibleExportError, OutputError, TrajectoryError
+from quadopt.flatness import FeasibilityLimits, check_feasibility
 from quadopt.outputs import atomic_write, check_output_file
 from quadopt.trajectory import Trajectory
 
@@ -419,17 +420,20 @@ class CrazyflieExport:
 
 
 def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: float | None = None,
-                     max_pieces: int = MAX_PIECES) -> CrazyflieExport:
+                     max_pieces: int = MAX_PIECES, limits: FeasibilityLimits | None = None) -> CrazyflieExport:
     """Write ``traj`` as a Crazyswarm CSV the firmware can hold, verified by reading the file back.
 
     With more than ``max_pieces`` pieces, ``traj`` is refit (:func:`refit_pieces`) when
     ``refit_tolerance_m`` is given, else refused. The written file is read back and
     evaluated on a dense sample before it replaces ``path``: within ``refit_tolerance_m`` of
-    ``traj`` (refit) or 1e-9 m (as is), else nothing is written.
+    ``traj`` (refit) or 1e-9 m (as is), and inside the flyable ``limits`` (default
+    :class:`~quadopt.flatness.FeasibilityLimits`, the Crazyflie's: checked on what the file
+    holds, a refit included), else nothing is written.
 
     Raises:
         TrajectoryError: too many pieces without a tolerance, a refit that misses the
             tolerance, degree above 7 (each message says how to get under the limit).
+        InfeasibleExportError: the file's trajectory exceeds the flyable limits.
         ExportError: the file cannot be written (nothing was written).
     """
     rows = crazyflie_rows(traj)
@@ -461,6 +465,12 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
         if not dev <= tol:
             raise TrajectoryError(f"crazyflie export {p}: the file read back deviates {dev:.4g} m from the "
                                   f"trajectory (tolerance {tol:g} m); not written")
+        over = check_feasibility(back, limits=limits).violations
+        if over:
+            raise InfeasibleExportError(
+                f"crazyflie export {p}: the trajectory{' as refit' if refit else ''} exceeds the vehicle's flyable "
+                f"limits ({'; '.join(over)}), so a Crazyflie would not fly it as planned; not written (a lower "
+                "acceleration, or a generator that keeps to the limits such as timeopt)")
         measured["dev"] = dev
 
     _write_atomic(p, _csv_text(rows), verify)

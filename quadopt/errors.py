@@ -31,6 +31,11 @@ class TrajectoryError(QuadoptError, ValueError):
     """Waypoints or trajectory options cannot be used (too few points, NaN, bad times)."""
 
 
+class InfeasibleExportError(TrajectoryError):
+    """A trajectory is not written for the hardware: as the file holds it, it exceeds the
+    vehicle's flyable limits (thrust, tilt, body rate, speed), so the vehicle would not fly it as planned."""
+
+
 class PluginError(QuadoptError, LookupError):
     """A planner, trajectory generator or controller name is not registered, or its plugin is broken."""
 

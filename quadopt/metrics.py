@@ -314,8 +314,11 @@ def mission_metrics(plan: PlanResult, generation: GenerationResult | None, fligh
         speed, acceleration = peaks if peaks is not None else trajectory_peaks(traj)
         base.update(flight_time_s=traj.duration, peak_acceleration_m_s2=acceleration, peak_speed_m_s=speed,
                     n_segments=traj.n_segments)
-    if flight is None or flight.t.size == 0:
+    if flight is None:
         return MissionMetrics(**base)
+    if flight.t.size == 0:  # it ended before the mission began (a collision in the pre-roll hover)
+        return MissionMetrics(**base, collided=flight.status is FlightStatus.COLLISION,
+                              min_clearance_m=flight_clearance(flight, world))
     tr = tracking_errors(flight.position, flight.ref_position, flight.velocity, flight.ref_velocity)
     e = flight.position - flight.ref_position
     goal_error = float(np.linalg.norm(flight.position[-1] - np.asarray(goal, dtype=float)))

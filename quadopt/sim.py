@@ -156,9 +156,9 @@ class Flight:
         controller_log_names: their names, with units, (L,).
         controller_step_time_s: wall time of each controller call, s, (N,) (Python path; None
             on the compiled path, where the call is inside the kernel).
-        impact_position: on a collision, the position that ended the first physics step touching
-            an obstacle or leaving the bounds, m, (3,) (between the samples of ``position``, which
-            stop at the last offboard tick before it); None otherwise.
+        impact_position: on a collision, where the first physics step touching an obstacle or
+            leaving the bounds meets its surface, m, (3,) (between the samples of ``position``,
+            which stop at the last offboard tick before it); None otherwise.
 
     Flights of one batch that fly the same trajectory share their ``ref_*`` arrays.
     """
@@ -290,8 +290,8 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
     Updates ``x`` and the ring buffer; ``counters`` = [physics steps taken]; ``path`` is scratch of
     shape (n_att n_phys + 3, 3) (the period's positions, then the broad phase's box). Divergence
     is checked at every step; collision after the period, step by step up to the divergence (the
-    same first event as checking each step as it is taken); on a collision ``path[0]`` holds the
-    position that ended the colliding step. Returns (status code, ring-buffer head).
+    same first event as checking each step as it is taken); on a collision ``path[0]`` and
+    ``path[1]`` hold the colliding step's start and end. Returns (status code, ring-buffer head).
     """
     _command_matrix(cmd, rdes)
     for a in range(3):
@@ -330,8 +330,10 @@ def _advance(x, cmd, plant, model, onboard, n_att, n_phys, dt, hist, head, laten
                                   path[last:])
         if hit != _OK:
             counters[0] += i
+            for a in range(3):  # path[0] first: path[i - 1] is read before path[1] is written
+                path[0, a] = path[i - 1, a]
             for a in range(3):
-                path[0, a] = path[i, a]
+                path[1, a] = path[i, a]
             return hit, head
     counters[0] += m
     return status, head
@@ -350,7 +352,7 @@ def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, late
               dt_pos, blo, bhi, bcells, bgeom, wlo, whi, check_world, vmax, wmax, log_x, log_cmd, log_meas,
               log_c, impact):  # pragma: no cover - compiled
     """Fly one flight with the compiled controller ``step``; returns (status, ticks, steps, end time)
-    and, on a collision, writes the position that ended the colliding step into ``impact`` (3,)."""
+    and, on a collision, writes the colliding step's start and end into ``impact`` (6,)."""
     n_ticks = ref.shape[0]
     n_log = log_c.shape[1]
     x = x0.copy()
@@ -394,6 +396,7 @@ def _fly_core(step, ref, x0, plant, model, onboard, cparams, cstate, noise, late
             if status == _COLLISION or status == _OUT_OF_BOUNDS:
                 for a in range(3):
                     impact[a] = path[0, a]
+                    impact[3 + a] = path[1, a]
             return status, ticks, counters[0], counters[0] * dt
     return status, ticks, counters[0], counters[0] * dt
 
@@ -534,13 +537,36 @@ class _Logs:
     ctrl: np.ndarray
 
 
+def _impact_point(step: np.ndarray, code: int, blo: np.ndarray, bhi: np.ndarray, wlo: np.ndarray,
+                  whi: np.ndarray) -> np.ndarray | None:
+    """Where the colliding step (start ``step[0:3]``, end ``step[3:6]``) first touches a closed block
+    (``blo``, ``bhi``) or leaves the bounds (``wlo``, ``whi``): on the surface, not past a thin
+    wall; None unless ``code`` is a collision."""
+    if code not in (_COLLISION, _OUT_OF_BOUNDS):
+        return None
+    a, b = step[0:3], step[3:6]
+    d = b - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if code == _OUT_OF_BOUNDS:  # the first face crossed
+            t = np.where(b < wlo, (wlo - a) / d, np.where(b > whi, (whi - a) / d, np.inf))
+            first = float(np.nanmin(t)) if np.isfinite(t).any() else 1.0
+        else:  # slab test against every block: the smallest entry parameter of those the step meets
+            t1, t2 = (blo - a) / d, (bhi - a) / d
+            flat = d == 0  # an axis the step does not move along: inside the slab or not at all
+            inside = (a >= blo) & (a <= bhi)
+            lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=1)
+            hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=1)
+            meets = (lo <= hi) & (hi >= 0.0) & (lo <= 1.0)
+            first = float(np.clip(lo[meets], 0.0, 1.0).min()) if meets.any() else 1.0
+    return a + first * d
+
+
 def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall: float, logs: _Logs,
-            config: SimConfig, controller: Controller, log_names: tuple[str, ...], impact: np.ndarray,
+            config: SimConfig, controller: Controller, log_names: tuple[str, ...], impact: np.ndarray | None,
             step_times: np.ndarray | None = None, message: str | None = None) -> Flight:
     msg = _MESSAGES[code] if message is None else message
-    hit = code in (_COLLISION, _OUT_OF_BOUNDS)
     if code != _OK:
-        pos = impact if hit else logs.x[ticks - 1, 0:3]
+        pos = impact if impact is not None else logs.x[ticks - 1, 0:3]
         msg = f"{msg} at t = {p.t[0] + t_end:.3f} s near {(np.round(pos, 3) + 0.0).tolist()}"  # no -0.0
         if code in (_DIVERGED_SPEED, _DIVERGED_RATE):
             msg += f" (limits {config.max_speed} m/s, {config.max_body_rate} rad/s)"
@@ -555,7 +581,7 @@ def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall:
         physics_steps=int(steps), controller=controller.spec.name,
         commands_body_rates=bool(controller.commands_body_rates), controller_log=logs.ctrl[:n],
         controller_log_names=log_names, controller_step_time_s=None if step_times is None else step_times[:n],
-        impact_position=np.array(impact, dtype=float) if hit else None)
+        impact_position=impact)
 
 
 def default_controller() -> Controller:
@@ -666,7 +692,7 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
     logs = [_Logs(np.zeros((n_max, STATE_SIZE)), np.zeros((n_max, CMD_SIZE)), np.zeros((n_max, 3)),
                   np.zeros((n_max, n_log))) for _ in range(nf)]
     out = np.zeros((nf, 4))
-    impacts = np.full((nf, 3), np.nan)
+    impacts = np.full((nf, 6), np.nan)
     t0 = time.perf_counter()
     if parallel and nf > 1:
         refs = np.zeros((nf, n_max, REF_SIZE))
@@ -694,7 +720,8 @@ def _fly_compiled(preps: list[_Prepared], controller: Controller, cc: CompiledCo
                               config.max_body_rate, lg_.x, lg_.cmd, lg_.meas, lg_.ctrl, impacts[i])
     wall = (time.perf_counter() - t0) / nf
     return [_flight(p, int(out[i, 1]), int(out[i, 0]), int(out[i, 2]), float(out[i, 3]), wall, logs[i], config,
-                    controller, cc.log_names, impacts[i]) for i, p in enumerate(preps)]
+                    controller, cc.log_names, _impact_point(impacts[i], int(out[i, 0]), blo, bhi, wlo, whi))
+            for i, p in enumerate(preps)]
 
 
 def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, config: SimConfig,
@@ -750,5 +777,6 @@ def _fly_python(p: _Prepared, controller: Controller, setup: ControlSetup, confi
             break
     wall = time.perf_counter() - t0
     steps = int(counters[0])
-    return _flight(p, ticks, code, steps, steps * dt, wall, logs, config, controller, names, path[0], step_times,
+    impact = _impact_point(path[0:2].ravel(), code, blo, bhi, wlo, whi)
+    return _flight(p, ticks, code, steps, steps * dt, wall, logs, config, controller, names, impact, step_times,
                    message)

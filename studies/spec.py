@@ -553,7 +553,14 @@ def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequ
             if k not in plugins:
                 raise c.fail(table, k, f"a sub-table holds the parameters of one of this study's "
                              f"{_PLUGIN_KIND[table]}s ({', '.join(plugins)}); {k!r} is none of them")
+            for name, value in v.items():
+                if isinstance(value, dict) or "." in name:
+                    raise c.fail(f"{table}.{k}", name, "a plugin's table holds its parameters by name, one level "
+                                 "deep (no sub-table or dotted key inside it)")
             out.extend((f"{k}.{name}", value) for name, value in v.items())
+        elif "." in k:  # "se3.kp_z" = 9: one way to write a plugin's own parameter, checked like the others
+            raise c.fail(table, k, f"write a parameter of one {_PLUGIN_KIND[table]} in its sub-table, "
+                         f"[{table}.{k.rpartition('.')[0]}] {k.rpartition('.')[2]} = ...")
         else:
             out.append((k, v))
     for k, _ in out:

@@ -208,7 +208,7 @@ def test_fly_takes_the_controller_by_name_and_reports_its_parameters():
 
 def test_a_collision_ends_at_one_impact_point_on_every_path() -> None:
     """The compiled single flight, the parallel batch and the Python controller path stop at the
-    same impact point, with the same clearance (at most zero); Flight.since keeps it."""
+    same impact point, on the wall's face, with the same clearance (zero); Flight.since keeps it."""
     from quadopt.metrics import flight_clearance
     from quadopt.sim import simulate_batch
     from quadopt.world import World
@@ -219,9 +219,9 @@ def test_a_collision_ends_at_one_impact_point_on_every_path() -> None:
     batch = simulate_batch([traj, traj], world=w, seeds=[0, 0])
     py = simulate(traj, world=w, controller=_PythonPath(SE3()))
     for f in (one, *batch, py):
-        assert f.impact_position is not None and 2.0 <= f.impact_position[0] < 2.0 + 0.01  # inside, one step
+        assert f.impact_position is not None and f.impact_position[0] == pytest.approx(2.0, abs=1e-12)  # the face
         np.testing.assert_array_equal(f.impact_position, one.impact_position)
-        assert flight_clearance(f, w) == flight_clearance(one, w) <= 0.0 < float(w.clearance(f.position).min())
+        assert flight_clearance(f, w) == flight_clearance(one, w) == 0.0 < float(w.clearance(f.position).min())
     late = one.since(1.0)
     np.testing.assert_array_equal(late.impact_position, one.impact_position)
     assert simulate(traj).impact_position is None

@@ -129,8 +129,8 @@ def _slab_hit(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> b
 def test_collision_is_the_first_physics_step_that_touches() -> None:
     """The flight with a world is the flight without one up to the first RK4 step whose straight
     segment touches a block or leaves the bounds (found by replaying the last offboard period
-    step by step with the public onboard loop and RK4 step, and testing every block); that step's
-    end is the impact point, and the flight's clearance is at most zero."""
+    step by step with the public onboard loop and RK4 step, and testing every block); the impact
+    point is where that step meets the surface, and the flight's clearance is at most zero."""
     from quadopt.control import Command, attitude_control
     from quadopt.dynamics import rk4_step
     from quadopt.metrics import flight_clearance
@@ -174,16 +174,28 @@ def test_collision_is_the_first_physics_step_that_touches() -> None:
                 out = bool(np.any(x[0:3] < w.bounds_lower) or np.any(x[0:3] > w.bounds_upper))
                 touch = any(_slab_hit(p0, x[0:3], lo, hi) for lo, hi in zip(w.blocks_lower, w.blocks_upper))
                 if want is None and (out or touch):
-                    want = (j * cfg.physics_substeps + s + 1, "bounds" if out else "obstacle", x[0:3].copy())
+                    want = (j * cfg.physics_substeps + s + 1, "bounds" if out else "obstacle", p0, x[0:3].copy())
         assert want is not None, "the collision is in the last logged period"
         assert hit.end_time_s == pytest.approx(hit.t[k] + want[0] * dt, abs=1e-12)
         assert want[1] in hit.message
-        # the impact point is the end of that step; the clearance is at most zero there, though every
-        # logged position (the ticks before it) is clear
-        np.testing.assert_allclose(hit.impact_position, want[2], rtol=0, atol=1e-12)
-        assert f"near {(np.round(want[2], 3) + 0.0).tolist()}" in hit.message
-        assert flight_clearance(hit, w) == min(float(w.clearance(hit.position).min()),
-                                               float(w.clearance(want[2])), 0.0) <= 0.0
+        # the impact point is where that step first meets the surface (bisection on the step with the
+        # independent slab test, or on leaving the bounds); clear before it, the clearance is 0 there
+        p0, p1 = want[2], want[3]
+
+        def touches(s_: float, p0=p0, p1=p1, want=want) -> bool:
+            q = p0 + s_ * (p1 - p0)
+            if want[1] == "bounds":
+                return bool(np.any(q < w.bounds_lower) or np.any(q > w.bounds_upper))
+            return any(_slab_hit(p0, q, lo, hi) for lo, hi in zip(w.blocks_lower, w.blocks_upper))
+
+        lo_s, hi_s = 0.0, 1.0
+        for _ in range(60):
+            mid = 0.5 * (lo_s + hi_s)
+            lo_s, hi_s = (lo_s, mid) if touches(mid) else (mid, hi_s)
+        np.testing.assert_allclose(hit.impact_position, p0 + hi_s * (p1 - p0), rtol=0, atol=1e-9)
+        assert f"near {(np.round(hit.impact_position, 3) + 0.0).tolist()}" in hit.message
+        assert abs(float(w.clearance(hit.impact_position))) < 1e-9 < float(w.clearance(hit.position).min())
+        assert flight_clearance(hit, w) == min(float(w.clearance(hit.impact_position)), 0.0)
         seen[want[1]] += 1
     assert min(seen.values()) >= 4, seen
 

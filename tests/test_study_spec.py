@@ -66,7 +66,11 @@ def test_a_plugin_sub_table_sets_the_parameters_of_that_plugin_alone(tmp_path: P
                          '[sweep]\n"controller_params.feedforward" = [false, true]\n',
                          "is also set as controller_params.se3.feedforward"),
                         ('[sweep]\n"controller_params.se3.kp_z" = [11.0, 20.0]\n', "the others' runs would repeat"),
-                        ('[sweep]\n"controller_params..kp_z" = [11.0, 20.0]\n', "'' is not one of this study's")):
+                        ('[sweep]\n"controller_params..kp_z" = [11.0, 20.0]\n', "'' is not one of this study's"),
+                        ('[controller_params]\n"se3-adaptivee.adaptation_gain" = 40.0\n',
+                         "in its sub-table, [controller_params.se3-adaptivee] adaptation_gain"),
+                        ('[controller_params.se3]\n"x.kp_z" = 9.0\n', "one level deep"),
+                        ('[controller_params.se3.foo]\nbar = 1\n', "[controller_params.se3] foo")):
         with pytest.raises(StudyError, match=re.escape(words)):
             load_spec(write(tmp_path, two + text, "clash.toml"))
     # a sub-table or sweep key naming no plugin of the study, and a reserved key inside one, are refused

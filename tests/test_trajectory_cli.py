@@ -255,3 +255,33 @@ def test_a_trajectory_beyond_the_flyable_limits_is_not_exported(capsys, tmp_path
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == "success" and out["feasibility_violations"] and not csv.exists()
     assert out["warnings"][0].startswith(f"not exported to {csv}")
+
+
+def test_the_export_is_checked_on_what_the_file_holds(capsys, tmp_path) -> None:
+    """Not on what the generator said: its own check switched off, or a refit that breaks the
+    limits the trajectory kept, still writes nothing (exit 4); the limits are checked on the file
+    read back (quadopt.flatness.check_feasibility of it)."""
+    import math
+
+    from quadopt.crazyflie import read_crazyflie_csv
+    from quadopt.flatness import check_feasibility
+
+    csv = tmp_path / "cf.csv"
+    wp = tmp_path / "wp.json"
+    wp.write_text(json.dumps([[0, 0, 1], [2, 0, 1], [2, 2, 1]]))
+    assert main(["trajectory", "--waypoints", str(wp), "--accel", "30", "--param", "check_feasibility=false",
+                 "--json", "--export-crazyflie", str(csv)]) == 4
+    out = json.loads(capsys.readouterr().out)
+    assert out["feasibility_violations"] == [] and out["max_tilt_rad"] > math.radians(45) and not csv.exists()
+    assert "exceeds the vehicle's flyable limits" in out["warnings"][0]
+    many = tmp_path / "many.json"
+    many.write_text(json.dumps([[0.5 * i, 0.6 * math.sin(i * 1.3), 1 + 0.3 * math.cos(i * 0.7)] for i in range(40)]))
+    argv = ["trajectory", "--waypoints", str(many), "--generator", "bangbang", "--accel", "7", "--json",
+            "--export-crazyflie", str(csv)]
+    assert main([*argv, "--export-crazyflie-refit", "0.3"]) == 4  # the refit breaks them
+    out = json.loads(capsys.readouterr().out)
+    assert out["feasibility_violations"] == [] and "as refit exceeds" in out["warnings"][0] and not csv.exists()
+    gentle = [*argv[:4], "minsnap", "--accel", "1", *argv[7:]]  # minimum snap at 1 m/s^2: its refit keeps to them
+    assert main([*gentle, "--export-crazyflie-refit", "0.1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["export_crazyflie_refit"] and not check_feasibility(read_crazyflie_csv(csv)).violations

@@ -6,7 +6,6 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -83,23 +82,13 @@ def check_export_options(args: argparse.Namespace) -> None:
         check_output_file(path, "--export-crazyflie")
 
 
-def export_refusal(path: str, violations: Sequence[str]) -> str | None:
-    """Why the trajectory is not exported to the hardware file ``path``, or None: a trajectory
-    outside the vehicle's flyable limits (``violations``, the feasibility check's) is not written,
-    since a Crazyflie would not fly it as planned."""
-    if not violations:
-        return None
-    return (f"not exported to {path}: the trajectory exceeds the vehicle's flyable limits ({'; '.join(violations)}), "
-            "so a Crazyflie would not fly it as planned; lower --accel, or use a generator that keeps to the "
-            "limits (timeopt)")
-
-
 def write_export(traj: Any, args: argparse.Namespace) -> dict[str, Any]:
     """Write ``traj`` to ``--export-crazyflie`` (refit under ``--export-crazyflie-refit``); the
     fields it adds to the command's JSON.
 
     Raises:
         TrajectoryError: too many pieces for the firmware without (or beyond) the refit.
+        InfeasibleExportError: the file's trajectory exceeds the flyable limits (nothing written).
         OutputError: the file could not be written (nothing was).
     """
     from quadopt.crazyflie import export_crazyflie

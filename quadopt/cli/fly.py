@@ -13,13 +13,13 @@ from quadopt.cli._common import (
     add_world_options,
     check_export_options,
     export_line,
-    export_refusal,
     parse_params,
     print_json,
     resolution_arg,
     write_export,
 )
 from quadopt.cli._progress import busy
+from quadopt.errors import InfeasibleExportError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,12 +90,12 @@ def run(args: argparse.Namespace) -> int:
     written = []
     refused = None
     if args.export_crazyflie is not None and result.trajectory is not None:
-        violations = result.generation.feasibility_violations if result.generation is not None else ()
-        refused = export_refusal(args.export_crazyflie, violations)
-        if refused is not None:
-            summary["warnings"].append(refused)
-        elif result.status is FlyStatus.SUCCESS:
-            summary.update(write_export(result.trajectory, args))
+        if result.status is FlyStatus.SUCCESS:
+            try:
+                summary.update(write_export(result.trajectory, args))
+            except InfeasibleExportError as exc:  # checked on what the file would hold
+                refused = f"not exported to {args.export_crazyflie}: {str(exc).split(': ', 1)[-1]}"
+                summary["warnings"].append(refused)
         else:  # a file for the hardware is written only for a mission that flew in simulation
             summary["warnings"].append(
                 f"not exported to {args.export_crazyflie}: the mission did not succeed in simulation "

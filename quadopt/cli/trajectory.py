@@ -14,12 +14,12 @@ from quadopt.cli._common import (
     add_world_options,
     check_export_options,
     export_line,
-    export_refusal,
     parse_params,
     print_json,
     resolution_arg,
     write_export,
 )
+from quadopt.errors import InfeasibleExportError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -155,10 +155,10 @@ def _trajectory(args: argparse.Namespace) -> int:
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
         if args.export_crazyflie is not None:
-            refused = export_refusal(args.export_crazyflie, result.feasibility_violations)
-            if refused is None:
+            try:
                 out.update(write_export(traj, args))
-            else:
+            except InfeasibleExportError as exc:  # checked on what the file would hold
+                refused = f"not exported to {args.export_crazyflie}: {str(exc).split(': ', 1)[-1]}"
                 out["warnings"] = [refused]
     if args.json:
         print_json(out)
