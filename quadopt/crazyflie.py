@@ -34,7 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
 from quadopt.errors import InfeasibleExportError, OutputError, TrajectoryError
-from quadopt.flatness import FeasibilityLimits, check_feasibility
+from quadopt.flatness import SAMPLES_PER_PIECE, FeasibilityLimits, check_feasibility
 from quadopt.outputs import atomic_write, check_output_file
 from quadopt.trajectory import Trajectory
 
@@ -428,7 +428,8 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
     evaluated on a dense sample before it replaces ``path``: within ``refit_tolerance_m`` of
     ``traj`` (refit) or 1e-9 m (as is), and inside the flyable ``limits`` (default
     :class:`~quadopt.flatness.FeasibilityLimits`, the Crazyflie's: checked on what the file
-    holds, a refit included), else nothing is written.
+    holds, a refit included, at the generators' :data:`~quadopt.flatness.SAMPLES_PER_PIECE`), else
+    nothing is written.
 
     Raises:
         TrajectoryError: too many pieces without a tolerance, a refit that misses the
@@ -465,12 +466,16 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
         if not dev <= tol:
             raise TrajectoryError(f"crazyflie export {p}: the file read back deviates {dev:.4g} m from the "
                                   f"trajectory (tolerance {tol:g} m); not written")
-        over = check_feasibility(back, limits=limits).violations
+        over = check_feasibility(back, limits=limits, samples_per_piece=SAMPLES_PER_PIECE).violations
         if over:
+            remedy = ("a looser refit tolerance will not help, fewer pieces will (fewer waypoints, fewer pieces "
+                      "per segment)" if refit else
+                      "a lower acceleration, or a generator that keeps to the limits such as timeopt")
             raise InfeasibleExportError(
                 f"crazyflie export {p}: the trajectory{' as refit' if refit else ''} exceeds the vehicle's flyable "
-                f"limits ({'; '.join(over)}), so a Crazyflie would not fly it as planned; not written (a lower "
-                "acceleration, or a generator that keeps to the limits such as timeopt)")
+                f"limits ({'; '.join(over)}), so a Crazyflie would not fly it as planned; not written ({remedy})",
+                reason=f"the trajectory{' as refit' if refit else ''} exceeds the vehicle's flyable limits "
+                       f"({'; '.join(over)}); {remedy}")
         measured["dev"] = dev
 
     _write_atomic(p, _csv_text(rows), verify)

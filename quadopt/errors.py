@@ -33,7 +33,12 @@ class TrajectoryError(QuadoptError, ValueError):
 
 class InfeasibleExportError(TrajectoryError):
     """A trajectory is not written for the hardware: as the file holds it, it exceeds the
-    vehicle's flyable limits (thrust, tilt, body rate, speed), so the vehicle would not fly it as planned."""
+    vehicle's flyable limits (thrust, tilt, body rate, speed), so the vehicle would not fly it as
+    planned. ``reason``: why, without the file's name."""
+
+    def __init__(self, message: str, reason: str = ""):
+        super().__init__(message)
+        self.reason = reason or message
 
 
 class PluginError(QuadoptError, LookupError):

@@ -22,12 +22,18 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from quadopt.errors import ParameterError, TrajectoryError
+from quadopt.formatting import beside
 from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams, crazyflie2
 
-__all__ = ["FlatState", "flat_state", "trajectory_flat_state", "FeasibilityLimits",
+__all__ = ["SAMPLES_PER_PIECE", "FlatState", "flat_state", "trajectory_flat_state", "FeasibilityLimits",
            "FeasibilityReport", "check_feasibility", "feasibility_time_scale"]
+
+#: Samples per piece the generators check and enforce the flyable limits at, and the hardware
+#: export checks them at (peaks of degree <= 7 pieces within about 1 %): what one says is
+#: feasible, the other accepts.
+SAMPLES_PER_PIECE = 32
 
 # Below this thrust-vector norm (N per kg, i.e. m/s^2) the attitude is undefined (free fall).
 _TINY = 1e-9
@@ -297,18 +303,20 @@ def _report(vel: np.ndarray, acc: np.ndarray, jrk: np.ndarray, psi: np.ndarray, 
                  max_speed_m_s=float(np.linalg.norm(vel, axis=1).max()))
     out = []
     if peaks["max_thrust_n"] > thrust_limit:
-        out.append(f"thrust {peaks['max_thrust_n']:.4f} N exceeds {lim.thrust_fraction:g} of the maximum "
-                   f"{v.max_thrust:.4f} N ({thrust_limit:.4f} N)")
+        out.append(f"thrust {beside(peaks['max_thrust_n'], thrust_limit, 4)} N exceeds {lim.thrust_fraction:g} of "
+                   f"the maximum {v.max_thrust:.4f} N ({thrust_limit:.4f} N)")
     if peaks["max_tilt_rad"] > lim.max_tilt_rad:
-        out.append(f"tilt {math.degrees(peaks['max_tilt_rad']):.1f} deg exceeds "
-                   f"{math.degrees(lim.max_tilt_rad):.1f} deg")
+        out.append(f"tilt {beside(math.degrees(peaks['max_tilt_rad']), math.degrees(lim.max_tilt_rad), 1)} deg "
+                   f"exceeds {math.degrees(lim.max_tilt_rad):.1f} deg")
     if peaks["max_body_rate_rad_s"] > lim.max_body_rate_rad_s:
-        out.append(f"roll-pitch rate {peaks['max_body_rate_rad_s']:.2f} rad/s exceeds "
-                   f"{lim.max_body_rate_rad_s:.2f} rad/s")
+        out.append(f"roll-pitch rate {beside(peaks['max_body_rate_rad_s'], lim.max_body_rate_rad_s, 2)} rad/s "
+                   f"exceeds {lim.max_body_rate_rad_s:.2f} rad/s")
     if peaks["max_yaw_rate_rad_s"] > lim.max_yaw_rate_rad_s:
-        out.append(f"yaw rate {peaks['max_yaw_rate_rad_s']:.2f} rad/s exceeds {lim.max_yaw_rate_rad_s:.2f} rad/s")
+        out.append(f"yaw rate {beside(peaks['max_yaw_rate_rad_s'], lim.max_yaw_rate_rad_s, 2)} rad/s exceeds "
+                   f"{lim.max_yaw_rate_rad_s:.2f} rad/s")
     if peaks["max_speed_m_s"] > lim.max_speed_m_s:
-        out.append(f"speed {peaks['max_speed_m_s']:.3g} m/s exceeds {lim.max_speed_m_s:g} m/s")
+        out.append(f"speed {beside(peaks['max_speed_m_s'], lim.max_speed_m_s, 2)} m/s exceeds "
+                   f"{lim.max_speed_m_s:g} m/s")
     return FeasibilityReport(feasible=not out, violations=tuple(out), thrust_limit_n=thrust_limit,
                              max_acceleration_jump_m_s2=jump, n_samples=int(acc.shape[0]), dt_s=dt, **peaks)
 

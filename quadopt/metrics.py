@@ -282,7 +282,7 @@ def flight_clearance(flight: Flight, world: World) -> float:
     c = float(world.clearance(flight.position).min()) if flight.position.size else math.nan
     if flight.impact_position is not None:
         c = min(float(world.clearance(flight.impact_position)), 0.0, *([c] if math.isfinite(c) else []))
-    return c
+    return c + 0.0  # not -0.0
 
 
 def mission_metrics(plan: PlanResult, generation: GenerationResult | None, flight: Flight | None,

@@ -547,18 +547,27 @@ def _impact_point(step: np.ndarray, code: int, blo: np.ndarray, bhi: np.ndarray,
     a, b = step[0:3], step[3:6]
     d = b - a
     with np.errstate(divide="ignore", invalid="ignore"):
-        if code == _OUT_OF_BOUNDS:  # the first face crossed
+        if code == _OUT_OF_BOUNDS:  # the first face crossed, the point put on it (not a rounding past it)
             t = np.where(b < wlo, (wlo - a) / d, np.where(b > whi, (whi - a) / d, np.inf))
-            first = float(np.nanmin(t)) if np.isfinite(t).any() else 1.0
-        else:  # slab test against every block: the smallest entry parameter of those the step meets
-            t1, t2 = (blo - a) / d, (bhi - a) / d
-            flat = d == 0  # an axis the step does not move along: inside the slab or not at all
-            inside = (a >= blo) & (a <= bhi)
-            lo = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2)).max(axis=1)
-            hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=1)
-            meets = (lo <= hi) & (hi >= 0.0) & (lo <= 1.0)
-            first = float(np.clip(lo[meets], 0.0, 1.0).min()) if meets.any() else 1.0
-    return a + first * d
+            first = float(np.clip(np.nanmin(t), 0.0, 1.0)) if np.isfinite(t).any() else 1.0
+            return np.clip(a + first * d, wlo, whi) if np.all((a >= wlo) & (a <= whi)) else a.copy()
+        # slab test against every block: the smallest entry parameter of those the step meets
+        t1, t2 = (blo - a) / d, (bhi - a) / d
+        flat = d == 0  # an axis the step does not move along: inside the slab or not at all
+        inside = (a >= blo) & (a <= bhi)
+        enter = np.where(flat, np.where(inside, -np.inf, np.inf), np.minimum(t1, t2))
+        lo = enter.max(axis=1)
+        hi = np.where(flat, np.where(inside, np.inf, -np.inf), np.maximum(t1, t2)).min(axis=1)
+        meets = (lo <= hi) & (hi >= 0.0) & (lo <= 1.0)
+    if not meets.any():
+        return b.copy()
+    k = int(np.flatnonzero(meets)[np.argmin(lo[meets])])
+    if lo[k] <= 0.0:  # the step starts on or in the block
+        return a.copy()
+    point = a + lo[k] * d
+    axis = int(np.argmax(enter[k]))  # the face it enters through: the point exactly on it
+    point[axis] = blo[k, axis] if d[axis] > 0 else bhi[k, axis]
+    return point
 
 
 def _flight(p: _Prepared, ticks: int, code: int, steps: int, t_end: float, wall: float, logs: _Logs,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+from quadopt.formatting import beside
 from quadopt.studies.lab_report_extension import (
     TIME_TIE_S,
     ExtensionConclusion,
@@ -582,7 +583,7 @@ def _why_untracked(f: ExtensionFindings, generator: str) -> str:
     if over:
         best = min(over, key=lambda s: s.max_xy_error_m)
         parts.append(f"at {len(over)} of {len(settings)} bounds the largest x/y error exceeded "
-                     f"{f.threshold_m:.2f} m (smallest: {_beside(best.max_xy_error_m, f.threshold_m)} m at "
+                     f"{f.threshold_m:.2f} m (smallest: {beside(best.max_xy_error_m, f.threshold_m)} m at "
                      f"{best.accel_m_s2:g} m/s²)")
     return "; ".join(parts) if parts else "no flights"
 
@@ -643,16 +644,6 @@ def extension_sentences(f: ExtensionFindings, c: ExtensionConclusion) -> list[st
     return out
 
 
-def _beside(value: float, threshold: float) -> str:
-    """``value`` with the decimals (3 to 6) that show on which side of ``threshold`` it lies
-    (0.1002, not 0.100, beside a 0.10 m bound)."""
-    for d in range(3, 7):
-        shown = round(value, d)
-        if (shown > threshold) == (value > threshold) and (shown == threshold) == (value == threshold):
-            break
-    return f"{value:.{d}f}"
-
-
 def extension_table(f: ExtensionFindings) -> list[str]:
     """Per generator and acceleration bound: total flight time and largest x/y error (bold: tracked)."""
     lines = ["| generator | " + " | ".join(f"{a:g} m/s²" for a in f.accels_m_s2) + " |",
@@ -663,7 +654,7 @@ def extension_table(f: ExtensionFindings) -> list[str]:
             if not math.isfinite(s.total_flight_time_s):
                 cells.append(f"{s.n_success}/{s.n_mazes} within limits")
                 continue
-            text = f"{s.total_flight_time_s:.1f} s, {_beside(s.max_xy_error_m, f.threshold_m)} m"
+            text = f"{s.total_flight_time_s:.1f} s, {beside(s.max_xy_error_m, f.threshold_m)} m"
             if s.n_success < s.n_mazes:
                 text += f" ({s.n_success}/{s.n_mazes} within limits)"
             cells.append(f"**{text}**" if s.tracked else text)

@@ -559,8 +559,12 @@ def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequ
                                  "deep (no sub-table or dotted key inside it)")
             out.extend((f"{k}.{name}", value) for name, value in v.items())
         elif "." in k:  # "se3.kp_z" = 9: one way to write a plugin's own parameter, checked like the others
-            raise c.fail(table, k, f"write a parameter of one {_PLUGIN_KIND[table]} in its sub-table, "
-                         f"[{table}.{k.rpartition('.')[0]}] {k.rpartition('.')[2]} = ...")
+            own, _, param = k.partition(".")
+            if own in plugins and param and "." not in param:
+                raise c.fail(table, k, f"write a parameter of one {_PLUGIN_KIND[table]} in its sub-table, "
+                             f"[{table}.{own}] {param} = ...")
+            raise c.fail(table, k, f"a parameter name has no dot; the parameters of one of this study's "
+                         f"{_PLUGIN_KIND[table]}s ({', '.join(plugins)}) go in its sub-table [{table}.NAME]")
         else:
             out.append((k, v))
     for k, _ in out:

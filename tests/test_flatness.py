@@ -160,7 +160,7 @@ def test_speed_limit_is_checked_and_enforced():
     r = generate(w, "bangbang", accel=1.5)
     peak = np.sqrt(1.5 * 1000.0)  # rest to rest: v_max = a T / 2 = sqrt(a L)
     assert r.trajectory.peak_norm(1) == pytest.approx(peak, rel=1e-9)
-    assert any(v.startswith(f"speed {peak:.3g} m/s exceeds 10 m/s") for v in r.feasibility_violations)
+    assert any(v.startswith(f"speed {peak:.2f} m/s exceeds 10 m/s") for v in r.feasibility_violations)
     fixed = generate(w, "bangbang", accel=1.5, enforce_feasibility=True)
     assert not fixed.feasibility_violations
     assert fixed.trajectory.peak_norm(1) == pytest.approx(10.0, rel=0.01)

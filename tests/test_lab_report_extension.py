@@ -85,8 +85,10 @@ def test_an_error_over_the_threshold_a_collision_or_a_violation_is_not_tracked()
     # an error just over the bound shows the decimals that put it over: 0.1002, not 0.100
     near = _findings(BASE_T, {**BASE_E, "timeopt": (0.03, 0.04, 0.100222)})
     assert not near.setting("timeopt", 3.0).tracked and "0.1002 m" in " ".join(render.extension_table(near))
-    assert render._beside(0.0999, 0.1) == "0.0999" and render._beside(0.1, 0.1) == "0.100"
-    assert render._beside(0.25, 0.1) == "0.250"
+    from quadopt.formatting import beside
+
+    assert beside(0.0999, 0.1) == "0.0999" and beside(0.1, 0.1) == "0.100" and beside(0.25, 0.1) == "0.250"
+    assert beside(45.0051, 45.0, 1) == "45.01"  # not "45.0 deg exceeds 45.0 deg"
 
 
 def test_nothing_tracked_is_not_tested_and_a_missing_trajectory_has_no_total() -> None:

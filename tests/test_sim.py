@@ -263,3 +263,23 @@ def test_preroll_starts_a_heavier_plant_at_its_steady_offset() -> None:
     assert without.flight.position[0, 2] == pytest.approx(start_z, abs=1e-12)
     assert start_z - rolled.flight.position[0, 2] == pytest.approx(offset, rel=0.02)
     assert np.abs(rolled.flight.velocity[0]).max() < 0.01  # settled, not falling
+
+
+def test_the_impact_point_is_on_the_surface_the_step_meets() -> None:
+    from quadopt.sim import _COLLISION, _OUT_OF_BOUNDS, _impact_point
+
+    wlo, whi = np.zeros(3), np.array([2.0, 2.0, 2.0])
+    blo, bhi = np.array([[1.0, 0.0, 0.0], [1.5, 0.0, 0.0]]), np.array([[1.0, 2.0, 2.0], [1.6, 2.0, 2.0]])
+
+    def at(a, b, code):
+        return _impact_point(np.array([*a, *b], dtype=float), code, blo, bhi, wlo, whi)
+
+    p = at([0.7, 1.0, 1.0], [1.3, 1.1, 1.0], _COLLISION)  # through the zero-thickness wall at x = 1
+    assert p[0] == 1.0 and p[1] == pytest.approx(1.05)
+    p = at([1.2, 0.5, 0.5], [1.8, 0.5, 0.5], _COLLISION)  # into the second block's face at x = 1.5
+    assert p[0] == 1.5
+    assert at([1.55, 1.0, 1.0], [1.58, 1.0, 1.0], _COLLISION).tolist() == [1.55, 1.0, 1.0]  # starts inside
+    p = at([1.8, 1.9, 1.0], [1.8, 2.3, 1.0], _OUT_OF_BOUNDS)  # out through y = 2, exactly on it
+    assert p[1] == 2.0 and p[0] == 1.8
+    assert at([-0.05, 1.0, 1.0], [-0.04, 1.0, 1.5], _OUT_OF_BOUNDS).tolist() == [-0.05, 1.0, 1.0]  # already out
+    assert at([1.0, 1.0, 1.0], [1.1, 1.0, 1.0], 0) is None

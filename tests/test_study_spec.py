@@ -67,8 +67,11 @@ def test_a_plugin_sub_table_sets_the_parameters_of_that_plugin_alone(tmp_path: P
                          "is also set as controller_params.se3.feedforward"),
                         ('[sweep]\n"controller_params.se3.kp_z" = [11.0, 20.0]\n', "the others' runs would repeat"),
                         ('[sweep]\n"controller_params..kp_z" = [11.0, 20.0]\n', "'' is not one of this study's"),
+                        ('[controller_params]\n"se3-adaptive.adaptation_gain" = 40.0\n',
+                         "in its sub-table, [controller_params.se3-adaptive] adaptation_gain"),
                         ('[controller_params]\n"se3-adaptivee.adaptation_gain" = 40.0\n',
-                         "in its sub-table, [controller_params.se3-adaptivee] adaptation_gain"),
+                         "a parameter name has no dot; the parameters of one of this study's controllers "
+                         "(se3, se3-adaptive) go in its sub-table"),
                         ('[controller_params.se3]\n"x.kp_z" = 9.0\n', "one level deep"),
                         ('[controller_params.se3.foo]\nbar = 1\n', "[controller_params.se3] foo")):
         with pytest.raises(StudyError, match=re.escape(words)):

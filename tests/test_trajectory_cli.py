@@ -285,3 +285,17 @@ def test_the_export_is_checked_on_what_the_file_holds(capsys, tmp_path) -> None:
     assert main([*gentle, "--export-crazyflie-refit", "0.1"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["export_crazyflie_refit"] and not check_feasibility(read_crazyflie_csv(csv)).violations
+
+
+@pytest.mark.parametrize("gen, accel", [("minsnap", "12"), ("minjerk", "20"), ("bangbang", "40")])
+def test_a_trajectory_the_generator_stretched_to_the_limits_is_exported(capsys, tmp_path, gen, accel) -> None:
+    """enforce_feasibility stretches time until the limits hold at the generators' samples; the
+    export checks at the same samples, so what one calls feasible the other writes."""
+    plan = tmp_path / "plan.json"
+    assert main(["plan", "--world", "maze1", "--json"]) == 0
+    plan.write_text(capsys.readouterr().out)
+    csv = tmp_path / "cf.csv"
+    assert main(["trajectory", "--waypoints", str(plan), "--world", "maze1", "--generator", gen, "--accel", accel,
+                 "--param", "enforce_feasibility=true", "--json", "--export-crazyflie", str(csv)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["feasibility_violations"] == [] and out["time_scale"] > 1.0 and csv.is_file()

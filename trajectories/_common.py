@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadopt.errors import ParameterError, TrajectoryError
-from quadopt.flatness import FeasibilityLimits, check_feasibility, feasibility_time_scale
+from quadopt.flatness import SAMPLES_PER_PIECE, FeasibilityLimits, check_feasibility, feasibility_time_scale
 from quadopt.generation import GenerationResult, GenerationStatus
 from quadopt.trajectory import Trajectory
 from quadopt.vehicle import VehicleParams, crazyflie2
@@ -63,7 +63,7 @@ class Finished:
 
 def finish_feasibility(traj: Trajectory, owner: str, check: bool, enforce: bool,
                        vehicle: VehicleParams | None, limits: FeasibilityLimits | None,
-                       samples_per_piece: int = 32) -> Finished:
+                       samples_per_piece: int = SAMPLES_PER_PIECE) -> Finished:
     """Check flatness limits and, when ``enforce``, stretch time until they hold.
 
     Samples ``samples_per_piece`` intervals a piece (peaks of degree <= 7 pieces within about

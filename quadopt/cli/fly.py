@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
             try:
                 summary.update(write_export(result.trajectory, args))
             except InfeasibleExportError as exc:  # checked on what the file would hold
-                refused = f"not exported to {args.export_crazyflie}: {str(exc).split(': ', 1)[-1]}"
+                refused = f"not exported to {args.export_crazyflie}: {exc.reason}"
                 summary["warnings"].append(refused)
         else:  # a file for the hardware is written only for a mission that flew in simulation
             summary["warnings"].append(

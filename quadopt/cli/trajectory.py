@@ -158,7 +158,7 @@ def _trajectory(args: argparse.Namespace) -> int:
             try:
                 out.update(write_export(traj, args))
             except InfeasibleExportError as exc:  # checked on what the file would hold
-                refused = f"not exported to {args.export_crazyflie}: {str(exc).split(': ', 1)[-1]}"
+                refused = f"not exported to {args.export_crazyflie}: {exc.reason}"
                 out["warnings"] = [refused]
     if args.json:
         print_json(out)
