@@ -37,6 +37,10 @@ class InfeasibleExportError(TrajectoryError):
     planned. ``reason``: why, without the file's name."""
 
     def __init__(self, message: str, reason: str = ""):
+        """Args:
+            message: the whole sentence, the file named.
+            reason: why it is refused, without the file's name (default ``message``).
+        """
         super().__init__(message)
         self.reason = reason or message
 
