@@ -34,13 +34,14 @@ class TrajectoryError(QuadoptError, ValueError):
 class InfeasibleExportError(TrajectoryError):
     """A trajectory is not written for the hardware: as the file holds it, it exceeds the
     vehicle's flyable limits (thrust, tilt, body rate, speed), so the vehicle would not fly it as
-    planned. ``reason``: why, without the file's name."""
+    planned.
+
+    Args:
+        message: the whole sentence, the file named.
+        reason: why it is refused, without the file's name (default ``message``).
+    """
 
     def __init__(self, message: str, reason: str = ""):
-        """Args:
-            message: the whole sentence, the file named.
-            reason: why it is refused, without the file's name (default ``message``).
-        """
         super().__init__(message)
         self.reason = reason or message
 
