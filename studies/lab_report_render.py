@@ -501,13 +501,13 @@ def clearance_sentence(a: AdaptiveAnswer) -> str:
         return "The clearances of the two controllers were not compared (no maze flown by both at one margin)."
     tie = _m(ERROR_TIE_M)
     by_margin: dict[float, list[str]] = {}
-    for m, w, d in a.clearance_gains:
-        by_margin.setdefault(m, []).append(f"{w} {d:+.3f}")
-    changes = "; ".join(f"at {m:g} m {', '.join(parts)} m" for m, parts in by_margin.items())
+    for m, w, d in a.clearance_gains:  # the decimals that show on which side of the tie each one lies
+        by_margin.setdefault(m, []).append(f"{w} {'+' if d >= 0 else '-'}{beside(abs(d), ERROR_TIE_M)} m")
+    changes = "; ".join(f"at {m:g} m, {', '.join(parts)}" for m, parts in by_margin.items())
     n = len(a.clearance_gains)
     gained = [(m, w) for m, w, d in a.clearance_gains if d > ERROR_TIE_M]
     lost = [(m, w) for m, w, d in a.clearance_gains if d < -ERROR_TIE_M]
-    lead = f"Maze by maze, going from `{a.baseline}` to `{a.adapted}` changes the smallest clearance by {changes}: "
+    lead = f"Maze by maze, going from `{a.baseline}` to `{a.adapted}` changes the smallest clearance by: {changes}; "
     losses = (f"; it loses more than {tie} in {len(lost)} ({_pairs_named(lost)})" if lost else "")
     if a.clearance_gained is Verdict.HOLDS:
         return lead + (f"removing the offset gains more than {tie} of clearance in every maze at every margin: the "

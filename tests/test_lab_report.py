@@ -358,7 +358,7 @@ def test_clearance_gain_flips_with_the_clearances() -> None:
     same = conclude(_findings(adaptive=rows("se3-adaptive", 0.0))).adaptive[0]
     assert gained.clearance_gained is Verdict.HOLDS and same.clearance_gained is Verdict.DOES_NOT_HOLD
     assert gained.clearance_gains[0] == pytest.approx((0.3, "maze1", 0.05))
-    assert "at 0.3 m maze1 +0.050 m" in render.clearance_sentence(gained)
+    assert "at 0.3 m, maze1 +0.050 m" in render.clearance_sentence(gained)
     assert "gains more than 0.010 m of clearance in every maze at every margin" in render.clearance_sentence(gained)
     assert "gains no more than 0.010 m of clearance in any maze at any margin." in render.clearance_sentence(same)
     m = rows("se3-adaptive", 0.0)
