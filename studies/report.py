@@ -221,7 +221,7 @@ def _comparison_sentence(c: Comparison) -> str:
             worst_p = max(x.p_adjusted for x in c.tests)
             s = (f"{head}: `{c.best}` wins, {_word(c.better)} than each of the other {len(c.tests)} "
                  f"(Holm-adjusted p ≤ {_p(worst_p)}). Against the runner-up `{t.other}`: {means}; "
-                 f"{_test_numbers(t, m, True)}.")
+                 f"{_test_numbers(t, m, True)}.{_other_means(c, m)}")
         else:
             s = (f"{head}: `{c.best}` wins, {_word(c.better)} than `{t.other}`: {means}; "
                  f"{_test_numbers(t, m, False)}.")
@@ -282,8 +282,20 @@ def _comparison_sentence(c: Comparison) -> str:
             parts.append(f"a significant difference within the {_value(m.tolerance or 0.0, m)} tolerance from "
                          f"{_names([x.other for x in small])}")
         if parts:
-            s += f" `{t.best}` against the others: " + "; ".join(parts) + "."
+            whom = "the others" if len(rest) > 1 else f"`{rest[0].other}`"
+            s += f" `{t.best}` against {whom}: " + "; ".join(parts) + "."
+        s += _other_means(c, m)
     return s
+
+
+def _other_means(c: Comparison, m: MetricSpec) -> str:
+    """The means of the categories beyond the first two (every category's mean is said)."""
+    rest = c.ranking[2:]
+    if not rest:
+        return ""
+    said = ", ".join(f"{_value(c.means[c.ranking.index(x)], m)} for `{x}`" for x in rest)
+    return f" {'Mean' if c.better is not Better.CLOSER_TO_ZERO else 'Mean magnitude'}{'s' if len(rest) > 1 else ''} " \
+           f"of the others: {said}."
 
 
 def trend_cell(t: Trend) -> str:

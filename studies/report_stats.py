@@ -1108,8 +1108,10 @@ def _pareto(points: Sequence[GroupStats]) -> ParetoPlot | None:
     pts = [p for p in points if xm in p.metrics and ym in p.metrics and p.metrics[xm].n and p.metrics[ym].n]
     if not pts:
         return None
-    times = [p.metrics[xm].mean for p in pts]
-    if max(times) - min(times) <= (METRIC_BY_KEY[xm].tolerance or 0.0):  # one flight time: no trade-off to draw
+    tol = METRIC_BY_KEY[xm].tolerance or 0.0
+    spans = [np.ptp([p.metrics[xm].mean for p in pts if p.panel == panel])
+             for panel in dict.fromkeys(p.panel for p in pts)]
+    if max(spans) <= tol:  # one flight time in every panel: no trade-off to draw
         return None
     out = []
     for panel in dict.fromkeys(p.panel for p in pts):
@@ -1212,7 +1214,8 @@ class Trend:
         n_cells: cells (one block at one value, its repeats averaged) the test used.
         rho: Spearman's rank correlation of the value and the block-centred cell means (NaN: not tested).
         p_value: two-sided, from :data:`TREND_PERMUTATIONS` permutations of the values within
-            each block (seeded, so reproducible).
+            each block (seeded, so reproducible), and never below :attr:`smallest_p` (the sampled
+            estimate could undershoot what few orders allow).
         p_adjusted: Holm-adjusted over the tested trends of this key and metric (one per category).
         direction: what it says at :data:`ALPHA` and the metric's tolerance.
         n_blocks: blocks with two or more values of the key.
@@ -1331,14 +1334,22 @@ def smallest_trend_p(blocks: np.ndarray, xr: np.ndarray, yr: np.ndarray) -> floa
     return min(1.0, extreme / orders)
 
 
+def _trend_categories(design: StudyDesign) -> tuple[str, ...]:
+    """The categories trends are read per: the design's, or "all runs" when the worlds are compared
+    only because nothing else is (then they are the blocks, as they are beside a compared key)."""
+    return ("all runs",) if design.compared_keys == (WORLD_KEY,) else design.categories
+
+
 def _trend_rows(runs: Sequence[Run], design: StudyDesign, key: str) -> dict[str, list[tuple[Run, tuple]]]:
-    """``runs`` by category, each with its trend cell: (block, value of ``key``), a block being
-    the world and the values of the other swept numeric keys."""
+    """``runs`` by trend category (:func:`_trend_categories`), each with its trend cell: (block,
+    value of ``key``), a block being the world and the values of the other swept numeric keys."""
     others = [k for k in design.numeric_keys if k != key]
-    rows: dict[str, list[tuple[Run, tuple]]] = {cat: [] for cat in design.categories}
+    pooled = design.compared_keys == (WORLD_KEY,)
+    rows: dict[str, list[tuple[Run, tuple]]] = {cat: [] for cat in _trend_categories(design)}
     for r in runs:
-        block = (design.panel(r), *(float(r.params[k]) for k in others))
-        rows.setdefault(design.category(r), []).append((r, (block, float(r.params[key]))))
+        world = str(r.params.get(WORLD_KEY)) if pooled else design.panel(r)
+        block = (world, *(float(r.params[k]) for k in others))
+        rows.setdefault("all runs" if pooled else design.category(r), []).append((r, (block, float(r.params[key]))))
     return rows
 
 
@@ -1378,7 +1389,8 @@ def _trend_numbers(cells: Mapping[tuple, list[float]], values: tuple[float, ...]
     if floor > ALPHA:
         return means, n_runs, len(keys), math.nan, math.nan, Direction.TOO_FEW_ORDERS, floor
     rho, p = _permutation_rho_test(sps.rankdata(x), sps.rankdata(centred), blocks)
-    return means, n_runs, len(keys), rho, p, None, floor
+    # sampled permutations can undershoot what the few orders there are allow: never below that
+    return means, n_runs, len(keys), rho, max(p, floor), None, floor
 
 
 def _filled(cells: Mapping[tuple, list[float]], values: tuple[float, ...], means: tuple[float, ...]
@@ -1456,7 +1468,7 @@ def trends(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[MetricSpe
         values = design.values[key]
         for m in (m for m in metrics if m.trend):
             family = []
-            for cat in design.categories:
+            for cat in _trend_categories(design):
                 cells = _trend_cells(rows[cat], m)
                 family.append(_FamilyRow(cat, cells, *_trend_numbers(cells, values)))
             _drop_hopeless(family, alpha)
@@ -1495,8 +1507,8 @@ class StudyAnalysis:
         trends: each trend metric against each swept numeric key, per category.
         line_plots: one per swept numeric key with two or more values.
         heatmaps: one per metric and pair of swept numeric keys (none with fewer than two keys).
-        pareto: the flight time vs max error scatter, or None without those metrics or when every
-            point has one flight time (within its tolerance: no trade-off to draw).
+        pareto: the flight time vs max error scatter, or None without those metrics or when the
+            points of every panel have one flight time (within its tolerance: no trade-off to draw).
         safety: min clearance against the margin, or None when the margin does not vary.
         strips: every run's value per category and world; None with one category, or when a
             numeric key is swept (the line plots show each category per world then).

@@ -557,6 +557,11 @@ def test_pareto_labels_name_the_category_and_one_flight_time_draws_no_front() ->
     same = analyse(runs_of(synthetic(lambda **kw: {"max_position_error_m": 0.03 + 0.01 * kw["point"]["accel"],
                                                     "flight_time_s": 20.0}, worlds=("w1",), repeats=1)))
     assert same.pareto is None and not any(f.name.startswith("pareto") for f in study_figures(same))
+    # one flight time per world, different between worlds: still nothing to trade in any panel
+    per_world = analyse(runs_of(synthetic(lambda **kw: {"max_position_error_m": 0.03 + 0.01 * kw["point"]["accel"],
+                                                         "flight_time_s": 10.0 + int(kw["world"][1:])},
+                                          worlds=("w1", "w2"), repeats=1, cats=("a", "b"))))
+    assert per_world.design.panels == ("w1", "w2") and per_world.pareto is None
 
 
 def test_heatmap_scale_does_not_stretch_a_sub_millimetre_difference() -> None:
@@ -579,6 +584,8 @@ def test_categories_are_distinguishable_in_every_figure(n_cats: int) -> None:
     cats = tuple(f"p{i}" for i in range(n_cats))
     recs = synthetic(tracking(better="p0"), key="planner", cats=cats, fixed={"trajectory": "minsnap"},
                      sweep={"margin": (0.2, 0.3), "time_limit_s": (0.25, 1.0)}, repeats=2)
+    for r in recs:  # the planners differ in flight time too: a trade-off for the Pareto figure
+        r.metrics["flight_time_s"] += 0.1 * cats.index(r.params["planner"])
     a = analyse(runs_of(recs))
     styles = category_styles(a.design)
     assert len({(s.colour, s.marker) for s in styles.values()}) == n_cats
@@ -1017,3 +1024,25 @@ def test_a_value_where_every_run_of_a_category_failed_is_marked_in_the_line_plot
     assert "×: no value there" in fig._suptitle.get_text()
     ok = analyse(runs_of(synthetic(lambda **kw: {"max_position_error_m": 0.05})))
     assert "×" not in plot_lines(ok, ok.line_plots[0])._suptitle.get_text()
+
+
+def test_a_trend_p_value_is_never_below_what_the_orders_allow() -> None:
+    """Three values in three blocks: 216 orders, the best two-sided p is 2/216; the sampled
+    permutations (9999) must not report less."""
+    from quadopt.studies.report_stats import trends
+
+    recs = synthetic(lambda cat, world, point, rep, extra: {"min_clearance_m": 0.1 + point["margin"]},
+                     cats=("a",), sweep={"margin": (0.15, 0.25, 0.35)}, repeats=1)
+    runs = runs_from_records(recs)
+    t = next(t for t in trends(runs, study_design(runs), [METRIC_BY_KEY["min_clearance_m"]]))
+    assert t.smallest_p == pytest.approx(2 / 216) and t.p_value >= t.smallest_p and t.tested
+
+
+def test_every_category_mean_is_said_in_a_comparison_of_three() -> None:
+    """c always collides: its 0 % success is said, not only the two that tie at 100 %."""
+    recs = synthetic(tracking(), cats=("a", "b", "c"), worlds=("w1",), sweep={"accel": (1.0,)},
+                     status_fn=lambda cat, world, point, rep, extra: "collision" if cat == "c" else "success")
+    c, s = _verdict_and_sentence(recs, "success_rate")
+    assert c.ranking[-1] == "c" and "Mean of the others: 0 % for `c`." in s
+    c3, s3 = _verdict_and_sentence(synthetic(tracking(), cats=("a", "b", "c", "d")))
+    assert c3.winner == "a" and "Means of the others:" in s3 and all(f"for `{x}`" in s3 for x in "bcd")
