@@ -99,8 +99,8 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
-#: Standard input is read in pieces of this many bytes, its memory checked after each.
-_STDIN_CHUNK = 1 << 20
+#: Standard input, a pipe or a device is read in pieces of this many bytes, the memory checked after each.
+_READ_CHUNK = 1 << 20
 
 
 def _read_limited(stream: Any, label: str) -> bytes:
@@ -108,7 +108,7 @@ def _read_limited(stream: Any, label: str) -> bytes:
     the memory limit: an endless or huge input is not read to the end."""
     parts: list[bytes] = []
     n = 0
-    while chunk := stream.read(_STDIN_CHUNK):
+    while chunk := stream.read(_READ_CHUNK):
         parts.append(chunk)
         n += len(chunk)
         check_memory(f"reading {label} (over {n / 1e6:.3g} MB of JSON so far)", n * BYTES_PER_JSON_BYTE,

@@ -277,8 +277,8 @@ def trajectory_peaks(traj: Trajectory) -> tuple[float, float]:
 
 def flight_clearance(flight: Flight, world: World) -> float:
     """Smallest signed distance from ``flight``'s path to ``world``'s un-inflated obstacles and bounds, m:
-    over its logged positions and, for a collision, its impact point (at most 0: the colliding step
-    touched a block or left the bounds; negative by the depth the impact point is inside)."""
+    over its logged positions and, for a collision, its impact point (at most 0: the point is on the
+    surface the colliding step met, or inside when the step began inside); NaN without a position."""
     c = float(world.clearance(flight.position).min()) if flight.position.size else math.nan
     if flight.impact_position is not None:
         c = min(float(world.clearance(flight.impact_position)), 0.0, *([c] if math.isfinite(c) else []))
