@@ -457,6 +457,7 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
               f"{', '.join(sorted({str(getattr(r, 'host', '?')) for r in records}))}"]
     if d.compared_keys:
         lines.append("- compared: " + "; ".join(f"{k} ({', '.join(d.values[k])})" for k in d.compared_keys))
+    lines.extend(f"- note: {n}" for n in info.get("notes") or ())
     if d.panel_key:
         lines.append(f"- worlds, each its own panel: {', '.join(d.values[d.panel_key])}")
     if d.numeric_keys:

@@ -517,7 +517,7 @@ def _write_study_file(spec: StudySpec, out_dir: Path, runs: list[RunSpec]) -> No
     write_study_file(out_dir, {
         "name": spec.name, "source": spec.source, "description": spec.description,
         "n_points": spec.n_points, "n_runs": spec.n_runs, "swept_keys": list(spec.swept_keys),
-        "spec": raw, "run_ids": [r.run_id for r in runs], "written_at": _now(),
+        "spec": raw, "notes": list(spec.notes), "run_ids": [r.run_id for r in runs], "written_at": _now(),
         "quadopt_version": package_version()})
 
 

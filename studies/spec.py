@@ -262,6 +262,8 @@ class StudySpec:
         raw: the parsed mapping the spec was built from (for the output folder's record).
         world_digests: (world, :func:`quadopt.world.world_digest` of its content) pairs.
         world_paths: (world, the file it names, resolved) pairs of the worlds that are files.
+        notes: what the spec does that its labels do not say (a plant key replacing a named
+            plant's value), as sentences; ``summary.md`` repeats them.
     """
 
     name: str
@@ -282,6 +284,7 @@ class StudySpec:
     raw: dict[str, Any]
     world_digests: tuple[tuple[str, str], ...] = ()
     world_paths: tuple[tuple[str, str], ...] = ()
+    notes: tuple[str, ...] = ()
 
     @property
     def n_points(self) -> int:
@@ -516,12 +519,13 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
             raise c.fail("sweep", key, f"lists a value twice: {values!r}")
         sweep.append((key, checked))
 
-    _warn_refined_presets(c, plant, sweep)
+    notes = _refined_presets(c, plant, sweep)
     spec = StudySpec(name=name, source=source, description=description, worlds=worlds, planners=planners,
                      trajectories=trajectories, repeats=repeats, seed=seed, fixed=fixed, plant=plant,
                      planner_params=p_params, trajectory_params=t_params, controllers=controllers,
                      controller_params=c_params, sweep=tuple(sweep), raw=data,
-                     world_digests=tuple(sorted(digests.items())), world_paths=tuple(sorted(world_paths.items())))
+                     world_digests=tuple(sorted(digests.items())), world_paths=tuple(sorted(world_paths.items())),
+                     notes=notes)
     if spec.n_runs > max_runs:
         raise c.fail("sweep" if spec.sweep else "study", None,
                      f"{spec.n_runs:.3g} runs ({spec.n_points:.3g} points x {repeats} repeats) exceed the limit of "
@@ -586,18 +590,22 @@ def _generic_and_own(prefix: str, a: str, b: str) -> bool:
     return a.startswith(prefix) and b.startswith(prefix) and ka == kb and (pa == "") != (pb == "")
 
 
-def _warn_refined_presets(c: _Checker, plant: Sequence[tuple[str, float]],
-                          sweep: Sequence[tuple[str, tuple[Any, ...]]]) -> None:
-    """Warn where a fixed ``[plant]`` key or a swept ``plant.KEY`` replaces a value a swept named
-    plant sets: its runs fly the refined plant but keep the preset's name."""
+def _refined_presets(c: _Checker, plant: Sequence[tuple[str, float]],
+                     sweep: Sequence[tuple[str, tuple[Any, ...]]]) -> tuple[str, ...]:
+    """Warn (and return the sentences) where a fixed ``[plant]`` key or a swept ``plant.KEY``
+    replaces a value a swept named plant sets: its runs fly the refined plant but keep the
+    preset's name."""
+    notes: list[str] = []
     names = next((values for key, values in sweep if key == "plant"), ())
     given = [(f"[plant] {k} = {v!r}", k, v) for k, v in plant]
     given += [(f"the swept \"plant.{key[6:]}\"", key[6:], None) for key, _ in sweep if key.startswith("plant.")]
     for name in names:
         for where, k, v in given:
             if k in PLANT_PRESETS[name] and v != PLANT_PRESETS[name][k]:
-                logger.warning("%s: %s replaces %s's %s = %g in its runs, which are still labelled %s",
-                               c.source, where, name, k, PLANT_PRESETS[name][k], name)
+                notes.append(f"{where} replaces {name}'s {k} = {PLANT_PRESETS[name][k]:g} in its runs, which are "
+                             f"still labelled {name}")
+                logger.warning("%s: %s", c.source, notes[-1])
+    return tuple(notes)
 
 
 def _plant_preset(value: Any) -> str:

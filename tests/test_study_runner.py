@@ -674,3 +674,19 @@ def test_more_workers_than_the_memory_limit_holds_are_refused_and_the_default_is
     assert started == [int(2e9 // runner.WORKER_BYTES)]
     s = run_study(small_spec(), tmp_path / "p", workers=100, progress=False)  # nothing left to run: no pool
     assert s.n_skipped == s.n_runs and started == [int(2e9 // runner.WORKER_BYTES)]
+
+
+def test_a_plant_key_replacing_a_named_plants_value_is_said_in_the_summary(tmp_path: Path) -> None:
+    from quadopt.studies.report import write_study_report
+
+    spec = spec_from_mapping({"study": {"name": "np", "worlds": ["maze1"], "trajectories": ["bangbang"],
+                                        "repeats": 1}, "sweep": {"plant": ["nominal", "hardware-like"]},
+                              "plant": {"mocap_latency_s": 0.0}}, source="<test>")
+    run_study(spec, tmp_path, workers=0, progress=False)
+    write_study_report(tmp_path)
+    from quadopt.studies.hardware import PLANT_PRESETS
+
+    md = (tmp_path / "summary.md").read_text()
+    was = PLANT_PRESETS["hardware-like"]["mocap_latency_s"]
+    assert f"- note: [plant] mocap_latency_s = 0.0 replaces hardware-like's mocap_latency_s = {was:g} in its runs, " \
+           "which are still labelled hardware-like" in md

@@ -100,6 +100,7 @@ def test_a_plant_key_that_replaces_a_named_plants_value_is_warned_about(tmp_path
     assert run.config().plant["mocap_latency_s"] == 0.0  # the refinement wins, as documented
     text = caplog.text
     assert "[plant] mocap_latency_s = 0.0 replaces hardware-like's mocap_latency_s" in text
+    assert any(n.startswith("[plant] mocap_latency_s = 0.0 replaces hardware-like's") for n in spec.notes)
     assert 'the swept "plant.mass_scale" replaces hardware-like\'s mass_scale' in text
     assert "nominal's" not in text  # it sets nothing
     caplog.clear()
