@@ -111,5 +111,5 @@ def expect_number(value: object, name: str, error: type[QuadoptError] | None = N
     """
     import numbers
 
-    if isinstance(value, bool) or type(value).__name__ == "bool_" or not isinstance(value, numbers.Real):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy's bool is not a Real either
         raise (error or ParameterError)(f"{name} must be a number, got {type(value).__name__} {value!r:.60}")

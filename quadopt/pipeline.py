@@ -20,7 +20,6 @@ import enum
 import json
 import logging
 import math
-import numbers
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -39,7 +38,7 @@ from quadopt.metrics import INSIDE_MARGIN, MissionMetrics, mission_metrics, traj
 from quadopt.occupancy import OccupancyGrid
 from quadopt.planning import PlanningProblem, PlanResult, seeded
 from quadopt.plugin import Params
-from quadopt.pruning import PruningMethod
+from quadopt.pruning import PruningMethod, pruning_method
 from quadopt.resources import check_memory
 from quadopt.sim import BYTES_PER_TICK, Flight, FlightStatus, SimConfig, simulate_batch
 from quadopt.trajectory import Trajectory
@@ -128,8 +127,7 @@ class FlyConfig:
             value = getattr(self, name)  # numpy scalars count as numbers; each is kept as a float
             if value is None and name in ("margin", "time_limit_s", "accel"):  # None: the default
                 continue
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
-                raise ParameterError(f"{name} must be a number, got {value!r}")
+            expect_number(value, name)
             object.__setattr__(self, name, float(value))
         for name in ("start", "goal"):
             value = getattr(self, name)
@@ -152,11 +150,7 @@ class FlyConfig:
             except ValueError:
                 raise ParameterError(f"times must be one of {[t.value for t in TimeAllocation]}, "
                                      f"got {self.times!r}") from None
-        try:
-            object.__setattr__(self, "pruning", PruningMethod(self.pruning))
-        except ValueError:
-            raise ParameterError(f"pruning must be one of {[m.value for m in PruningMethod]}, "
-                                 f"got {self.pruning!r}") from None
+        object.__setattr__(self, "pruning", pruning_method(self.pruning, "pruning", ParameterError))
         if self.time_limit_s is not None and not (math.isfinite(self.time_limit_s) and self.time_limit_s > 0):
             raise ParameterError(f"time_limit_s must be positive, got {self.time_limit_s!r}")
         if not (math.isfinite(self.settle_time_s) and self.settle_time_s >= 0):
@@ -367,11 +361,7 @@ def plan(problem: PlanningProblem, planner: str = "astar", *, time_limit_s: floa
         expect_number(time_limit_s, "plan: time_limit_s")
         if not (math.isfinite(time_limit_s) and time_limit_s > 0):
             raise ParameterError(f"plan: time_limit_s must be a positive number of seconds, got {time_limit_s!r}")
-    try:
-        pruning = PruningMethod(pruning)
-    except ValueError:
-        raise ParameterError(f"plan: pruning must be one of {[m.value for m in PruningMethod]}, got "
-                             f"{pruning!r}") from None
+    pruning = pruning_method(pruning, "plan: pruning", ParameterError)
     cls = plugin.load(plugin.PLANNERS, planner)
     return cls(**seeded(cls.spec, params, seed)).solve(problem, time_limit=time_limit_s).pruned(problem.grid, pruning)
 

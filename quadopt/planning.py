@@ -24,7 +24,7 @@ import numpy as np
 from quadopt.errors import PlanningError, as_floats
 from quadopt.occupancy import OccupancyGrid, as_resolution
 from quadopt.plugin import Params, PluginSpec
-from quadopt.pruning import PruningMethod, prune
+from quadopt.pruning import PruningMethod, prune, pruning_method
 from quadopt.world import World, load_world
 
 __all__ = ["REPORT_RESOLUTION_M", "REPORT_MARGIN_M", "PlanningProblem", "PlanStatus", "PlanResult",
@@ -208,7 +208,7 @@ class PlanResult:
 
     def pruned(self, grid: OccupancyGrid, method: PruningMethod = PruningMethod.FEWEST) -> PlanResult:
         """This result with its dense path pruned to waypoints on ``grid`` by ``method``."""
-        method = PruningMethod(method)
+        method = pruning_method(method, "pruning: method")
         if not self.success:
             return dataclasses.replace(self, waypoints=np.zeros((0, 3)), pruning=method)
         t0 = time.perf_counter()

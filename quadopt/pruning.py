@@ -20,14 +20,15 @@ from __future__ import annotations
 
 import enum
 import logging
+from typing import Any
 
 import numba
 import numpy as np
 
-from quadopt.errors import PlanningError
+from quadopt.errors import PlanningError, QuadoptError
 from quadopt.occupancy import OccupancyGrid, segment_hits_boxes
 
-__all__ = ["PruningMethod", "prune"]
+__all__ = ["PruningMethod", "prune", "pruning_method"]
 
 
 class PruningMethod(enum.StrEnum):
@@ -95,6 +96,15 @@ def _greedy_visible(p, lo, hi, keep):  # pragma: no cover - compiled
     return m
 
 
+def pruning_method(value: Any, name: str, error: type[QuadoptError] = PlanningError) -> PruningMethod:
+    """``value`` (a :class:`PruningMethod` or its name) as a PruningMethod, or ``error`` naming
+    ``name`` and the choices."""
+    try:
+        return PruningMethod(value)
+    except ValueError:
+        raise error(f"{name} must be one of {[m.value for m in PruningMethod]}, got {value!r}") from None
+
+
 def prune(path: np.ndarray, grid: OccupancyGrid, method: PruningMethod = PruningMethod.FEWEST) -> np.ndarray:
     """Waypoints of the dense ``path``, m, by ``method`` (default: the fewest line-of-sight waypoints).
 
@@ -111,11 +121,7 @@ def prune(path: np.ndarray, grid: OccupancyGrid, method: PruningMethod = Pruning
     if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0 or not np.all(np.isfinite(p)):
         raise PlanningError(f"pruning: path must be a non-empty (n, 3) array of finite numbers, "
                             f"got shape {np.shape(path)}")
-    try:
-        method = PruningMethod(method)
-    except ValueError:
-        raise PlanningError(f"pruning: method must be one of {[m.value for m in PruningMethod]}, "
-                            f"got {method!r}") from None
+    method = pruning_method(method, "pruning: method")
     n = p.shape[0]
     if n == 1 or method is PruningMethod.NONE:
         return p.copy()

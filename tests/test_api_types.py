@@ -34,6 +34,7 @@ CASES = [
     (lambda m: quadopt.generate(print), TrajectoryError, "waypoints must be an (n, 3) array of numbers"),
     (lambda m: quadopt.load_world(123), WorldError, "load_world: world must be a str or Path, got int"),
     (lambda m: quadopt.plan(m[1], pruning="bogus"), ParameterError, "plan: pruning must be one of"),
+    (lambda m: m[2].pruned(m[1].grid, "bogus"), PlanningError, "pruning: method must be one of"),
     (lambda m: quadopt.plan(m[1], time_limit_s="1"), ParameterError, "plan: time_limit_s must be a number"),
     (lambda m: quadopt.plan(m[1], planner=[]), PluginError, "a planner is named by a string, got list"),
     (lambda m: quadopt.generate(m[2].waypoints, generator=None), PluginError, "named by a string, got NoneType"),
