@@ -14,7 +14,6 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
-from quadopt.errors import OutputError
 from quadopt.metrics import first_crossing
 from quadopt.outputs import save_figure
 from quadopt.pipeline import FlyResult
@@ -22,7 +21,7 @@ from quadopt.plots import plot_plan
 from quadopt.sim import Flight
 from quadopt.step import AXES, StepResponse
 
-__all__ = ["FIGURE_KINDS", "check_figure_folder",
+__all__ = ["FIGURE_KINDS", "FIGURE_PATTERNS",
            "plot_step_response", "plot_mission", "plot_positions", "plot_velocities", "plot_attitude",
            "plot_body_rates", "write_flight_figures", "figure_prefix"]
 
@@ -154,22 +153,8 @@ def figure_prefix(result: FlyResult) -> str:
 FIGURE_KINDS = ("3d", "position", "velocity", "orientation", "angular_velocity")
 
 
-def check_figure_folder(out_dir: Path | str, option: str = "--plot") -> None:
-    """Refuse, before the flight, a folder ``out_dir`` holding something that is not a regular file
-    under a name a flight's figure could take (``*_position.png`` a folder, say), which
-    :func:`write_flight_figures` could not replace; ``option`` names it in the message.
-
-    Raises:
-        OutputError: such an entry exists.
-    """
-    folder = Path(out_dir)
-    if not folder.is_dir():
-        return
-    for kind in FIGURE_KINDS:
-        for entry in folder.glob(f"*_{kind}.png"):
-            if not entry.is_file():
-                raise OutputError(f"{option} {out_dir}: {entry.name} is not a regular file (a folder?), and a "
-                                  "figure of this flight may take that name; move it or name another folder")
+#: Glob patterns of a flight's figure files in a folder (what ``--plot DIR`` may write).
+FIGURE_PATTERNS = tuple(f"*_{kind}.png" for kind in FIGURE_KINDS)
 
 
 def write_flight_figures(result: FlyResult, out_dir: Path | str, prefix: str = "") -> list[Path]:

@@ -82,25 +82,27 @@ def check_export_options(args: argparse.Namespace) -> None:
         check_output_file(path, "--export-crazyflie")
 
 
-def write_export(traj: Any, args: argparse.Namespace) -> dict[str, Any]:
-    """Write ``traj`` to ``--export-crazyflie`` (refit under ``--export-crazyflie-refit``); the
-    fields it adds to the command's JSON.
+def write_export(traj: Any, args: argparse.Namespace) -> tuple[dict[str, Any], str | None]:
+    """Write ``traj`` to ``--export-crazyflie`` (refit under ``--export-crazyflie-refit``): the
+    fields it adds to the command's JSON, and, when the file's trajectory would exceed the flyable
+    limits, why nothing was written (a warning; None when the file was written).
 
     Raises:
         TrajectoryError: too many pieces for the firmware without (or beyond) the refit.
-        InfeasibleExportError: the file's trajectory exceeds the flyable limits (nothing written).
         OutputError: the file could not be written (nothing was).
     """
     from quadopt.crazyflie import export_crazyflie
-    from quadopt.errors import OutputError
+    from quadopt.errors import InfeasibleExportError, OutputError
 
     try:
         res = export_crazyflie(traj, args.export_crazyflie,
                                refit_tolerance_m=getattr(args, "export_crazyflie_refit", None))
     except OutputError as exc:
         raise OutputError(f"--export-crazyflie {exc}") from None
+    except InfeasibleExportError as exc:  # checked on what the file would hold
+        return {}, f"not exported to {args.export_crazyflie}: {exc.reason}"
     return {"export_crazyflie": str(res.path), "export_crazyflie_pieces": res.n_pieces,
-            "export_crazyflie_refit": res.refit, "export_crazyflie_max_deviation_m": res.max_deviation_m}
+            "export_crazyflie_refit": res.refit, "export_crazyflie_max_deviation_m": res.max_deviation_m}, None
 
 
 def export_line(fields: dict[str, Any]) -> str:

@@ -19,7 +19,6 @@ from quadopt.cli._common import (
     write_export,
 )
 from quadopt.cli._progress import busy
-from quadopt.errors import InfeasibleExportError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,15 +64,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Fly the mission and print its summary."""
-    from quadopt.outputs import check_output_dir
+    from quadopt.outputs import check_files_replaceable, check_output_dir
     from quadopt.pipeline import FlyConfig, FlyStatus, fly
 
     # every output is checked before the work starts
     if args.plot:
-        from quadopt.flight_plots import check_figure_folder
+        from quadopt.flight_plots import FIGURE_PATTERNS
 
         check_output_dir(args.plot, "--plot", create=False)
-        check_figure_folder(args.plot)
+        check_files_replaceable(args.plot, "--plot", patterns=FIGURE_PATTERNS)
     check_export_options(args)
     config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, controller=args.controller,
                        accel=args.accel, margin=args.margin, resolution=resolution_arg(args.resolution),
@@ -91,10 +90,9 @@ def run(args: argparse.Namespace) -> int:
     refused = None
     if args.export_crazyflie is not None and result.trajectory is not None:
         if result.status is FlyStatus.SUCCESS:
-            try:
-                summary.update(write_export(result.trajectory, args))
-            except InfeasibleExportError as exc:  # checked on what the file would hold
-                refused = f"not exported to {args.export_crazyflie}: {exc.reason}"
+            fields, refused = write_export(result.trajectory, args)
+            summary.update(fields)
+            if refused is not None:
                 summary["warnings"].append(refused)
         else:  # a file for the hardware is written only for a mission that flew in simulation
             summary["warnings"].append(

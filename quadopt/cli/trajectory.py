@@ -19,7 +19,6 @@ from quadopt.cli._common import (
     resolution_arg,
     write_export,
 )
-from quadopt.errors import InfeasibleExportError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -155,10 +154,9 @@ def _trajectory(args: argparse.Namespace) -> int:
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
         if args.export_crazyflie is not None:
-            try:
-                out.update(write_export(traj, args))
-            except InfeasibleExportError as exc:  # checked on what the file would hold
-                refused = f"not exported to {args.export_crazyflie}: {exc.reason}"
+            fields, refused = write_export(traj, args)
+            out.update(fields)
+            if refused is not None:
                 out["warnings"] = [refused]
     if args.json:
         print_json(out)
