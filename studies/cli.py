@@ -171,8 +171,7 @@ def _run(args: argparse.Namespace) -> int:
                          "messages: " + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
         if every:
             return EXIT_FAILED
-    statuses = read_statuses(out)  # every recorded run of this spec, run now or before (a resume)
-    mine = Counter(statuses[r.run_id] for r in spec.runs() if r.run_id in statuses)
+    mine = Counter(summary.skipped_status_counts) + Counter(summary.status_counts)  # run now or before (a resume)
     if mine and not mine.get("success", 0):
         counts = ", ".join(f"{v} {k}" for k, v in sorted(mine.items()))
         sys.stderr.write(f"quadopt study run: none of the {mine.total()} recorded runs of the spec succeeded "

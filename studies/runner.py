@@ -158,10 +158,8 @@ def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
             configs.append(None)
             errors[i] = exc
     worlds, unloadable = _flown_worlds(runs, configs)
-    for i, exc in unloadable.items():
-        configs[i] = None
-        errors[i] = exc
-    valid = [i for i, c in enumerate(configs) if c is not None]
+    errors.update(unloadable)  # recorded as errors, not flown
+    valid = [i for i, c in enumerate(configs) if c is not None and i not in errors]
     flown = [dataclasses.replace(c, world=worlds[i]) if i in worlds else c
              for i, c in ((i, configs[i]) for i in valid)]
     try:
@@ -177,9 +175,8 @@ def run_batch(runs: Sequence[RunSpec]) -> list[RunRecord]:
     out: list[RunRecord] = []
     by_index = dict(zip(valid, results))
     for i, run in enumerate(runs):
-        config = config_to_dict(configs[i]) if configs[i] is not None else {}
-        if i in unloadable:
-            config = config_to_dict(run.config())
+        c = configs[i]
+        config = config_to_dict(c) if c is not None else {}
         res = errors.get(i, by_index.get(i))
         if isinstance(res, BaseException):
             out.append(_error(run, res, config, share, started))
@@ -300,6 +297,8 @@ class SweepSummary:
         n_recorded: runs run and recorded by this call.
         n_lost: runs whose worker failed (not recorded; a re-run does them).
         status_counts: statuses of the runs recorded by this call.
+        skipped_status_counts: statuses of the spec's runs recorded before and not run again
+            (with :attr:`status_counts`: every recorded run of the spec).
         error_messages: (message, count) of the runs that raised, most frequent first.
         wall_time_s: wall time of the whole call (start-up and warm-up included), s.
         steady_time_s: wall time from the first recorded run to the last, s.
@@ -320,6 +319,7 @@ class SweepSummary:
     wall_time_s: float = 0.0
     steady_time_s: float = 0.0
     compute_time_s: float = 0.0
+    skipped_status_counts: dict[str, int] = field(default_factory=dict)
 
     @property
     def flights_per_s(self) -> float:
@@ -590,7 +590,8 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     pending = [r for r in runs if r.run_id not in finished]
     n_skipped = len(runs) - len(pending)
     ids = {r.run_id for r in runs}
-    n_skipped_errors = 0 if retry_errors else sum(st == "error" and rid in ids for rid, st in done.items())
+    skipped = Counter(done[rid] for rid in finished & ids)
+    n_skipped_errors = skipped.get("error", 0)
     if n_skipped:
         logger.info("studies: %s: %d of %d runs already recorded in %s; resuming", spec.name, n_skipped,
                     len(runs), out)
@@ -695,6 +696,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     return SweepSummary(study=spec.name, out_dir=str(out), executor=label, workers=max(n_workers, 1),
                         n_runs=len(runs), n_skipped=n_skipped, n_recorded=sum(counts.values()), n_lost=n_lost,
                         status_counts=dict(counts), error_messages=tuple(errors.most_common()),
-                        n_skipped_errors=n_skipped_errors, wall_time_s=time.perf_counter() - t_start,
+                        n_skipped_errors=n_skipped_errors, skipped_status_counts=dict(skipped),
+                        wall_time_s=time.perf_counter() - t_start,
                         steady_time_s=(t_last - t_first) if t_first is not None else 0.0,
                         compute_time_s=compute)
