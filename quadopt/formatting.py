@@ -1,8 +1,14 @@
-"""Numbers shown beside a bound: with the decimals that put them on their side of it."""
+"""Numbers and counts in sentences: a count with its noun, a number beside a bound with the
+decimals that put it on its side of it."""
 
 from __future__ import annotations
 
-__all__ = ["beside"]
+__all__ = ["beside", "count"]
+
+
+def count(n: int, noun: str) -> str:
+    """``n`` and ``noun``, plural unless ``n`` is 1 ("1 pair", "18 pairs")."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def beside(value: float, bound: float, decimals: int = 3, most: int = 6) -> str:

@@ -21,7 +21,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from quadopt.errors import PlanningError, as_floats
+from quadopt.errors import ParameterError, PlanningError, as_floats
 from quadopt.occupancy import OccupancyGrid, as_resolution
 from quadopt.plugin import Params, PluginSpec
 from quadopt.pruning import PruningMethod, prune, pruning_method
@@ -54,17 +54,17 @@ def grid_options(world: World, resolution: float | Sequence[float] | np.ndarray 
     the world file's, else the report's 0.125 m and 0.3 m. The one home of these defaults.
 
     Raises:
-        ParameterError: a bad resolution. PlanningError: a negative or non-finite margin.
+        ParameterError: a bad resolution, or a margin that is negative, not finite or not one number.
     """
     res = as_resolution(resolution if resolution is not None else
                         (world.resolution if world.resolution is not None else REPORT_RESOLUTION_M))
     m = as_floats(margin if margin is not None else (world.margin if world.margin is not None else REPORT_MARGIN_M),
-                  "margin", PlanningError)
+                  "margin", ParameterError)
     if m.shape != () or isinstance(margin, bool):
-        raise PlanningError(f"margin must be one number (m), got {margin!r}")
+        raise ParameterError(f"margin must be one number (m), got {margin!r}")
     m = float(m)
     if not (np.isfinite(m) and m >= 0):
-        raise PlanningError(f"margin must be a finite number >= 0 (m), got {m!r}")
+        raise ParameterError(f"margin must be a finite number >= 0 (m), got {m!r}")
     return res, m
 
 

@@ -18,6 +18,7 @@ from typing import Any
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.errors import StudyError
+from quadopt.formatting import count
 from quadopt.studies.records import RUNS_DB, read_statuses
 
 __all__ = ["register"]
@@ -128,8 +129,9 @@ def _run(args: argparse.Namespace) -> int:
                                          "n_points": spec.n_points, "repeats": spec.repeats, "n_runs": spec.n_runs,
                                          "swept_keys": list(spec.swept_keys), "out_dir": str(out)}) + "\n")
         else:
-            sys.stdout.write(f"{spec.name} ({spec.source}): {spec.n_points} points x {spec.repeats} repeats = "
-                             f"{spec.n_runs} runs; swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
+            sys.stdout.write(f"{spec.name} ({spec.source}): {count(spec.n_points, 'point')} x "
+                             f"{count(spec.repeats, 'repeat')} = {count(spec.n_runs, 'run')}; "
+                             f"swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
         return EXIT_OK
     try:
         with _terminate_as_interrupt():

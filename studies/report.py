@@ -19,9 +19,11 @@ from pathlib import Path
 from typing import Any
 
 from quadopt.errors import OutputError, StudyError
+from quadopt.formatting import count
 from quadopt.generation import FALLBACK_WARNING
 from quadopt.metrics import INSIDE_MARGIN
 from quadopt.outputs import atomic_write, check_files_replaceable, check_output_dir, save_figure, write_text
+from quadopt.studies.point_keys import applies
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
 from quadopt.studies.report_figures import study_figures
 from quadopt.studies.report_stats import (
@@ -111,8 +113,8 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
 
 def _row(rec: RunRecord) -> dict[str, Any]:
     row: dict[str, Any] = {k: getattr(rec, k) for k in _RECORD_COLUMNS}
-    for k, v in rec.params.items():
-        row[k] = json.dumps(v) if isinstance(v, list) else v
+    for k, v in rec.params.items():  # blank where it does not apply (another plugin's own parameter)
+        row[k] = None if not applies(rec.params, k) else json.dumps(v) if isinstance(v, list) else v
     flat: dict[str, Any] = {}
     _flatten("", rec.metrics, flat)
     for k, v in flat.items():
@@ -145,26 +147,28 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 # ------------------------------------------------------------------------------------------ sentences
 
 
-def _count(n: int, noun: str) -> str:
-    """``n`` and ``noun``, plural unless ``n`` is 1 ("1 pair", "18 pairs")."""
-    return f"{n} {noun}{'' if n == 1 else 's'}"
-
-
 def _p(p: float) -> str:
     if not math.isfinite(p):
         return "–"
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
+def _shown(v: float, m: MetricSpec) -> str:
+    """``v`` (in ``m``'s unit) with ``m``'s decimals; a value they round to zero with one
+    significant digit (0.005 mm, not "0 mm")."""
+    text = format_number(v, decimals_for(v, m))
+    if text == "0" and v != 0 and math.isfinite(v):
+        text = format_number(v, decimals_for(v, None, digits=1))
+    return text
+
+
 def _diff(value_si: float, m: MetricSpec) -> str:
-    v = m.shown(value_si)
     unit = "percentage points" if m.key == SUCCESS_RATE else m.unit
-    return f"{format_number(v, decimals_for(v, m))} {unit}"
+    return f"{_shown(m.shown(value_si), m)} {unit}"
 
 
 def _value(value_si: float, m: MetricSpec) -> str:
-    v = m.shown(value_si)
-    return f"{format_number(v, decimals_for(v, m))} {m.unit}"
+    return f"{_shown(m.shown(value_si), m)} {m.unit}"
 
 
 def _word(better: Better) -> str:
@@ -178,9 +182,8 @@ def _names(names: Sequence[str]) -> str:
 
 def _test_numbers(t: PairedTest, m: MetricSpec, adjusted: bool) -> str:
     p = f"Holm-adjusted p = {_p(t.p_adjusted)}" if adjusted else f"p = {_p(t.p_adjusted)}"
-    return (f"better in {t.n_better} of {_count(t.n_pairs, 'pair')}, worse in {t.n_worse}; median paired difference "
-            f"{_diff(t.median_difference, m)}; rank-biserial r = {t.rank_biserial:+.2f}; Wilcoxon W = "
-            f"{t.statistic:g}, {p}")
+    return (f"{_better_worse(t, m)}; median paired difference {_diff(t.median_difference, m)}; rank-biserial "
+            f"r = {t.rank_biserial:+.2f}; Wilcoxon W = {t.statistic:g}, {p}")
 
 
 def _holm_words(c: Comparison) -> str:
@@ -188,8 +191,13 @@ def _holm_words(c: Comparison) -> str:
     return f" after the Holm correction over {n} tests" if n > 1 else ""
 
 
-def _better_worse(t: PairedTest) -> str:
-    return f"better in {t.n_better} of {_count(t.n_pairs, 'pair')}, worse in {t.n_worse}"
+def _better_worse(t: PairedTest, m: MetricSpec) -> str:
+    """The pairs' signs, and how many of them exceed the tolerance when not all do."""
+    s = f"better in {t.n_better} of {count(t.n_pairs, 'pair')}, worse in {t.n_worse}"
+    if m.tolerance and (t.n_better_beyond, t.n_worse_beyond) != (t.n_better, t.n_worse):
+        s += (f" (by more than the {_value(m.tolerance, m)} tolerance: better in {t.n_better_beyond}, "
+              f"worse in {t.n_worse_beyond})")
+    return s
 
 
 def comparison_sentence(c: Comparison) -> str:
@@ -215,7 +223,7 @@ def _comparison_sentence(c: Comparison) -> str:
     if all(x.verdict is Verdict.NO_DIFFERENCE for x in c.tests):
         every = "both" if len(c.ranking) == 2 else f"all {len(c.ranking)}"
         return (f"{head}: no difference: {_names(c.ranking)} ({every}) give the same value in every pair "
-                f"({_count(t.n_pairs, 'pair')}; mean {_value(t.mean_best, m)}).")
+                f"({count(t.n_pairs, 'pair')}; mean {_value(t.mean_best, m)}).")
     if c.verdict is Verdict.WINNER:
         if several:
             worst_p = max(x.p_adjusted for x in c.tests)
@@ -228,7 +236,7 @@ def _comparison_sentence(c: Comparison) -> str:
         return s
     if t.verdict is Verdict.NO_DIFFERENCE:
         s = (f"{head}: no difference between `{t.best}` and `{t.other}`: the same value in all "
-             f"{_count(t.n_pairs, 'pair')} "
+             f"{count(t.n_pairs, 'pair')} "
              f"({means}).")
     elif t.verdict is Verdict.BELOW_TOLERANCE and t.mean_difference < 0:
         s = (f"{head}: no winner between `{t.best}` and `{t.other}`: `{t.best}` is better in most pairs (the rank "
@@ -241,13 +249,13 @@ def _comparison_sentence(c: Comparison) -> str:
              "claimed.")
     elif t.verdict is Verdict.UNTESTABLE:
         s = (f"{head}: not testable between `{t.best}` and `{t.other}`: "
-             f"{_count(t.n_nonzero, 'non-zero paired difference')} allow p ≥ {_p(t.smallest_p)} at best"
-             f"{_holm_words(c)}, not below α = {c.alpha:g}, whatever the differences; {means}; {_better_worse(t)}; "
+             f"{count(t.n_nonzero, 'non-zero paired difference')} allow p ≥ {_p(t.smallest_p)} at best"
+             f"{_holm_words(c)}, not below α = {c.alpha:g}, whatever the differences; {means}; {_better_worse(t, m)}; "
              "no winner claimed, nor an absence of a difference (more repeats, worlds or swept values would "
              "allow a test).")
     elif t.verdict is Verdict.TOO_FEW_PAIRS:
         s = (f"{head}: too few pairs for a test between `{t.best}` and `{t.other}`: "
-             f"{_count(t.n_nonzero, 'non-zero paired difference')} of {_count(t.n_pairs, 'pair')} (the Wilcoxon "
+             f"{count(t.n_nonzero, 'non-zero paired difference')} of {count(t.n_pairs, 'pair')} (the Wilcoxon "
              f"test needs {MIN_PAIRS}); {means}; no winner claimed.")
     elif t.verdict is Verdict.NO_SIGNIFICANT_DIFFERENCE:
         s = (f"{head}: no significant difference between `{t.best}` (ranked first by mean) and `{t.other}`: {means}; "
@@ -354,7 +362,7 @@ def trend_section(a: StudyAnalysis) -> list[str]:
              f"({TREND_PERMUTATIONS} permutations, so p ≥ {1 / (TREND_PERMUTATIONS + 1):.0e}; with few blocks "
              "and values the smallest possible p is larger: three values in three blocks give 2/216 at best); "
              f"p-values Holm-corrected over the categories of each key and metric "
-             f"({_count(tested, 'trend') + ' tested' if tested else 'here no trend could be tested'}), at "
+             f"({count(tested, 'trend') + ' tested' if tested else 'here no trend could be tested'}), at "
              f"α = {a.alpha:g}. A metric rises or falls when the trend is significant and its adjusted means "
              "change by more than the metric's tolerance; the blocks in which it rises and falls are counted "
              "beside. "

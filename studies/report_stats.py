@@ -490,6 +490,8 @@ class PairedTest:
         mean_other: ``other``'s mean over the pairs, SI.
         smallest_p: the smallest Holm-adjusted p-value these pairs could reach, whatever the signs
             of their differences (NaN: not tested); UNTESTABLE when not below alpha.
+        n_better_beyond: of :attr:`n_better`, the pairs better by more than the metric's tolerance.
+        n_worse_beyond: of :attr:`n_worse`, the pairs worse by more than the metric's tolerance.
         verdict: WINNER (``best`` significantly better, by more than the metric's tolerance),
             BELOW_TOLERANCE, NO_SIGNIFICANT_DIFFERENCE, UNTESTABLE, TOO_FEW_PAIRS or NO_DIFFERENCE.
     """
@@ -509,6 +511,8 @@ class PairedTest:
     mean_other: float
     verdict: Verdict
     smallest_p: float = math.nan
+    n_better_beyond: int = 0
+    n_worse_beyond: int = 0
 
     @property
     def n_nonzero(self) -> int:
@@ -729,7 +733,7 @@ def _drop_inert(blocks: Mapping[tuple, Mapping[Any, tuple[float, float]]], name:
 
 
 def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tuple, float],
-                 better: Better, collapse_inert: bool = True) -> PairedTest:
+                 better: Better, collapse_inert: bool = True, tolerance: float = 0.0) -> PairedTest:
     va, vb = _pairs(a, b, collapse_inert)
     oa, ob = better.oriented(va), better.oriented(vb)
     d = ob - oa  # > 0: best better
@@ -751,7 +755,8 @@ def _paired_test(best: str, other: str, a: Mapping[tuple, float], b: Mapping[tup
                       median_difference=float(np.median(d)) if d.size else math.nan,
                       mean_difference=float(np.mean(nz)) if nz.size else 0.0 if d.size else math.nan,
                       mean_best=float(va.mean()) if va.size else math.nan,
-                      mean_other=float(vb.mean()) if vb.size else math.nan, verdict=verdict)
+                      mean_other=float(vb.mean()) if vb.size else math.nan, verdict=verdict,
+                      n_better_beyond=int((d > tolerance).sum()), n_worse_beyond=int((d < -tolerance).sum()))
 
 
 def compare(runs: Sequence[Run], key: str, metric: MetricSpec, alpha: float = ALPHA) -> Comparison:
@@ -793,7 +798,8 @@ def _compare(runs: Sequence[Run], keyed: Sequence[tuple[str, tuple]], key: str, 
 
     means = {c: mean_of(c) for c in have}
     order = sorted(have, key=lambda c: (float(metric.better.oriented(np.asarray(means[c]))), have.index(c)))
-    tests = [_paired_test(order[0], c, values[order[0]], values[c], metric.better, metric.key != SUCCESS_RATE)
+    tests = [_paired_test(order[0], c, values[order[0]], values[c], metric.better, metric.key != SUCCESS_RATE,
+                          metric.tolerance or 0.0)
              for c in order[1:]]
     adjusted = holm([t.p_value for t in tests])
     settled = []

@@ -59,6 +59,7 @@ from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
 from quadopt.pruning import PruningMethod
 from quadopt.resources import check_memory
 from quadopt.studies.hardware import PLANT_PRESETS
+from quadopt.studies.point_keys import PLUGIN_KIND, applies
 from quadopt.vehicle import PLANT_KEYS, make_plant
 from quadopt.world import load_world, shipped_worlds, world_digest
 
@@ -145,8 +146,6 @@ SWEEPABLE: dict[str, Callable[[Any], Any]] = {
 
 #: Plugin parameters a study sets through FlyConfig fields instead (one parameter, one place):
 #: the pipeline overrides them, and the records name them by the FlyConfig field.
-#: The point key naming the plugin of each parameter table.
-_PLUGIN_KIND = {"planner_params": "planner", "trajectory_params": "trajectory", "controller_params": "controller"}
 _PLUGIN_RESERVED = {("trajectory_params", "accel"): "the accel key of [study] or [sweep]",
                     ("trajectory_params", "times"): "the times key of [study] or [sweep]",
                     ("planner_params", "seed"): "[study] seed and repeats"}
@@ -207,10 +206,9 @@ def config_for(params: dict[str, Any], seed: int, world_path: str = "") -> FlyCo
         group, dot, sub = key.partition(".")
         if key == "plant":  # a named plant; plant.KEY entries refine it
             kw["plant"] = {**PLANT_PRESETS[value], **kw["plant"]}
-        elif dot and group in _PLUGIN_KIND and "." in sub:  # NAME.KEY: for the plugin NAME alone
-            name, _, k = sub.rpartition(".")
-            if params.get(_PLUGIN_KIND[group]) == name:
-                own[group, k] = value
+        elif dot and group in PLUGIN_KIND and "." in sub:  # NAME.KEY: for the plugin NAME alone
+            if applies(params, key):
+                own[group, sub.rpartition(".")[2]] = value
         elif dot:
             kw[group][sub] = value
         elif key in ("resolution", "start", "goal") and isinstance(value, list):
@@ -486,11 +484,11 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         elif dot and group in _PARAM_TABLES and sub:
             own, dotted, param = sub.rpartition(".")
             if dotted and own not in names[group]:
-                raise c.fail("sweep", key, f"{own!r} is not one of this study's {_PLUGIN_KIND[group]}s "
+                raise c.fail("sweep", key, f"{own!r} is not one of this study's {PLUGIN_KIND[group]}s "
                              f"({', '.join(names[group])}); \"{group}.NAME.KEY\" sweeps a parameter of NAME alone")
             if dotted and len(names[group]) > 1:
                 raise c.fail("sweep", key, f"sweeps a parameter of {own} alone in a study comparing "
-                             f"{len(names[group])} {_PLUGIN_KIND[group]}s: the others' runs would repeat one flight "
+                             f"{len(names[group])} {PLUGIN_KIND[group]}s: the others' runs would repeat one flight "
                              f"at every value (and count as pairs each time); fix it in [{group}.{own}], or sweep "
                              f"it in a study of {own} alone")
             if (group, param) in _PLUGIN_RESERVED:
@@ -509,7 +507,7 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
                            if k != key and _generic_and_own(f"{group}.", k, key))
             if clash:
                 raise c.fail("sweep", key, f"{param} is also set as {clash[0]}; set it in one place (every "
-                             f"{_PLUGIN_KIND[group]}'s value, or each one's own)")
+                             f"{PLUGIN_KIND[group]}'s value, or each one's own)")
         if not isinstance(values, list):
             raise c.fail("sweep", key, f"must be a list of values, got {values!r}")
         if not values:
@@ -556,7 +554,7 @@ def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequ
         if isinstance(v, dict):
             if k not in plugins:
                 raise c.fail(table, k, f"a sub-table holds the parameters of one of this study's "
-                             f"{_PLUGIN_KIND[table]}s ({', '.join(plugins)}); {k!r} is none of them")
+                             f"{PLUGIN_KIND[table]}s ({', '.join(plugins)}); {k!r} is none of them")
             for name, value in v.items():
                 if isinstance(value, dict) or "." in name:
                     raise c.fail(f"{table}.{k}", name, "a plugin's table holds its parameters by name, one level "
@@ -565,10 +563,10 @@ def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequ
         elif "." in k:  # "se3.kp_z" = 9: one way to write a plugin's own parameter, checked like the others
             own, _, param = k.partition(".")
             if own in plugins and param and "." not in param:
-                raise c.fail(table, k, f"write a parameter of one {_PLUGIN_KIND[table]} in its sub-table, "
+                raise c.fail(table, k, f"write a parameter of one {PLUGIN_KIND[table]} in its sub-table, "
                              f"[{table}.{own}] {param} = ...")
             raise c.fail(table, k, f"a parameter name has no dot; the parameters of one of this study's "
-                         f"{_PLUGIN_KIND[table]}s ({', '.join(plugins)}) go in its sub-table [{table}.NAME]")
+                         f"{PLUGIN_KIND[table]}s ({', '.join(plugins)}) go in its sub-table [{table}.NAME]")
         else:
             out.append((k, v))
     for k, _ in out:
@@ -578,7 +576,7 @@ def _plugin_params(c: _Checker, table: str, given: dict[str, Any], plugins: Sequ
         both = next((g for g, _ in out if g != k and _generic_and_own("", g, k)), None)
         if both is not None:
             raise c.fail(table, k, f"is also given as {both}; set it in one place (every "
-                         f"{_PLUGIN_KIND[table]}'s value, or each one's own)")
+                         f"{PLUGIN_KIND[table]}'s value, or each one's own)")
     return tuple(out)
 
 

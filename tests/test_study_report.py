@@ -381,6 +381,30 @@ def test_a_significant_difference_within_tolerance_is_no_winner() -> None:
     assert big.winner == "a" and "wins" in s2
 
 
+def test_pair_counts_say_how_many_differences_exceed_the_tolerance() -> None:
+    """b is 0.1 mm worse in most pairs and 2 mm worse in the pairs of world w1: every pair counts
+    for the rank test, and the sentence says how few of them differ by more than the 1 mm tolerance."""
+    rng = np.random.default_rng(3)
+
+    def fn(cat, world, point, rep, extra):
+        gap = 0.0 if cat == "a" else (2e-3 if world == "w1" else 1e-4)
+        return {"max_position_error_m": 0.05 + gap + 1e-6 * rng.standard_normal()}
+
+    c, s = _verdict_and_sentence(synthetic(fn))
+    t = c.headline
+    assert (t.n_better, t.n_worse) == (18, 0) and (t.n_better_beyond, t.n_worse_beyond) == (6, 0)
+    assert "better in 18 of 18 pairs, worse in 0 (by more than the 1.0 mm tolerance: better in 6, worse in 0)" in s
+    c, s = _verdict_and_sentence(synthetic(tracking(gap=0.01, noise=1e-5)))  # every pair beyond: no clause
+    assert "better in 18 of 18 pairs, worse in 0;" in s and "by more than" not in s
+
+
+def test_a_difference_below_the_shown_decimals_is_not_printed_as_zero() -> None:
+    """0.005 mm with the error's one decimal would read "0.0 mm": it is shown to one significant digit."""
+    c, s = _verdict_and_sentence(synthetic(tracking(gap=5e-6, noise=0.0)))
+    assert c.headline.median_difference == pytest.approx(5e-6)
+    assert "median paired difference 0.005 mm" in s and " 0 mm" not in s
+
+
 def test_higher_and_closer_to_zero_are_better_where_declared() -> None:
     c, s = _verdict_and_sentence(synthetic(tracking(better="b", gap=0.01)), "min_clearance_m")
     assert c.better is Better.HIGHER and c.winner == "b" and "higher is better" in s and "higher than `a`" in s
@@ -647,6 +671,17 @@ def test_a_line_per_category_and_held_value_with_the_repeat_spread() -> None:
 
 
 # ------------------------------------------------------------------------------------------ the whole report
+
+
+def test_runs_csv_blanks_another_plugins_own_parameter(tmp_path: Path) -> None:
+    """``controller_params.mpc.horizon_s`` is part of every point (ids and pairs stay aligned) but
+    reaches only mpc's missions: se3's rows leave it empty."""
+    recs = synthetic(tracking(), key="controller", cats=("se3", "mpc"),
+                     fixed={"planner": "astar", "controller_params.mpc.horizon_s": 0.5})
+    write_study_report(write_folder(tmp_path, recs))
+    rows = list(csv.DictReader(open(tmp_path / "runs.csv", encoding="utf-8")))
+    got = {(r["controller"], r["controller_params.mpc.horizon_s"]) for r in rows}
+    assert got == {("se3", ""), ("mpc", "0.5")}
 
 
 def test_report_of_a_synthetic_folder(tmp_path: Path) -> None:

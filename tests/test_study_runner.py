@@ -412,7 +412,11 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     r = cli("study", "run", "margin_vs_accel", "--out", str(tmp_path / "afile"))
     assert r.returncode == 2 and "is a file, not a folder" in r.stderr
     r = cli("study", "run", "margin_vs_accel", "--dry-run")
-    assert r.returncode == 0 and "144 runs" in r.stdout
+    assert r.returncode == 0 and "72 points x 2 repeats = 144 runs" in r.stdout
+    one = tmp_path / "one.toml"
+    one.write_text('[study]\nname = "one"\nworlds = ["maze1"]\n')
+    r = cli("study", "run", str(one), "--dry-run")
+    assert r.returncode == 0 and "1 point x 1 repeat = 1 run;" in r.stdout
     r = cli("study", "run", "margin_vs_accel", "--dry-run", "--out", str(tmp_path / "afile" / "o"))
     assert r.returncode == 2 and "--out" in r.stderr  # the output folder is checked in a dry run too
     r = cli("study", "run", "margin_vs_accel", "--dry-run", "--json")
