@@ -301,7 +301,8 @@ class SweepSummary:
             (with :attr:`status_counts`: every recorded run of the spec).
         error_messages: (message, count) of the runs that raised, most frequent first.
         wall_time_s: wall time of the whole call (start-up and warm-up included), s.
-        steady_time_s: wall time from the first recorded run to the last, s.
+        steady_time_s: wall time from the first recorded unit (a batch of runs) to the last, s.
+        steady_runs: runs recorded after the first unit: those :attr:`steady_time_s` ran.
         compute_time_s: sum of the recorded runs' own wall times, s.
     """
 
@@ -320,6 +321,7 @@ class SweepSummary:
     steady_time_s: float = 0.0
     compute_time_s: float = 0.0
     skipped_status_counts: dict[str, int] = field(default_factory=dict)
+    steady_runs: int = 0
 
     @property
     def flights_per_s(self) -> float:
@@ -328,10 +330,11 @@ class SweepSummary:
 
     @property
     def steady_flights_per_s_per_worker(self) -> float:
-        """Runs per second per worker between the first and the last recorded run (compiled, warm)."""
-        if self.n_recorded < 2 or self.steady_time_s <= 0:
+        """Runs per second per worker between the first and the last recorded unit (compiled, warm):
+        the runs recorded after the first unit over the time they took; NaN with one unit."""
+        if self.steady_runs < 1 or self.steady_time_s <= 0:
             return float("nan")
-        return (self.n_recorded - 1) / self.steady_time_s / self.workers
+        return self.steady_runs / self.steady_time_s / self.workers
 
     @property
     def compute_flights_per_s(self) -> float:
@@ -602,6 +605,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     errors: Counter[str] = Counter()
     compute = 0.0
     t_first = t_last = None
+    n_first = 0  # runs of the first recorded unit (not in the steady rate)
     n_lost = 0
     changed: set[str] = set()
     label, n_workers = "none", 0
@@ -614,10 +618,11 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
         store = RecordStore(out)
 
         def record(recs: list[RunRecord]) -> None:
-            nonlocal t_first, t_last, compute
+            nonlocal t_first, t_last, compute, n_first
             store.put_many(recs)
             now = time.perf_counter()
-            t_first = now if t_first is None else t_first
+            if t_first is None:
+                t_first, n_first = now, len(recs)
             t_last = now
             for rec in recs:
                 compute += rec.wall_time_s
@@ -699,4 +704,4 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         n_skipped_errors=n_skipped_errors, skipped_status_counts=dict(skipped),
                         wall_time_s=time.perf_counter() - t_start,
                         steady_time_s=(t_last - t_first) if t_first is not None else 0.0,
-                        compute_time_s=compute)
+                        steady_runs=sum(counts.values()) - n_first, compute_time_s=compute)

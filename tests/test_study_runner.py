@@ -19,7 +19,7 @@ from quadopt.errors import StudyError
 from quadopt.outputs import write_json
 from quadopt.pipeline import FlyConfig, fly
 from quadopt.studies.records import LEGACY_RUNS_DIR, RUNS_DB, STUDY_FILE, TIMING_METRICS, RecordStore, read_records
-from quadopt.studies.runner import batches, run_batch, run_point, run_study
+from quadopt.studies.runner import BATCH_RUNS, BATCHES_PER_WORKER, batches, run_batch, run_point, run_study
 from quadopt.studies.spec import load_spec, spec_from_mapping
 
 SMALL = {"study": {"name": "small", "worlds": ["maze1"], "planners": ["astar"], "trajectories": ["bangbang"],
@@ -96,6 +96,18 @@ def test_batches_are_cut_finer_to_keep_workers_busy_but_never_within_a_seed() ->
                     assert where[a.run_id] == where[b.run_id]
         assert all(len({json.dumps(r.params["margin"]) for r in u}) == 1 and 1 <= len(u) <= size for u in units)
         assert max(map(len, units)) - min(map(len, units)) <= 2  # whole seeds of 2 runs each
+
+
+def test_the_steady_rate_counts_the_runs_after_the_first_batch(tmp_path: Path) -> None:
+    """Two generators of one repeat share a plan and a seed, so each margin's two runs are one
+    batch, recorded together: the steady rate is the second batch's 2 runs over the time between
+    the two batches (not n - 1 = 3 runs)."""
+    spec = small_spec(trajectories=["bangbang", "minsnap"], repeats=1)
+    units = batches(spec.runs(), BATCH_RUNS, min_batches=BATCHES_PER_WORKER)
+    assert [len(u) for u in units] == [2, 2]
+    s = run_study(spec, tmp_path, workers=0, progress=False)
+    assert s.n_recorded == 4 and s.steady_runs == 2
+    assert s.steady_flights_per_s_per_worker == pytest.approx(2 / s.steady_time_s)
 
 
 def test_a_compared_pair_flies_one_plan_of_an_anytime_planner(tmp_path: Path) -> None:
