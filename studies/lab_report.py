@@ -128,7 +128,7 @@ class LabReportOptions:
     hardware_seed: int = 1
     preroll_s: float = 3.0
     max_shift_s: float = 1.0
-    generators: tuple[str, ...] = ("bangbang", "minjerk", "minsnap", "timeopt")
+    generators: tuple[str, ...] = (REPORT.generator, "minjerk", "minsnap", "timeopt")
     extension_accels: tuple[float, ...] = (0.75, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)
     extension_controller_params: tuple[tuple[str, Any], ...] | None = None
     progress: bool = True
@@ -263,7 +263,7 @@ class MazeFlights:
 
 
 def _maze_config(world: str, opts: LabReportOptions, plant: dict[str, float], seed: int) -> FlyConfig:
-    return FlyConfig(world=world, planner="astar", trajectory="bangbang", controller=opts.controllers[0],
+    return FlyConfig(world=world, planner=REPORT.planner, trajectory=REPORT.generator, controller=opts.controllers[0],
                      accel=opts.accel, margin=opts.margin, resolution=opts.resolution, plant=plant, seed=seed,
                      preroll_s=opts.preroll_s)
 
@@ -435,8 +435,8 @@ def _spec_records(spec: StudySpec, study_dir: Path) -> dict[str, RunRecord]:
 
 
 def _study_base(opts: LabReportOptions, name: str, description: str) -> dict[str, Any]:
-    return {"name": name, "description": description, "worlds": list(opts.mazes), "planners": ["astar"],
-            "trajectories": ["bangbang"], "controllers": list(opts.controllers), "seed": 0, "accel": opts.accel,
+    return {"name": name, "description": description, "worlds": list(opts.mazes), "planners": [REPORT.planner],
+            "trajectories": [REPORT.generator], "controllers": list(opts.controllers), "seed": 0, "accel": opts.accel,
             "resolution": opts.resolution, "preroll_s": opts.preroll_s}
 
 

@@ -242,6 +242,8 @@ class LabReportReadings:
         xy_vs_simulator_pct: "the x,y position ... maintained an error below 10 % that of the simulator" (section 6).
         table1: Table 1, per axis.
         gains: eqs. 6-9 (to check the controller against: it prints its own).
+        generator: the trajectory generator it flew (eq. 10), the extension's baseline by default.
+        planner: the planner it flew (grid A*).
     """
 
     step: StepReadings
@@ -252,6 +254,8 @@ class LabReportReadings:
     xy_vs_simulator_pct: Reading
     table1: tuple[Table1Reading, ...]
     gains: ReportGains
+    generator: str = "bangbang"
+    planner: str = "astar"
 
     def table1_row(self, axis: str) -> Table1Reading:
         """Table 1's row of ``axis``."""

@@ -634,8 +634,13 @@ def extension_sentences(f: ExtensionFindings, c: ExtensionConclusion) -> list[st
     holds = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.HOLDS]
     fails = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.DOES_NOT_HOLD]
     untested = [f"`{a.generator}`" for a in c.answers if a.faster is Verdict.NOT_TESTED]
-    claim = (f"So the report's proposal, that a generator with continuous movement between waypoints flies the mazes "
-             f"sooner than `{c.baseline}` while tracking within {thr}, {_VERDICT_CLAIM[c.claim]}")
+    if c.baseline == REPORT.generator:
+        claim = (f"So the report's proposal, that a generator with continuous movement between waypoints flies the "
+                 f"mazes sooner than `{c.baseline}` while tracking within {thr}, {_VERDICT_CLAIM[c.claim]}")
+    else:  # the report's proposal is against its own generator; this baseline tests another claim
+        claim = (f"So the claim that another generator flies the mazes sooner than `{c.baseline}` (the baseline here, "
+                 f"not the report's `{REPORT.generator}`: the report's proposal is not what is tested) while tracking "
+                 f"within {thr} {_VERDICT_CLAIM[c.claim]}")
     if c.claim is Verdict.PARTLY:
         claim += f": for {_join(holds)}, not for {_join(fails)}"
     if untested and c.claim is not Verdict.NOT_TESTED:

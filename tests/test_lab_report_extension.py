@@ -153,3 +153,18 @@ def test_the_table_bolds_exactly_the_tracked_settings() -> None:
     assert rows["minsnap"].count("**") == 2 * len(ACCELS)
     f2 = replace(f, threshold_m=0.05)
     assert render.extension_table(f2)[-1].count("**") == 2 * 2  # timeopt: 0.03 and 0.04 m only
+
+
+def test_the_reports_proposal_is_named_only_against_its_own_generator() -> None:
+    """With minsnap first (the baseline) and bang-bang compared, "bang-bang is not sooner" is not
+    the report's proposal failing: the sentence says what was tested instead."""
+    order = {"minsnap": BASE_T["minsnap"], "bangbang": BASE_T["bangbang"]}
+    f = _findings(order, BASE_E)
+    c = conclude_extension(f)
+    assert c.baseline == "minsnap" and c.claim is Verdict.DOES_NOT_HOLD  # bang-bang's 2 x 18 s > minsnap's 2 x 11 s
+    last = render.extension_sentences(f, c)[-1]
+    assert "the report's proposal" not in last.split("(")[0]
+    assert last.startswith("So the claim that another generator flies the mazes sooner than `minsnap`")
+    assert "not the report's `bangbang`" in last and last.endswith("does not hold.")
+    c2 = conclude_extension(_findings(BASE_T, BASE_E))  # bang-bang first: the report's proposal
+    assert render.extension_sentences(_findings(BASE_T, BASE_E), c2)[-1].startswith("So the report's proposal")

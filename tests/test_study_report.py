@@ -472,19 +472,36 @@ def test_irrelevant_and_absent_metrics_are_not_compared_or_shown() -> None:
     assert "max 3-D position error [mm], mean ± SD" in md and "planning time [ms], mean ± SD" in md
 
 
+def test_the_altitude_offset_is_trended_against_a_swept_mass() -> None:
+    """The sag g (m_plant/m_model - 1) / Kp_z grows with the mass: summary.md says the mean z
+    error falls (more negative) with plant.mass_scale for the PD controller and not for one that
+    removes it."""
+    rng = np.random.default_rng(4)
+
+    def fn(cat, world, point, rep, extra):
+        sag = 9.81 * (point["plant.mass_scale"] - 1.0) / 11.0 if cat == "a" else 0.0
+        return {**tracking()(cat, world, point, rep, extra), "mean_z_error_m": -sag + 1e-4 * rng.standard_normal()}
+
+    a = analyse(runs_of(synthetic(fn, sweep={"plant.mass_scale": (0.9, 1.0, 1.1, 1.2)}, repeats=1)))
+    t = {tr.category: tr for tr in a.trends if tr.metric == "mean_z_error_m" and tr.key == "plant.mass_scale"}
+    assert t["a"].direction is Direction.FALLS and t["b"].direction is not Direction.FALLS
+    assert t["a"].means[-1] - t["a"].means[0] == pytest.approx(-9.81 * 0.3 / 11.0, abs=1e-3)
+    assert "mean z error" in render_summary(a, {"name": "x"}, [])
+
+
 def test_controller_dimension_is_compared_on_its_own_metrics() -> None:
     def fn(cat, world, point, rep, extra):
         m = tracking()(cat, world, point, rep, extra)
         m["controller_solve_time_median_s"] = ((2e-4 if extra["controller"] == "mpc" else 1e-5) * (1 + 0.1 * rep)
                                                * (1 + WORLD_OFFSET[world]) * point["accel"])
-        m["altitude_offset_m"] = ((-0.01 if extra["controller"] == "pid" else -0.001)
-                                  * (1 + WORLD_OFFSET[world] + 0.01 * rep) * point["accel"])
+        m["mean_z_error_m"] = ((-0.01 if extra["controller"] == "pid" else -0.001)
+                               * (1 + WORLD_OFFSET[world] + 0.01 * rep) * point["accel"])
         return m
 
     a = analyse(runs_of(synthetic(fn, extra_keys={"controller": ("pid", "mpc")})))
     assert set(a.comparisons) == {"trajectory", "controller"}
     ctl = {c.metric: c for c in a.comparisons["controller"]}
-    assert ctl["controller_solve_time_median_s"].winner == "pid" and ctl["altitude_offset_m"].winner == "mpc"
+    assert ctl["controller_solve_time_median_s"].winner == "pid" and ctl["mean_z_error_m"].winner == "mpc"
     assert "controller_solve_time_median_s" not in {c.metric for c in a.comparisons["trajectory"]}
     assert {g.label for g in a.pooled["controller"]} == {"pid", "mpc"}
 

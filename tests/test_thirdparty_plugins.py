@@ -151,3 +151,16 @@ def test_a_users_own_planners_py_does_not_shadow_quadopts(site, tmp_path):
             "r = quadopt.fly(quadopt.FlyConfig(trajectory='bangbang')); print(r.status.value)")
     cp = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=300)
     assert cp.returncode == 0 and cp.stdout.strip() == "success", cp.stderr
+
+
+def test_the_controller_pages_studies_are_accepted(site, tmp_path):
+    """The studies quadopt/controllers/README.md shows for its pd example pass ``study run --dry-run``."""
+    text = (REPO / "quadopt/controllers/README.md").read_text(encoding="utf-8")
+    specs = re.findall(r"```toml\n# study: (\S+)\n(.*?)```", text, flags=re.S)
+    assert [name for name, _ in specs] == ["compare", "sweep"]
+    for name, body in specs:
+        path = tmp_path / f"{name}.toml"
+        path.write_text(body, encoding="utf-8")
+        cp = _quadopt(site, "study", "run", str(path), "--dry-run", "--json")
+        assert cp.returncode == 0, cp.stderr
+        assert json.loads(cp.stdout)["n_runs"] == 2  # two controllers, or two gains
