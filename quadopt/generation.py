@@ -20,7 +20,7 @@ from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
 
 __all__ = ["REPORT_ACCEL_M_S2", "FALLBACK_WARNING", "TimeAllocation", "GenerationStatus", "GenerationResult",
-           "TrajectoryGenerator", "check_waypoints"]
+           "TrajectoryGenerator", "check_waypoints", "MIN_SEGMENT_RATIO"]
 
 #: Memory a generator may need per waypoint (its system, QP rows, verification samples), bytes.
 BYTES_PER_WAYPOINT = 20_000
@@ -88,8 +88,16 @@ class GenerationResult:
         return self.status is GenerationStatus.SUCCESS
 
 
+#: Shortest segment between consecutive waypoints, as a share of the longest. Closer waypoints are
+#: refused: the pieces' times then differ by a factor of 1000 or more and a spline's system is
+#: singular in floating point (minimum jerk through a 1e-12 share gave a 90 s trajectory 60 m off;
+#: minimum snap broke from 1e-7); 2e-6 still solves (its duration within 5 % of a 1 cm hop's, tested).
+MIN_SEGMENT_RATIO = 1e-6
+
+
 def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
-    """Validate waypoints: finite, shape (n, 3) with n >= 2, consecutive points distinct.
+    """Validate waypoints: finite, shape (n, 3) with n >= 2, consecutive points distinct and no
+    segment shorter than :data:`MIN_SEGMENT_RATIO` of the longest.
 
     Raises:
         TrajectoryError: naming the rule and the offending index.
@@ -115,6 +123,11 @@ def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
     if np.any(step == 0):
         i = int(np.argmax(step == 0))
         raise TrajectoryError(f"waypoints {i} and {i + 1} coincide at {w[i].tolist()}")
+    if np.any(short := step < MIN_SEGMENT_RATIO * step.max()):
+        i = int(np.argmax(short))
+        raise TrajectoryError(f"waypoints {i} and {i + 1} are {step[i]:.3g} m apart, less than {MIN_SEGMENT_RATIO:g} "
+                              f"of the longest segment ({step.max():.3g} m): no trajectory through both resolves "
+                              "them in floating point; merge them")
     check_memory(f"a trajectory through {w.shape[0]} waypoints", w.shape[0] * BYTES_PER_WAYPOINT,
                  "plan with fewer waypoints (prune, or a coarser path)")
     return w

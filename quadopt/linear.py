@@ -32,14 +32,21 @@ def closed_loop_poles(kp: float, kd: float, k_r: float | None = None, k_w: float
     return np.roots(_den(kp, kd, k_r, k_w)[1])
 
 
+def _step(num: np.ndarray, den: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Unit step response of ``num / den`` at times ``t`` (s); zero without position gain (a zero
+    numerator, which scipy would warn of as badly conditioned)."""
+    t = np.asarray(t, dtype=float)
+    if not np.any(num):
+        return np.zeros(t.shape)
+    return signal.step(signal.lti(num, den), T=t)[1]
+
+
 def ideal_step(kp: float, kd: float, t: np.ndarray) -> np.ndarray:
     """Unit step response of ``s^2 + kd s + kp`` (perfect attitude tracking) at times ``t`` (s)."""
-    num, den = _den(kp, kd, None, None)
-    return signal.step(signal.lti(num, den), T=np.asarray(t, dtype=float))[1]
+    return _step(*_den(kp, kd, None, None), t)
 
 
 def attitude_coupled_step(kp: float, kd: float, k_r: float, k_w: float, t: np.ndarray) -> np.ndarray:
     """Unit step response of a horizontal axis (gains ``kp`` 1/s^2, ``kd`` 1/s) with the attitude
     loop (``k_r`` 1/s^2, ``k_w`` 1/s) inside, at times ``t`` (s)."""
-    num, den = _den(kp, kd, k_r, k_w)
-    return signal.step(signal.lti(num, den), T=np.asarray(t, dtype=float))[1]
+    return _step(*_den(kp, kd, k_r, k_w), t)

@@ -30,7 +30,7 @@ import numpy as np
 
 from quadopt import plugin
 from quadopt.control import Controller
-from quadopt.errors import ParameterError, PlanningError, QuadoptError, expect_number, expect_type
+from quadopt.errors import ParameterError, QuadoptError, expect_number, expect_type
 from quadopt.flatness import FeasibilityLimits, check_feasibility
 from quadopt.generation import FALLBACK_WARNING, GenerationResult, TimeAllocation
 from quadopt.jsonable import to_jsonable
@@ -472,9 +472,7 @@ def fly_batch(configs: Sequence[FlyConfig], *, return_exceptions: bool = False,
             if plan_key not in plans:
                 problem = PlanningProblem.from_world(world, start=c.start, goal=c.goal, resolution=c.resolution,
                                                      margin=c.margin)
-                if np.array_equal(problem.start, problem.goal):  # a plan of no length: no mission to fly
-                    raise PlanningError(f"start and goal coincide at {problem.start.tolist()}: there is nothing to "
-                                        "fly; give another --start or --goal")
+                problem.require_motion()
                 logger.info("pipeline: planning with %s on %s", c.planner, world.name)
                 plans[plan_key] = (problem, planner.solve(problem, time_limit=c.time_limit_s)
                                    .pruned(problem.grid, c.pruning))

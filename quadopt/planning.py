@@ -111,6 +111,17 @@ class PlanningProblem:
         """The world the grid was built from."""
         return self.grid.world
 
+    def require_motion(self) -> None:
+        """Refuse a query with nothing to fly: start and goal coincide (a planner answers it with
+        a path of no length, which no trajectory can follow).
+
+        Raises:
+            PlanningError: start and goal coincide.
+        """
+        if np.array_equal(self.start, self.goal):
+            raise PlanningError(f"start and goal coincide at {self.start.tolist()}: there is nothing to fly; give "
+                                "another --start or --goal")
+
     @classmethod
     def from_world(cls, world: World | str | Path, start: Sequence[float] | np.ndarray | None = None,
                    goal: Sequence[float] | np.ndarray | None = None,

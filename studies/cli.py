@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import signal
 import sys
 from collections import Counter
@@ -17,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
+from quadopt.cli._common import print_json
 from quadopt.errors import StudyError
 from quadopt.formatting import count
 from quadopt.studies.records import RUNS_DB, read_statuses
@@ -113,6 +113,9 @@ def _run(args: argparse.Namespace) -> int:
         if value is not None and not value.strip():
             raise StudyError(f"{option}: empty; name a {'folder' if option == '--out' else 'scheduler address'} "
                              "or leave the option out")
+    if args.scheduler is not None and args.workers is not None:
+        raise StudyError(f"--workers {args.workers} and --scheduler: choose one (on a Dask cluster its workers "
+                         "run the study)")
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
     try:  # before any run (and in a dry run): a folder that cannot be written would lose every record
@@ -125,9 +128,9 @@ def _run(args: argparse.Namespace) -> int:
         check_report_outputs(out)
     if args.dry_run:
         if args.json:
-            sys.stdout.write(json.dumps({"status": "checked", "study": spec.name, "source": spec.source,
-                                         "n_points": spec.n_points, "repeats": spec.repeats, "n_runs": spec.n_runs,
-                                         "swept_keys": list(spec.swept_keys), "out_dir": str(out)}) + "\n")
+            print_json({"status": "checked", "study": spec.name, "source": spec.source, "n_points": spec.n_points,
+                        "repeats": spec.repeats, "n_runs": spec.n_runs, "swept_keys": list(spec.swept_keys),
+                        "out_dir": str(out)})
         else:
             sys.stdout.write(f"{spec.name} ({spec.source}): {count(spec.n_points, 'point')} x "
                              f"{count(spec.repeats, 'repeat')} = {count(spec.n_runs, 'run')}; "
@@ -150,7 +153,7 @@ def _run(args: argparse.Namespace) -> int:
 
         written = [str(p) for p in write_study_report(out)]
     if args.json:
-        sys.stdout.write(json.dumps({**summary.to_dict(), "report_files": written}) + "\n")
+        print_json({**summary.to_dict(), "report_files": written})
     else:
         s = summary
         counts = ", ".join(f"{v} {k}" for k, v in sorted(s.status_counts.items())) or "nothing new"

@@ -375,8 +375,9 @@ def _dask(address: str, trajectories: tuple[str, ...], timeout_s: float) -> _Bac
         raise StudyError("--scheduler needs Dask distributed: pip install 'quadopt[cluster]'") from None
     try:
         client = Client(address, timeout=f"{timeout_s}s")
-    except (OSError, TimeoutError, ValueError) as exc:  # ValueError: a malformed address
-        raise StudyError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
+    except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, ValueError (a malformed address), or
+        # distributed's own failure to start its IO loop (an AssertionError on a loaded machine)
+        raise StudyError(f"cannot connect to the Dask scheduler at {address}: {exc or type(exc).__name__}") from None
     info = client.scheduler_info().get("workers", {})
     n = sum(int(w.get("nthreads", 1)) for w in info.values()) or 1  # worker threads: runs in parallel
     try:
@@ -553,14 +554,16 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     Returns:
         What was done, with timings.
     Raises:
-        StudyError: bad ``workers``, Dask missing or unreachable, ``out_dir`` not a folder we can
-            create or write, or another sweep running in it.
+        StudyError: bad ``workers``, ``workers`` beside ``scheduler``, Dask missing or unreachable,
+            ``out_dir`` not a folder we can create or write, or another sweep running in it.
         ResourceLimitError: more ``workers`` than the memory limit holds (the default, one per
             core, is cut to what it holds).
     """
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
 
+    if scheduler is not None and workers is not None:
+        raise StudyError(f"workers={workers} and a scheduler: choose one (on a Dask cluster its workers run the study)")
     out = Path(out_dir)
     created = not out.exists()
     try:

@@ -185,6 +185,11 @@ def test_file_size_limit_in_the_real_cli_writes_nothing(tmp_path):
     def limit():
         resource.setrlimit(resource.RLIMIT_FSIZE, (2000, 2000))
 
+    warm = subprocess.run([sys.executable, "-m", "quadopt", "trajectory", "--waypoints", str(w), "--export-crazyflie",
+                           str(tmp_path / "warm.csv")], capture_output=True, text=True, timeout=300)
+    assert warm.returncode == 0, warm.stderr  # numba's cache written (the limit would stop its writes too)
+    (tmp_path / "warm.csv").unlink()
+
     res = subprocess.run([sys.executable, "-m", "quadopt", "trajectory", "--waypoints", str(w),
                           "--export-crazyflie", str(out)], capture_output=True, text=True, preexec_fn=limit,
                          timeout=120)

@@ -519,3 +519,58 @@ def test_feasibility_enforced_by_time_scaling():
     e = MinimumSnap(accel=9.0, enforce_feasibility=True).generate(w)
     assert e.success and e.time_scale > 1.0 and not e.feasibility_violations
     assert e.trajectory.duration == pytest.approx(r.trajectory.duration * e.time_scale, rel=1e-9)
+
+
+@pytest.mark.parametrize("hop", [1e-7, 1e-9, 1e-12])
+def test_a_nearly_singular_system_is_refused_on_every_machine(hop: float) -> None:
+    """A hop of h m between two waypoints makes the snap system singular in floating point; LAPACK's
+    factorisation may still succeed (it did on one machine at h = 1e-12 m, giving a 1.45e7 s
+    trajectory), so the refusal rests on the condition-number bound, not on LAPACK failing (the
+    system solved directly: check_waypoints refuses such waypoints before)."""
+    w = np.array([[0, 0, 1], [1, 0, 1], [1 + hop, 0, 1], [2, 0, 1]], dtype=float)
+    with pytest.raises(TrajectoryError, match="numerically singular"):
+        solve_exact(build_system(w, heuristic_durations(w, 1.0, 2.0), 4))
+
+
+@pytest.mark.parametrize("generator", ["bangbang", "minsnap", "minjerk", "timeopt"])
+def test_waypoints_a_millionth_of_the_longest_segment_apart_are_refused_by_every_generator(generator: str) -> None:
+    """Minimum jerk through a 1e-12 m hop returned "success" for a 90 s trajectory 60 m off the
+    waypoints: every generator now refuses such a hop, naming it; 1e-6 of the longest passes."""
+    from quadopt.generation import MIN_SEGMENT_RATIO
+
+    w = np.array([[0.6, 0.6, 1.0], [2.0, 0.6, 1.0], [2.0 + 1e-12, 0.6, 1.0], [3.0, 0.6, 1.0]])
+    with pytest.raises(TrajectoryError, match="waypoints 1 and 2 are 1e-12 m apart, less than 1e-06 of the longest"):
+        plugin.load(plugin.TRAJECTORIES, generator)().generate(w)
+    ok = w.copy()
+    ok[2, 0] = 2.0 + 1.4 * MIN_SEGMENT_RATIO * 1.01  # the longest segment is 1.4 m
+    if generator != "timeopt":  # (timeopt's NLP takes seconds; its checks are the same function)
+        assert plugin.load(plugin.TRAJECTORIES, generator)().generate(ok).success
+
+
+def test_the_condition_bound_is_below_the_true_condition_and_keeps_a_1_um_hop() -> None:
+    """(max r_ii / min r_ii)^2 of the Cholesky factor never exceeds the 2-norm condition number
+    (numpy's, from the dense matrix's singular values); a 1 um hop's system is still solved, and a
+    2 um hop's trajectory's duration stays in line with a 1 cm hop's."""
+    import scipy.linalg
+
+    from quadopt.trajectories._spline_kernel import MAX_CONDITION_BOUND
+
+    def bound_and_cond(hop: float) -> tuple[float, float]:
+        w = np.array([[0, 0, 1], [1, 0, 1], [1 + hop, 0, 1], [2, 0, 1]], dtype=float)
+        system = build_system(w, heuristic_durations(w, 1.0, 2.0), 4)
+        ab = system.banded_upper()
+        r = np.abs(scipy.linalg.cholesky_banded(ab, lower=False)[-1])
+        dense = np.zeros((system.n_free, system.n_free))
+        u = ab.shape[0] - 1
+        for k in range(u + 1):  # upper band k: ab[u - k, j] = A[j - k, j]
+            j = np.arange(k, system.n_free)
+            dense[j - k, j] = dense[j, j - k] = ab[u - k, j]
+        return float((r.max() / r.min()) ** 2), float(np.linalg.cond(dense))
+
+    for hop in (1e-2, 1e-4):
+        b, c = bound_and_cond(hop)
+        assert b <= c * (1 + 1e-9), (hop, b, c)
+    assert bound_and_cond(1e-6)[0] < MAX_CONDITION_BOUND
+    d = [MinimumSnap().generate(np.array([[0, 0, 1], [1, 0, 1], [1 + h, 0, 1], [2, 0, 1]], dtype=float))
+         .trajectory.duration for h in (1e-2, 2e-6)]  # 2e-6: just above check_waypoints' 1e-6 of the longest
+    assert d[1] == pytest.approx(d[0], rel=0.05)

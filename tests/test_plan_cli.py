@@ -85,6 +85,7 @@ def test_no_path_exits_3_with_one_line(capsys, tmp_path):
     (["--planner", "nope"], "unknown planner 'nope'; available: astar"),
     (["--start", "1.3", "1", "1"], "lies inside obstacle blocks[0]"),
     (["--goal", "4.4", "0.6", "9"], "outside the bounds"),
+    (["--goal", "0.6", "0.6", "1.0"], "start and goal coincide"),  # maze1 starts there; as fly refuses it
     (["--resolution", "0.1", "0.2"], "--resolution takes one value or three"),
     (["--resolution", "-0.1"], "resolution must be one positive number"),
     (["--margin", "-1"], "margin must be a finite number >= 0"),
@@ -233,3 +234,21 @@ def test_a_routed_parameter_given_as_a_planner_parameter_is_refused(capsys, para
     code, out, err = _run(capsys, "--param", param)
     assert code == 2 and _own_lines(err) == [f"quadopt plan: error: --param {param.split('=')[0]}: give {option} "
                                              "instead (one parameter, one route)"]
+
+
+def test_a_reduced_bounds_margin_is_in_the_json_not_only_on_stderr(tmp_path: Path, capsys) -> None:
+    """A start 0.05 m from a face shrinks the 0.2 m bounds margin there: the logged warning is in
+    ``warnings`` of plan's and fly's JSON, and plan's ``bounds_margin`` holds the reduced value."""
+    w = tmp_path / "nearbound.json"
+    w.write_text(json.dumps({"bounds": {"extents": [0, 4, 0, 3, 0, 2]}, "blocks": [], "start": [0.05, 1.5, 1.0],
+                             "goal": [3.5, 1.5, 1.0], "resolution": 0.1, "margin": 0.2}))
+    code, out, err = _run(capsys, "--world", str(w), "--json")
+    d = json.loads(out)
+    assert code == 0 and d["margin"] == 0.2
+    assert d["bounds_margin"]["lower"][0] == pytest.approx(0.05) and d["bounds_margin"]["upper"] == [0.2] * 3
+    assert any("margin reduced on xmin to 0.050 m" in m for m in d["warnings"]), d.get("warnings")
+    code = main(["fly", "--world", str(w), "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert any("margin reduced on xmin to 0.050 m" in m for m in d["warnings"]), d["warnings"]
+    code = main(["plan", "--json"])  # nothing logged: no warnings key added
+    assert "warnings" not in json.loads(capsys.readouterr().out)

@@ -69,6 +69,14 @@ def test_a_step_too_short_to_settle_is_not_a_success() -> None:
     assert ok["status"] == "settled" and 2.0 < ok["settling_time_s"] < 3.0
 
 
+def test_no_position_gain_is_one_line_not_a_library_warning() -> None:
+    """kp_z = 0 (allowed: its range starts at 0) leaves no feedback on z: the vehicle does not move,
+    the step does not settle (exit 4), and stderr holds quadopt's one line, no scipy warning."""
+    r = run("step", "--axis", "z", "--controller-param", "kp_z=0")
+    assert r.returncode == 4 and "not_settled" in r.stderr
+    assert "BadCoefficients" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
 def test_a_flight_that_ends_off_the_goal_is_missed_goal_exit_4() -> None:
     """50 % heavier than the model: the altitude offset g * 0.5 / Kp_z = 0.446 m exceeds the 0.15 m goal tolerance."""
     r = run("fly", "--plant", "mass_scale=1.5", "--json")

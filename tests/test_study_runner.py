@@ -434,6 +434,10 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     r = cli("study", "run", "margin_vs_accel", "--dry-run", "--json")
     d = json.loads(r.stdout)
     assert r.returncode == 0 and (d["status"], d["n_points"], d["repeats"], d["n_runs"]) == ("checked", 72, 2, 144)
+    r = cli("study", "run", str(one), "--workers", "0", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path))
+    assert r.returncode == 2 and r.stderr.startswith("quadopt study run: error: --workers 0 and --scheduler")
+    r = cli("study", "report", str(tmp_path / "missing"))
+    assert r.stderr.startswith("quadopt study report: error:")  # the command as typed, subcommand included
     bad = tmp_path / "bad.toml"
     bad.write_text('[study]\nname = "b"\n[sweep]\nmargin = []\n')
     r = cli("study", "run", str(bad), "--out", str(tmp_path / "o"))

@@ -328,3 +328,12 @@ def test_a_failed_flight_at_the_vehicles_limits_names_the_limit():
     hint = [w for w in off.warnings if "of the vehicle's tilt limit" in w]
     assert hint and hint[0].startswith(f"the reference uses {share:.0%}") and "feedforward=true" in hint[0]
     assert not any("of the vehicle's" in w for w in on.warnings)
+
+
+def test_a_nanometre_path_falls_back_instead_of_crashing() -> None:
+    """One segment of 1 nm: the NLP's time scale to the eighth power underflows (it raised
+    ZeroDivisionError); the minimum-snap guess is returned as the fallback, and says why."""
+    import quadopt
+
+    r = quadopt.generate(np.array([[0.6, 0.6, 1.0], [0.6, 0.6, 1.0 + 1e-9]]), "timeopt")
+    assert r.success and r.fallback and "too short for the NLP's scaling" in r.message

@@ -127,7 +127,7 @@ def test_fly_reaches_the_goal_of_every_maze_without_collision(capsys, maze, gen)
 def test_fly_defaults_export_and_plot(capsys, tmp_path):
     from quadopt.crazyflie import read_crazyflie_csv
 
-    csv, plots = tmp_path / "cf.csv", tmp_path / "plots"
+    csv, plots = tmp_path / "cf.csv", tmp_path / "new" / "plots"  # folders made as by mkdir -p, as --out's
     assert main(["fly", "--json", "--export-crazyflie", str(csv), "--plot", str(plots)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert (out["world"], out["planner"], out["trajectory"]) == ("maze1", "astar", "minsnap")
@@ -208,7 +208,7 @@ def test_nearly_coincident_waypoints_are_bad_input_not_a_crash(capsys, tmp_path)
     p = tmp_path / "near.json"
     p.write_text(json.dumps([[0, 0, 1], [1, 0, 1], [1.000000000001, 0, 1], [2, 0, 1]]))
     assert main(["trajectory", "--waypoints", str(p), "--generator", "minsnap", "--json"]) == 2
-    assert "numerically singular" in json.loads(capsys.readouterr().out)["message"]
+    assert "less than 1e-06 of the longest segment" in json.loads(capsys.readouterr().out)["message"]
 
 
 def test_endless_input_is_refused_at_the_memory_limit_not_read_to_the_end(monkeypatch, capsys) -> None:

@@ -218,23 +218,43 @@ def build_system(waypoints: np.ndarray, durations: np.ndarray, order: int) -> Sp
                         ff_vals=vals[ff], rhs=rhs, jacobi=jacobi, fixed_values=fixed_values)
 
 
+#: Largest lower bound (max r_ii / min r_ii)^2 on the condition number of the equilibrated system
+#: that :func:`solve_exact` solves. The bound underestimates by orders of magnitude where the times
+#: of neighbouring pieces differ by orders (one nearly coincident waypoint pair): measured for
+#: minimum snap through (0,0,1), (1,0,1), (1+h,0,1), (2,0,1), the bound is 5e8 at h = 1 um (a 4.38 s
+#: trajectory, in line with 4.22-4.33 s for h = 1 cm-10 um) and 1.6e10 at h = 0.1 um, whose solution
+#: is already wrong (23.6 s); the shipped mazes stay below 10.
+MAX_CONDITION_BOUND = 1e9
+
+
 def solve_exact(system: SplineSystem) -> np.ndarray:
     """The unconstrained minimiser: free knot values, shape (n_free, 3).
 
-    A banded Cholesky solve (LAPACK pbsv) of the Jacobi-equilibrated system, one
-    factorisation for the three axes.
+    A banded Cholesky solve (LAPACK pbtrf, pbtrs) of the Jacobi-equilibrated system, one
+    factorisation for the three axes. The system is positive definite in exact arithmetic; in
+    floating point it is refused as singular when the factorisation fails or when the lower bound
+    (max r_ii / min r_ii)^2 of its condition number, from the factor's diagonal, reaches
+    :data:`MAX_CONDITION_BOUND` (whether LAPACK's factorisation fails on such a matrix depends on
+    the machine; a factorisation that succeeds solves nothing).
+
+    Raises:
+        TrajectoryError: the system is numerically singular (waypoints nearly coincide).
     """
     if system.n_free == 0:
         return np.zeros((0, 3))
     ab = system.banded_upper()
     d = system.jacobi
     try:
-        y = scipy.linalg.solveh_banded(ab, system.rhs * d[:, None], check_finite=False)
-    except np.linalg.LinAlgError:  # positive definite in exact arithmetic; not so in floating point
+        factor = scipy.linalg.cholesky_banded(ab, lower=False, check_finite=False)
+        pivots = np.abs(factor[-1])  # the diagonal of the upper factor R, A = R^T R
+        if not (pivots.min() > 0 and (pivots.max() / pivots.min()) ** 2 < MAX_CONDITION_BOUND):
+            raise np.linalg.LinAlgError("condition number beyond what double precision resolves")
+    except np.linalg.LinAlgError:
         t = np.asarray(system.durations, dtype=float)
         raise TrajectoryError(f"the spline's system is numerically singular: its segment times run from "
                               f"{t.min():.3g} to {t.max():.3g} s; waypoints nearly coincide (closer than the "
                               "trajectory can resolve): remove one of each such pair") from None
+    y = scipy.linalg.cho_solve_banded((factor, False), system.rhs * d[:, None], check_finite=False)
     return y * d[:, None]
 
 

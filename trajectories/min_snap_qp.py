@@ -240,8 +240,9 @@ class MinimumDerivative:
                                   f"QP solver {self.params.solver} found no verified solution ({status})")
                 # the corridor QP is always feasible (rest at the waypoints), so this is the
                 # solver giving up: fall back to repair by midpoints with the exact solve
-                logger.warning("%s: corridor QP (%s) failed (%s); falling back to repair",
-                               self.spec.name, self.params.solver, status)
+                # (the result's message says so when it is the one kept: a log at INFO)
+                logger.info("%s: corridor QP (%s) failed (%s); falling back to repair",
+                            self.spec.name, self.params.solver, status)
                 note = f"; corridor QP failed ({status}), repaired by midpoints instead"
                 mode = CollisionHandling.REPAIR
                 constrained[:] = False

@@ -495,7 +495,11 @@ class TimeOptimal:
             build_s += 0.0 if nlp.spline_nlp.cache_info().hits > hits else time.perf_counter() - t_build
             lim = nlp_limits(vehicle, limits, p.accel, p.margin)
             # T / tau + smoothing (T_ref / tau) J / J_ref in the NLP's units (J = L^2 tau^-7 * its sum)
-            reg = p.smoothing * reference[0] * guess.length**2 / (guess.tau**8 * reference[1])
+            scale = guess.tau**8 * reference[1]
+            if not (math.isfinite(scale) and scale > 0):  # a path of nanometres: tau^8 underflows
+                return _Stage(None, None, 1.0, f"the path is too short for the NLP's scaling (time scale "
+                              f"{guess.tau:.3g} s)", iterations, build_s)
+            reg = p.smoothing * reference[0] * guess.length**2 / scale
             params = problem.params(guess.knots, np.repeat(sel_n, counts, axis=0), np.repeat(sel_c, counts, axis=0),
                                     guess.tau, guess.length, lim, reg)
             x0 = problem.pack(guess.theta, guess.derivs, guess.sub)

@@ -24,6 +24,7 @@ import sys
 from importlib.metadata import entry_points
 from pathlib import Path
 
+from quadopt.cli._common import collecting_warnings
 from quadopt.errors import QuadoptError
 from quadopt.native_output import reserved_stdout
 from quadopt.resources import MEMORY_LIMIT_ENV
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
     try:
         # under --json, stdout holds the one JSON object: native libraries' output goes to stderr
-        with reserved_stdout(bool(getattr(args, "json", False))):
+        with reserved_stdout(bool(getattr(args, "json", False))), collecting_warnings():
             return int(args.func(args) or 0)
     except QuadoptError as exc:
         return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")
@@ -114,16 +115,23 @@ def main(argv: list[str] | None = None) -> int:
 
 def _failed(args: argparse.Namespace, code: int, message: str) -> int:
     """Report a failed command: one line on stderr and, under ``--json``, the one JSON object on stdout."""
-    sys.stderr.write(f"quadopt {args.command}: {message}\n")
+    name = command_name(args)
+    sys.stderr.write(f"{name}: {message}\n")
     if getattr(args, "json", False):
         sys.stdout.write(json.dumps({"status": "error" if code != 130 else "interrupted", "exit_code": code,
-                                     "command": f"quadopt {args.command}", "message": message}) + "\n")
+                                     "command": name, "message": message}) + "\n")
     return code
+
+
+def command_name(args: argparse.Namespace) -> str:
+    """The command as typed, subcommand included ("quadopt study run")."""
+    subs = [v for k, v in vars(args).items() if k.endswith("_command") and isinstance(v, str)]
+    return " ".join(["quadopt", args.command, *subs])
 
 
 #: errno values that say something about the machine (space, permissions, limits), not about quadopt.
 _MACHINE_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EACCES, errno.EPERM, errno.EROFS, errno.EMFILE, errno.ENFILE,
-                   errno.EIO, errno.ENAMETOOLONG}
+                   errno.EIO, errno.ENAMETOOLONG, errno.EFBIG}
 
 
 def _machine_error(exc: OSError) -> bool:

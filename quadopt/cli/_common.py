@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import logging
 import math
 import sys
+from collections.abc import Iterator
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -14,12 +18,60 @@ from quadopt.jsonable import to_jsonable
 from quadopt.outputs import FIGURE_FORMATS, check_output_dir, check_output_file
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 
-__all__ = ["print_json", "parse_params", "check_figure_file", "check_output_dir", "add_plant_option",
+__all__ = ["print_json", "collecting_warnings", "MAX_LOGGED_WARNINGS", "parse_params", "check_figure_file",
+           "check_output_dir", "add_plant_option",
            "add_world_options", "add_controller_options", "resolution_arg"]
 
 
+#: Most distinct logged warnings a command's JSON object repeats; the rest are counted.
+MAX_LOGGED_WARNINGS = 20
+
+
+class _LoggedWarnings(logging.Handler):
+    """The distinct messages logged at WARNING or above while a command runs."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.WARNING)
+        self.messages: dict[str, None] = {}
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self.messages[record.getMessage()] = None
+        except Exception:  # noqa: BLE001 - a malformed log call must not break the command
+            self.handleError(record)
+
+
+_COLLECTOR: ContextVar[_LoggedWarnings | None] = ContextVar("quadopt_logged_warnings", default=None)
+
+
+@contextlib.contextmanager
+def collecting_warnings() -> Iterator[None]:
+    """Collect what is logged at WARNING or above (it still goes to stderr) so that
+    :func:`print_json` repeats it in the object's ``warnings``: under ``--json`` a warning is
+    never only on stderr."""
+    handler = _LoggedWarnings()
+    root = logging.getLogger()
+    root.addHandler(handler)
+    token = _COLLECTOR.set(handler)
+    try:
+        yield
+    finally:
+        _COLLECTOR.reset(token)
+        root.removeHandler(handler)
+
+
 def print_json(obj: Any) -> None:
-    """Print one JSON object on stdout."""
+    """Print one JSON object on stdout; a mapping gets the warnings logged so far (inside
+    :func:`collecting_warnings`) appended to its ``warnings`` list, each once."""
+    handler = _COLLECTOR.get()
+    if isinstance(obj, dict) and handler is not None and handler.messages:
+        own = list(obj.get("warnings") or [])
+        logged = [m for m in handler.messages if m not in own]
+        extra = logged[MAX_LOGGED_WARNINGS:]
+        own += logged[:MAX_LOGGED_WARNINGS]
+        if extra:
+            own.append(f"... and {len(extra)} more logged warnings (on stderr)")
+        obj = {**obj, "warnings": own}
     sys.stdout.write(json.dumps(to_jsonable(obj)) + "\n")
 
 

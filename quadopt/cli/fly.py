@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from quadopt.flight_plots import FIGURE_PATTERNS
 
-        check_output_dir(args.plot, "--plot", create=False)
+        check_output_dir(args.plot, "--plot", create=False, parents=True)
         check_files_replaceable(args.plot, "--plot", patterns=FIGURE_PATTERNS)
     check_export_options(args)
     config = FlyConfig(world=args.world, planner=args.planner, trajectory=args.trajectory, controller=args.controller,
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         from quadopt.flight_plots import write_flight_figures
 
-        check_output_dir(args.plot, "--plot")
+        check_output_dir(args.plot, "--plot", parents=True)
         figures = write_flight_figures(result, args.plot)
         written.extend(figures)
         summary["figures"] = [str(p) for p in figures]

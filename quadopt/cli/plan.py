@@ -57,6 +57,7 @@ def _plan(args: argparse.Namespace) -> int:
         ignored.append(f"--seed {args.seed} has no effect: planner {args.planner!r} takes no seed")
     problem = PlanningProblem.from_world(world, start=args.start, goal=args.goal,
                                          resolution=resolution_arg(args.resolution), margin=args.margin)
+    problem.require_motion()  # as fly refuses it: a plan of no length gives no trajectory
     params = parse_params(args.param)
     routed = {"seed": "--seed", "time_limit_s": "--time-limit", "pruning": "--pruning"}
     twice = sorted(set(routed) & set(params))
@@ -79,6 +80,7 @@ def _plan(args: argparse.Namespace) -> int:
         "status": result.status.value, "planner": args.planner, "world": world.name,
         "message": result.message,
         "resolution": float(res[0]) if np.all(res == res[0]) else res.tolist(), "margin": grid.margin,
+        "bounds_margin": {"lower": grid.bounds_margin_lower, "upper": grid.bounds_margin_upper},
         "start": problem.start, "goal": problem.goal, "pruning": result.pruning,
         "path_length_m": result.path_length_m, "pruned_length_m": result.pruned_length_m,
         "n_waypoints": int(waypoints.shape[0]), "planning_time_s": result.planning_time_s,
