@@ -36,11 +36,14 @@ import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 from quadopt.errors import InfeasibleExportError, OutputError, TrajectoryError
 from quadopt.flatness import SAMPLES_PER_PIECE, FeasibilityLimits, check_feasibility
 from quadopt.outputs import atomic_write, check_output_file
+from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
+from quadopt.world import World
 
 __all__ = ["HEADER", "FIRMWARE_MEMORY_BYTES", "BYTES_PER_PIECE", "MAX_PIECES", "ExportError", "RefitStatus",
            "RefitResult", "CrazyflieExport", "write_crazyflie_csv", "read_crazyflie_csv", "crazyflie_rows",
-           "refit_pieces", "export_crazyflie", "check_export_path", "max_position_deviation"]
+           "refit_pieces", "export_crazyflie", "check_export_path", "max_position_deviation", "first_contact",
+           "WORLD_CHECK_STEP_M"]
 
 logger = logging.getLogger(__name__)
 
@@ -419,8 +422,37 @@ class CrazyflieExport:
     tolerance_m: float | None
 
 
+#: Arc length between the samples at which an exported trajectory is checked against its world, m.
+WORLD_CHECK_STEP_M = 0.005
+
+
+def first_contact(traj: Trajectory, world: World,
+                  step_m: float = WORLD_CHECK_STEP_M) -> tuple[float, np.ndarray] | None:
+    """The first sample time (s) and position (m) where ``traj`` may meet ``world``'s un-inflated
+    obstacles or bounds, or None when it keeps clear of them everywhere.
+
+    Exact between the samples, not only at them: the samples are at most ``step_m`` of arc length
+    apart (by the peak speed), so the path between two samples of clearance ``c_i`` and
+    ``c_i+1`` (:meth:`World.clearance`) stays clear when ``c_i + c_i+1`` exceeds that arc length.
+    """
+    speed = float(traj.peak_norm(1))
+    n = max(2, int(math.ceil(speed * traj.duration / step_m)) + 1)
+    check_memory(f"the world check of {n} samples of an exported trajectory", n * 64,
+                 "export a shorter trajectory")
+    t = np.linspace(traj.t_start, traj.t_end, n)
+    pos = traj.position(t)
+    c = world.clearance(pos)
+    arc = speed * (t[1] - t[0])
+    bad = np.flatnonzero((c[:-1] <= 0) | (c[:-1] + c[1:] <= arc))
+    if bad.size:
+        i = int(bad[0]) + (1 if c[bad[0]] > 0 and c[bad[0] + 1] <= 0 else 0)
+        return float(t[i]), pos[i]
+    return (float(t[-1]), pos[-1]) if c[-1] <= 0 else None
+
+
 def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: float | None = None,
-                     max_pieces: int = MAX_PIECES, limits: FeasibilityLimits | None = None) -> CrazyflieExport:
+                     max_pieces: int = MAX_PIECES, limits: FeasibilityLimits | None = None,
+                     world: World | None = None) -> CrazyflieExport:
     """Write ``traj`` as a Crazyswarm CSV the firmware can hold, verified by reading the file back.
 
     With more than ``max_pieces`` pieces, ``traj`` is refit (:func:`refit_pieces`) when
@@ -428,13 +460,14 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
     evaluated on a dense sample before it replaces ``path``: within ``refit_tolerance_m`` of
     ``traj`` (refit) or 1e-9 m (as is), and inside the flyable ``limits`` (default
     :class:`~quadopt.flatness.FeasibilityLimits`, the Crazyflie's: checked on what the file
-    holds, a refit included, at the generators' :data:`~quadopt.flatness.SAMPLES_PER_PIECE`), else
-    nothing is written.
+    holds, a refit included, at the generators' :data:`~quadopt.flatness.SAMPLES_PER_PIECE`), and,
+    with ``world``, clear of its obstacles and bounds (:func:`first_contact`: a refit with a loose
+    tolerance can cut through a wall), else nothing is written.
 
     Raises:
         TrajectoryError: too many pieces without a tolerance, a refit that misses the
             tolerance, degree above 7 (each message says how to get under the limit).
-        InfeasibleExportError: the file's trajectory exceeds the flyable limits.
+        InfeasibleExportError: the file's trajectory exceeds the flyable limits or meets ``world``.
         ExportError: the file cannot be written (nothing was written).
     """
     rows = crazyflie_rows(traj)
@@ -476,6 +509,12 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
                 f"limits ({'; '.join(over)}), so a Crazyflie would not fly it as planned; not written ({remedy})",
                 reason=f"the trajectory{' as refit' if refit else ''} exceeds the vehicle's flyable limits "
                        f"({'; '.join(over)}); {remedy}")
+        hit = None if world is None else first_contact(back, world)
+        if world is not None and hit is not None:
+            hint = " (a tighter --export-crazyflie-refit tolerance keeps it nearer the original)" if refit else ""
+            where = (f"the trajectory{' as refit' if refit else ''} meets an obstacle or bound of world "
+                     f"{world.name!r} near {np.round(hit[1], 3).tolist()} at t = {hit[0]:.2f} s{hint}")
+            raise InfeasibleExportError(f"crazyflie export {p}: {where}; not written", reason=where)
         measured["dev"] = dev
 
     _write_atomic(p, _csv_text(rows), verify)

@@ -299,3 +299,20 @@ def test_a_device_or_fifo_is_refused_and_a_symlink_written_through(tmp_path, cap
     link.symlink_to(real)
     write_text(link, "new")
     assert link.is_symlink() and real.read_text() == "new"
+
+
+def test_first_contact_finds_a_thin_wall_between_samples_and_passes_a_near_miss() -> None:
+    """Analytic geometry: a straight flight along x at y = 1 through a zero-thickness wall at
+    x = 2.0015 (between two samples 5 mm apart) is caught before the wall; the same flight beside
+    a wall ending 1 cm short of its path is not."""
+    from quadopt.crazyflie import first_contact
+    from quadopt.world import World
+
+    line = Trajectory.from_local_coefficients(np.array([4.0]), np.array([[[0.0, 1.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0]]]))
+    wall = World.from_dict({"bounds": {"extents": [-1, 5, -1, 3, 0, 2]},
+                            "blocks": [{"extents": [2.0015, 2.0015, 0, 3, 0, 2]}]})
+    hit = first_contact(line, wall)
+    assert hit is not None and 1.99 < hit[1][0] <= 2.0015 and hit[0] == pytest.approx(hit[1][0] / 1.0)
+    beside = World.from_dict({"bounds": {"extents": [-1, 5, -1, 3, 0, 2]},
+                              "blocks": [{"extents": [2.0, 2.1, 1.01, 3, 0, 2]}]})
+    assert first_contact(line, beside) is None

@@ -299,3 +299,25 @@ def test_a_trajectory_the_generator_stretched_to_the_limits_is_exported(capsys, 
                  "--param", "enforce_feasibility=true", "--json", "--export-crazyflie", str(csv)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["feasibility_violations"] == [] and out["time_scale"] > 1.0 and csv.is_file()
+
+
+def test_a_refit_that_cuts_through_a_wall_is_not_exported(capsys, tmp_path) -> None:
+    """maze1's unpruned plan has more pieces than the firmware holds; refit with a 1000 m tolerance
+    it is one straight piece through two walls (a hostile tester's file). With the world known it is
+    refused (exit 4, no file); within 5 cm of the trajectory it is written; without --world it is
+    written and the warning says it was not checked."""
+    assert main(["plan", "--pruning", "none", "--json"]) == 0
+    plan = tmp_path / "plan.json"
+    plan.write_text(capsys.readouterr().out)
+    csv = tmp_path / "cf.csv"
+    argv = ["trajectory", "--waypoints", str(plan), "--json", "--export-crazyflie", str(csv)]
+    assert main([*argv, "--world", "maze1", "--export-crazyflie-refit", "1000"]) == 4
+    out = json.loads(capsys.readouterr().out)
+    assert not csv.exists() and "as refit meets an obstacle or bound of world 'maze1'" in out["warnings"][0]
+    assert main([*argv, "--world", "maze1", "--export-crazyflie-refit", "0.05"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert csv.exists() and out["export_crazyflie_refit"] and not out.get("warnings")
+    csv.unlink()
+    assert main([*argv, "--export-crazyflie-refit", "1000"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert csv.exists() and "was not checked against obstacles: give --world" in out["warnings"][0]

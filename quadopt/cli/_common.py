@@ -134,10 +134,11 @@ def check_export_options(args: argparse.Namespace) -> None:
         check_output_file(path, "--export-crazyflie")
 
 
-def write_export(traj: Any, args: argparse.Namespace) -> tuple[dict[str, Any], str | None]:
+def write_export(traj: Any, args: argparse.Namespace, world: Any = None) -> tuple[dict[str, Any], str | None]:
     """Write ``traj`` to ``--export-crazyflie`` (refit under ``--export-crazyflie-refit``): the
     fields it adds to the command's JSON, and, when the file's trajectory would exceed the flyable
-    limits, why nothing was written (a warning; None when the file was written).
+    limits or meet ``world`` (a :class:`~quadopt.world.World`, when known), why nothing was written
+    (a warning; None when the file was written).
 
     Raises:
         TrajectoryError: too many pieces for the firmware without (or beyond) the refit.
@@ -148,7 +149,7 @@ def write_export(traj: Any, args: argparse.Namespace) -> tuple[dict[str, Any], s
 
     try:
         res = export_crazyflie(traj, args.export_crazyflie,
-                               refit_tolerance_m=getattr(args, "export_crazyflie_refit", None))
+                               refit_tolerance_m=getattr(args, "export_crazyflie_refit", None), world=world)
     except OutputError as exc:
         raise OutputError(f"--export-crazyflie {exc}") from None
     except InfeasibleExportError as exc:  # checked on what the file would hold

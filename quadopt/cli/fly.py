@@ -90,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     refused = None
     if args.export_crazyflie is not None and result.trajectory is not None:
         if result.status is FlyStatus.SUCCESS:
-            fields, refused = write_export(result.trajectory, args)
+            fields, refused = write_export(result.trajectory, args, result.world)
             summary.update(fields)
             if refused is not None:
                 summary["warnings"].append(refused)

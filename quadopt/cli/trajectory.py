@@ -154,10 +154,14 @@ def _trajectory(args: argparse.Namespace) -> int:
                    max_thrust_n=report.max_thrust_n, max_tilt_rad=report.max_tilt_rad,
                    max_body_rate_rad_s=report.max_body_rate_rad_s)
         if args.export_crazyflie is not None:
-            fields, refused = write_export(traj, args)
+            fields, refused = write_export(traj, args, None if grid is None else grid.world)
             out.update(fields)
             if refused is not None:
                 out["warnings"] = [refused]
+            elif fields.get("export_crazyflie_refit") and grid is None:
+                out["warnings"] = [f"the refit written to {args.export_crazyflie} (up to "
+                                   f"{fields['export_crazyflie_max_deviation_m']:.3g} m from the trajectory) was not "
+                                   "checked against obstacles: give --world to check it"]
     if args.json:
         print_json(out)
     elif traj is not None:
@@ -172,6 +176,8 @@ def _trajectory(args: argparse.Namespace) -> int:
             sys.stdout.write(f"warning: feasibility: {v}\n")
         if "export_crazyflie" in out:
             sys.stdout.write("  " + export_line(out))
+        for w in out.get("warnings", []):
+            sys.stdout.write(f"warning: {w}\n")
     if not result.success:
         sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
