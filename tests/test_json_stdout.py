@@ -158,3 +158,30 @@ def test_listings_under_json_are_one_object(capsys) -> None:
         assert main([group, "--json"]) == 0
         d = json.loads(capsys.readouterr().out)
         assert isinstance(d, dict) and list(d) == [group] and d[group]
+
+
+def _quadopt(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "quadopt", *args], stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_a_reader_that_leaves_early_is_exit_141_not_a_bug() -> None:
+    """stdout's reader closed before any output (as `| head -1` can be): exit 141, nothing on stderr."""
+    p = _quadopt("plan", "--pruning", "none", stdout=subprocess.PIPE)
+    p.stdout.close()  # the reader leaves at once: every write meets a broken pipe
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 141 and err == "", err
+
+
+def test_a_full_or_closed_stdout_and_a_closed_stderr_are_handled() -> None:
+    """stdout on /dev/full: exit 2 and one line naming it; stdout closed: exit 2, "stdout is closed";
+    stderr closed: the command runs and its JSON is on stdout (its diagnostics go nowhere)."""
+    with open("/dev/full", "w") as full:
+        p = _quadopt("plan", "--json", stdout=full)
+        _, err = p.communicate(timeout=120)
+    assert p.returncode == 2 and err.strip().splitlines() == ["quadopt plan: error: [Errno 28] No space left on device"]
+    p = _quadopt("plan", "--json", stdout=subprocess.PIPE, preexec_fn=lambda: os.close(1))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 2 and "stdout is closed" in err and "Traceback" not in err
+    cp = subprocess.run([sys.executable, "-m", "quadopt", "plan", "--json"], stdout=subprocess.PIPE, text=True,
+                        preexec_fn=lambda: os.close(2), timeout=120)
+    assert cp.returncode == 0 and json.loads(cp.stdout)["status"] == "solved"

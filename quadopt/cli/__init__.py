@@ -8,7 +8,7 @@ subparsers object). Exit codes: 0 success, 2 bad input or an output that cannot 
 (one line on stderr; under ``--json`` also ``{"status": "error", "exit_code", "command",
 "message"}`` on stdout), 3 no path, 4 a flight, step or generation that failed (collision,
 divergence, missed goal, controller failure, infeasible), 1 an internal error (a bug: one line
-on stderr, the traceback with ``-vv``), 130 interrupted.
+on stderr, the traceback with ``-vv``), 130 interrupted, 141 stdout's reader left (``| head``).
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ import pkgutil
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
+from typing import Any
 
 from quadopt.cli._common import collecting_warnings
 from quadopt.errors import QuadoptError
@@ -36,6 +37,7 @@ EXIT_INTERNAL = 1
 EXIT_BAD_INPUT = 2
 EXIT_NO_PATH = 3
 EXIT_FAILED = 4
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE, as a shell reports a command killed by it
 
 
 class UsageError(Exception):
@@ -75,20 +77,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
+    if sys.stderr is None:  # closed when the command started: its diagnostics go nowhere, the exit code stays
+        sys.stderr = open(os.devnull, "w", encoding="utf-8")  # noqa: SIM115 - for the process's life
     parser = build_parser()
     words = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser.parse_args(words)
     except UsageError as exc:  # under --json too, stdout holds the one JSON object
-        sys.stderr.write(f"{exc}\n")
+        _say(sys.stderr, f"{exc}\n")
         if any(len(w) > 3 and "--json".startswith(w) for w in words):  # argparse takes --js for --json
-            sys.stdout.write(json.dumps({"status": "error", "exit_code": EXIT_BAD_INPUT, "message": str(exc)}) + "\n")
+            _say(sys.stdout, json.dumps({"status": "error", "exit_code": EXIT_BAD_INPUT, "message": str(exc)}) + "\n")
         return EXIT_BAD_INPUT
     if args.memory_limit is not None:  # the CLI's own setting, inherited by the workers it starts
         if not (args.memory_limit > 0 and args.memory_limit < float("inf")):
             return _failed(args, EXIT_BAD_INPUT, f"error: --memory-limit must be a positive number of GB, got "
                            f"{args.memory_limit}")
         os.environ[MEMORY_LIMIT_ENV] = repr(args.memory_limit)
+    if sys.stdout is None:  # closed when the command started (>&-): no output could be given
+        return _failed(args, EXIT_BAD_INPUT, "error: stdout is closed; redirect it to a file or /dev/null instead")
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # library messages are led by their component's name, so the format adds only the level
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
@@ -105,6 +111,9 @@ def main(argv: list[str] | None = None) -> int:
                        "a shorter duration")
     except KeyboardInterrupt as exc:  # a command may say what was kept
         return _failed(args, 130, f"interrupted: {exc}" if str(exc) else "interrupted")
+    except BrokenPipeError:  # the reader of stdout left (`| head`): nothing more to say to it
+        _silence_stdout()
+        return EXIT_BROKEN_PIPE
     except Exception as exc:
         logging.getLogger(__name__).debug("traceback", exc_info=True)
         if isinstance(exc, OSError) and _machine_error(exc):  # a full disk, a permission, a user's path
@@ -116,11 +125,34 @@ def main(argv: list[str] | None = None) -> int:
 def _failed(args: argparse.Namespace, code: int, message: str) -> int:
     """Report a failed command: one line on stderr and, under ``--json``, the one JSON object on stdout."""
     name = command_name(args)
-    sys.stderr.write(f"{name}: {message}\n")
+    _say(sys.stderr, f"{name}: {message}\n")
     if getattr(args, "json", False):
-        sys.stdout.write(json.dumps({"status": "error" if code != 130 else "interrupted", "exit_code": code,
+        _say(sys.stdout, json.dumps({"status": "error" if code != 130 else "interrupted", "exit_code": code,
                                      "command": name, "message": message}) + "\n")
     return code
+
+
+def _say(stream: Any, text: str) -> None:
+    """Write ``text`` to ``stream`` if it can take it (a closed, full or missing stream takes nothing:
+    the exit code still says what happened)."""
+    try:
+        stream.write(text)
+        stream.flush()
+    except BrokenPipeError:
+        if stream is sys.stdout:
+            _silence_stdout()
+    except (AttributeError, OSError, ValueError):  # None (closed at start), /dev/full, closed file
+        pass
+
+
+def _silence_stdout() -> None:
+    """Point descriptor 1 at the null device, so the interpreter's flush at exit raises nothing."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.close(devnull)
+    except OSError:
+        pass
 
 
 def command_name(args: argparse.Namespace) -> str:

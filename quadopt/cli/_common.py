@@ -13,7 +13,7 @@ from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
-from quadopt.errors import ParameterError
+from quadopt.errors import OutputError, ParameterError
 from quadopt.jsonable import to_jsonable
 from quadopt.outputs import FIGURE_FORMATS, check_output_dir, check_output_file
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
@@ -72,6 +72,8 @@ def print_json(obj: Any) -> None:
         if extra:
             own.append(f"... and {len(extra)} more logged warnings (on stderr)")
         obj = {**obj, "warnings": own}
+    if sys.stdout is None:  # closed when the command started
+        raise OutputError("stdout is closed: the JSON object cannot be printed")
     sys.stdout.write(json.dumps(to_jsonable(obj)) + "\n")
 
 

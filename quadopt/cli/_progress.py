@@ -32,7 +32,7 @@ class _StageHandler(logging.Handler):
 def busy(label: str, delay_s: float = 1.0, period_s: float = 0.5) -> Iterator[None]:
     """Show ``label``, the elapsed time and the pipeline's stage on stderr while the block runs
     (after ``delay_s``, refreshed every ``period_s``; nothing when stderr is not a terminal)."""
-    if not sys.stderr.isatty():
+    if sys.stderr is None or not sys.stderr.isatty():  # None: closed when the command started
         yield
         return
     from tqdm import tqdm
