@@ -15,7 +15,7 @@ import numpy as np
 from quadopt.errors import QuadoptError
 from quadopt.resources import check_memory
 
-__all__ = ["to_jsonable", "read_json"]
+__all__ = ["to_jsonable", "read_json", "read_bytes_limited"]
 
 #: Python's objects of a parsed JSON file of numbers take about this many bytes per byte of text.
 BYTES_PER_JSON_BYTE = 25
@@ -59,13 +59,7 @@ def read_json(path: str | Path, what: str, error: type[QuadoptError]) -> Any:
             p = Path(path)
             if p.is_dir():
                 raise error(f"{label}: {what} is a folder; name a JSON file")
-            if p.exists() and not p.is_file():  # a pipe (<(quadopt plan --json)) or a device: its size is unknown
-                with p.open("rb") as stream:
-                    raw = _read_limited(stream, label)
-            else:
-                check_memory(f"reading {label} ({p.stat().st_size / 1e6:.3g} MB of JSON)",
-                             p.stat().st_size * BYTES_PER_JSON_BYTE, "give a smaller file")
-                raw = p.read_bytes()
+            raw = read_bytes_limited(p, label)
         text = raw.decode("utf-8-sig")  # a byte-order mark is tolerated
     except OSError as exc:
         raise error(f"{label}: cannot read {what}: {exc.strerror or exc}") from None
@@ -101,6 +95,24 @@ def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
 
 #: Standard input, a pipe or a device is read in pieces of this many bytes, the memory checked after each.
 _READ_CHUNK = 1 << 20
+
+
+def read_bytes_limited(path: Path, label: str) -> bytes:
+    """The bytes of the file ``path`` (``label`` names it in messages), refused before it is read
+    when parsing it (JSON or TOML, :data:`BYTES_PER_JSON_BYTE` per byte) would exceed the memory
+    limit; a pipe (``<(quadopt plan --json)``) or a device, whose size is unknown, is read only up
+    to that.
+
+    Raises:
+        ResourceLimitError: the file is too large for the memory limit.
+        OSError: it cannot be read.
+    """
+    if path.exists() and not path.is_file():
+        with path.open("rb") as stream:
+            return _read_limited(stream, label)
+    size = path.stat().st_size
+    check_memory(f"reading {label} ({size / 1e6:.3g} MB)", size * BYTES_PER_JSON_BYTE, "give a smaller file")
+    return path.read_bytes()
 
 
 def _read_limited(stream: Any, label: str) -> bytes:

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quadopt.errors import StudyError
-from quadopt.jsonable import to_jsonable
+from quadopt.errors import ResourceLimitError, StudyError
+from quadopt.jsonable import read_bytes_limited, to_jsonable
 from quadopt.outputs import write_json
 
 __all__ = ["RunRecord", "RUNS_DB", "LEGACY_RUNS_DIR", "STUDY_FILE", "RecordStore", "read_records", "read_statuses",
@@ -112,6 +112,9 @@ class RunRecord:
         if not isinstance(known["run_id"], str) or not isinstance(known["params"], dict) \
                 or not isinstance(known["metrics"], dict) or not isinstance(known["status"], str):
             raise ValueError("a record's run_id and status must be strings, its params and metrics objects")
+        for f in ("repeat", "seed"):  # whole numbers (a bool is not one)
+            if not isinstance(known[f], int) or isinstance(known[f], bool):
+                raise ValueError(f"a record's {f} must be a whole number, got {known[f]!r}")
         return cls(**known, extra=extra)
 
 
@@ -293,8 +296,8 @@ def read_study_file(out_dir: str | Path) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError, RecursionError) as exc:
+        data = json.loads(read_bytes_limited(path, str(path)).decode("utf-8"))
+    except (OSError, ValueError, RecursionError, ResourceLimitError) as exc:
         logger.warning("studies: %s is unreadable (%s); ignoring it", path, exc)
         return None
     if not isinstance(data, dict):

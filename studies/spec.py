@@ -55,6 +55,7 @@ from typing import Any
 from quadopt import plugin
 from quadopt.errors import QuadoptError, ResourceLimitError, StudyError
 from quadopt.generation import TimeAllocation
+from quadopt.jsonable import read_bytes_limited
 from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
 from quadopt.pruning import PruningMethod
 from quadopt.resources import check_memory
@@ -103,10 +104,12 @@ def _nonnegative(value: Any) -> float:
 
 
 def _resolution(value: Any) -> float | tuple[float, float, float]:
+    """One number, or three (m); three equal numbers are that one number (the same grid, the same point)."""
     if isinstance(value, list):
         if len(value) != 3:
             raise ValueError("must be one number > 0 or a list of three (m)")
-        return tuple(_positive(v) for v in value)  # type: ignore[return-value]
+        three = tuple(_positive(v) for v in value)
+        return three[0] if len(set(three)) == 1 else three  # type: ignore[return-value]
     return _positive(value)
 
 
@@ -431,8 +434,10 @@ def spec_from_mapping(data: dict[str, Any], source: str = "<study>", source_dir:
         if key not in _STUDY_OWN and key not in fly_fields:
             raise c.fail("study", key, f"unknown key; known: {', '.join(_STUDY_OWN + tuple(fly_fields))}")
     name = study.get("name")
-    if not isinstance(name, str) or not name.strip() or any(ch in name for ch in "/\\") or name in (".", ".."):
-        raise c.fail("study", "name", f"must be a non-empty string without slashes (not . or ..), got {name!r}")
+    if not isinstance(name, str) or not name.strip() or any(ch in name for ch in "/\\") or name in (".", "..") \
+            or not name.isprintable():  # a NUL, a newline, a direction override: not a folder's or a title's
+        raise c.fail("study", "name", f"must be a non-empty string of printable characters without slashes (not . "
+                     f"or ..), got {name!r}")
     description = study.get("description", "")
     if not isinstance(description, str):
         raise c.fail("study", "description", f"must be a string, got {description!r}")
@@ -674,7 +679,7 @@ def _check_points(spec: StudySpec, c: _Checker, check_problems: bool) -> None:
             seen_problems.add(k)
             try:
                 PlanningProblem.from_world(load_world(cfg.world), start=cfg.start, goal=cfg.goal,
-                                           resolution=cfg.resolution, margin=cfg.margin)
+                                           resolution=cfg.resolution, margin=cfg.margin).require_motion()
             except QuadoptError as exc:
                 query = ("start", "goal", "margin", "resolution")
                 swept_q = [k for k, _ in spec.sweep if k in query]
@@ -701,7 +706,7 @@ def load_spec(name_or_path: str | Path, check_problems: bool = True, max_runs: i
     if path.is_file():
         source, folder = str(path), path.resolve().parent
         try:
-            text = path.read_bytes().decode("utf-8")
+            text = read_bytes_limited(path, source).decode("utf-8")
         except OSError as exc:
             raise StudyError(f"{source}: cannot read the study file: {exc.strerror or exc}") from None
         except UnicodeDecodeError as exc:

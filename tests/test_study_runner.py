@@ -165,13 +165,19 @@ def test_resume_skips_finished_runs(tmp_path: Path) -> None:
     assert s.n_recorded == 0 and s.n_skipped == 4 and s.executor == "none"
 
 
-@pytest.mark.parametrize("damage", ["null", "[]", "7", '{"half": ', '{"run_id": 3}', "\udcff"])
+@pytest.mark.parametrize("damage", ["null", "[]", "7", '{"half": ', '{"run_id": 3}', "\udcff", "repeat=x", "seed=1.5"])
 def test_damaged_records_are_redone_not_fatal(tmp_path: Path, damage: str, caplog) -> None:
-    """A record that is not a record (in the database, or a runs/*.json file of the earlier layout)
-    is skipped with a warning and its run flown again; nothing crashes."""
+    """A record that is not a record (in the database, or a runs/*.json file of the earlier layout;
+    a field of the wrong type, such as a repeat "x", which crashed the report) is skipped with a
+    warning and its run flown again; nothing crashes."""
     spec = small_spec()
     run_study(spec, tmp_path, workers=0, progress=False)
     victim = spec.runs()[1].run_id
+    if "=" in damage:  # the real record with one field of the wrong type
+        field_name, value = damage.split("=")
+        d = read_records(tmp_path)[victim].to_dict()
+        d[field_name] = json.loads(value) if value[0].isdigit() else value
+        damage = json.dumps(d)
     with RecordStore(tmp_path) as store:
         store._db.execute("UPDATE runs SET record = ? WHERE run_id = ?", (damage.encode("utf-8", "surrogateescape")
                                                                           if damage == "\udcff" else damage, victim))

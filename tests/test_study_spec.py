@@ -225,6 +225,8 @@ def test_shipped_specs_load_and_are_large_enough() -> None:
      "unknown controller 'pid'"),
     (BASE + "preroll_s = \"long\"\n", "study", "preroll_s", ">= 0"),
     (BASE.replace('name = "t"', 'name = ".."'), "study", "name", "not . or .."),
+    (BASE.replace('name = "t"', 'name = "a\\u0000b"'), "study", "name", "printable"),  # was an internal error
+    (BASE.replace('name = "t"', 'name = "a\\u202eb"'), "study", "name", "printable"),
     (BASE + "[trajectory_params]\naccel = 2.0\n", "trajectory_params", "accel", "one place"),
     (BASE + "[sweep]\n\"trajectory_params.times\" = [\"optimised\"]\n", "sweep", "trajectory_params.times",
      "one place"),
@@ -233,6 +235,10 @@ def test_shipped_specs_load_and_are_large_enough() -> None:
     # a start inside an obstacle once inflated: caught before anything runs, naming the point
     (BASE + "start = [1.55, 1.0, 1.0]\n", "study", "start", "inside obstacle"),
     (BASE + "[sweep]\nmargin = [0.05, 0.3]\nstart = [[1.55, 1.0, 1.0]]\n", "sweep", "margin, start", "margin = 0.3"),
+    # one grid written two ways is one point: its flights would be compared with themselves
+    (BASE + "[sweep]\nresolution = [0.125, [0.125, 0.125, 0.125]]\n", "sweep", "resolution", "lists a value twice"),
+    # maze1 starts at (0.6, 0.6, 1.0): nothing to fly, refused before every run errs
+    (BASE + "[sweep]\ngoal = [[0.6, 0.6, 1.0]]\n", "sweep", "goal", "start and goal coincide"),
 ])
 def test_errors_name_file_table_and_key(tmp_path: Path, text: str, table: str, key: str | None, needle: str) -> None:
     path = write(tmp_path, text)
@@ -315,3 +321,22 @@ def test_one_value_written_twice_in_a_sweep_is_refused_whatever_its_spelling(tmp
     one = BASE.replace('"bangbang", ', "")  # minsnap alone takes max_speed
     spec = load_spec(write(tmp_path, one + '[sweep]\n"trajectory_params.max_speed" = [2, 3.0]\n'))
     assert spec.n_points == 2
+
+
+def test_a_spec_or_study_file_too_large_for_the_memory_limit_is_not_read(tmp_path: Path, monkeypatch, caplog) -> None:
+    """A 2500 MB spec was read whole (5.3 GB of memory) before "not valid TOML": now it is refused
+    from its size, as world files are; a study.json like it is ignored with a warning."""
+    from quadopt.errors import ResourceLimitError
+    from quadopt.resources import MEMORY_LIMIT_ENV
+    from quadopt.studies.records import read_study_file
+
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, "0.01")  # 10 MB
+    big = tmp_path / "big.toml"
+    with big.open("wb") as f:
+        f.truncate(50_000_000)  # sparse: nothing is written
+    with pytest.raises(ResourceLimitError, match="big.toml"):
+        load_spec(big)
+    (tmp_path / "study.json").write_bytes(b"")
+    with (tmp_path / "study.json").open("wb") as f:
+        f.truncate(50_000_000)
+    assert read_study_file(tmp_path) is None and "study.json is unreadable" in caplog.text

@@ -337,3 +337,15 @@ def test_a_nanometre_path_falls_back_instead_of_crashing() -> None:
 
     r = quadopt.generate(np.array([[0.6, 0.6, 1.0], [0.6, 0.6, 1.0 + 1e-9]]), "timeopt")
     assert r.success and r.fallback and "too short for the NLP's scaling" in r.message
+
+
+def test_an_nlp_beyond_the_memory_limit_is_refused_before_it_is_built(monkeypatch) -> None:
+    """1000 waypoints made a 3.57 GB NLP under a 2 GB limit: the estimate (pieces x samples) refuses it first."""
+    import quadopt
+    from quadopt.errors import ResourceLimitError
+    from quadopt.resources import MEMORY_LIMIT_ENV
+
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, "2")
+    w = np.array([[i % 2 * 1.0, 0.0, 0.0] for i in range(1000)])
+    with pytest.raises(ResourceLimitError, match="timeopt's NLP .about 1003 pieces x 8 samples."):
+        quadopt.generate(w, "timeopt")

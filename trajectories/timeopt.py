@@ -58,6 +58,7 @@ from quadopt.flatness import FeasibilityLimits, check_feasibility, feasibility_t
 from quadopt.generation import GenerationResult, GenerationStatus, TimeAllocation, check_waypoints
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import ParamSpec, PluginSpec
+from quadopt.resources import check_memory
 from quadopt.trajectories import _timeopt_nlp as nlp
 from quadopt.trajectories._common import check_vehicle_args, check_yaw, failed, with_yaw
 from quadopt.trajectories.collision import colliding_pieces, polyline_collision_message, warm_up
@@ -90,6 +91,10 @@ MAX_ROUNDS = 4
 REFINE_ITERATIONS = 150
 #: Sample spacing of the feasibility verification, s (and both sides of every breakpoint).
 VERIFY_DT_S = 1e-3
+#: Memory of the NLP per constraint sample (a piece's samples_per_piece), bytes: measured peaks of
+#: 1.22 GB through 300 waypoints and 3.57 GB through 1000 (8 samples a piece, about 0.2 GB of it the
+#: process), about 4.2e5 per sample, rounded up.
+NLP_BYTES_PER_SAMPLE = 450_000
 #: IPOPT statuses whose iterate is taken as a solution (then verified).
 _SOLVED = {"Solve_Succeeded", "Solved_To_Acceptable_Level"}
 #: Statuses where IPOPT stopped early; the iterate is used if it verifies.
@@ -375,6 +380,11 @@ class TimeOptimal:
         name = self.spec.name
         w = check_waypoints(waypoints)
         yaw = check_yaw(yaw, name)
+        n_pieces = (w.shape[0] - 1) * int(p.pieces_per_segment) + 2 * max(int(p.end_pieces) - int(p.pieces_per_segment),
+                                                                           0)
+        check_memory(f"timeopt's NLP (about {n_pieces} pieces x {int(p.samples_per_piece)} samples)",
+                     n_pieces * int(p.samples_per_piece) * NLP_BYTES_PER_SAMPLE,
+                     "use minsnap, fewer waypoints, or fewer samples_per_piece")
         deadline = t_start + p.time_limit
         vehicle = self.vehicle or crazyflie2()
         limits = self.limits or FeasibilityLimits()
@@ -408,6 +418,7 @@ class TimeOptimal:
         n = guess_traj.waypoints.shape[0] - 1
         counts = np.full(n, int(p.pieces_per_segment))
         counts[[0, -1]] = max(int(p.end_pieces), int(p.pieces_per_segment))
+
         stages = [np.ones(n, dtype=np.int64)] + ([counts] if np.any(counts > 1) else [])
         best: _Stage | None = None
         notes = []
