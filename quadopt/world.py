@@ -471,6 +471,8 @@ def load_world(world: str | Path | World) -> World:
     if isinstance(world, World):
         return world
     expect_type(world, (str, Path), "load_world: world", WorldError)
+    if not str(world).strip():
+        raise WorldError(f"world: empty name; name a JSON file or a shipped world ({', '.join(shipped_worlds())})")
     path = Path(world)
     if path.exists() and not path.is_dir():  # a file, or a pipe such as <(...)
         return World.from_file(path)

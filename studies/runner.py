@@ -492,7 +492,12 @@ def _exclusive(out_dir: Path):
     except ImportError:  # not POSIX: no lock
         yield
         return
-    with open(out_dir / ".lock", "w") as f:
+    lock = out_dir / ".lock"
+    try:
+        f = open(lock, "w")  # noqa: SIM115 - closed below
+    except OSError as exc:
+        raise StudyError(f"{out_dir}: cannot open the folder's lock file {lock}: {exc.strerror or exc}") from None
+    with f:
         try:
             fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -91,6 +91,7 @@ def test_no_path_exits_3_with_one_line(capsys, tmp_path):
     (["--margin", "-1"], "margin must be a finite number >= 0"),
     (["--time-limit", "0"], "--time-limit must be > 0"),
     (["--world", "no-such-world"], "no such world file"),
+    (["--world", ""], "world: empty name"),  # was ": is a folder" (the current folder)
     (["--param", "connect_radius"], "--param takes KEY=VALUE"),
     (["--param", "bogus=1"], "unknown parameter(s) ['bogus']"),
     (["--planner", "ompl-rrtconnect", "--param", "range=-2"], "range must lie in"),

@@ -440,6 +440,9 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     r = cli("study", "run", "margin_vs_accel", "--dry-run", "--json")
     d = json.loads(r.stdout)
     assert r.returncode == 0 and (d["status"], d["n_points"], d["repeats"], d["n_runs"]) == ("checked", 72, 2, 144)
+    (tmp_path / "locked" / ".lock").mkdir(parents=True)  # the lock file's name taken by a folder
+    r = cli("study", "run", str(one), "--out", str(tmp_path / "locked"))
+    assert r.returncode == 2 and "cannot open the folder's lock file" in r.stderr and "Traceback" not in r.stderr
     r = cli("study", "run", str(one), "--workers", "0", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path))
     assert r.returncode == 2 and r.stderr.startswith("quadopt study run: error: --workers 0 and --scheduler")
     r = cli("study", "report", str(tmp_path / "missing"))
