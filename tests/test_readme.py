@@ -39,7 +39,8 @@ def test_the_json_table_lists_every_metric_key_in_order() -> None:
 
 def test_the_exit_code_table_has_every_code_the_cli_returns() -> None:
     codes = {int(c) for c in re.findall(r"^\| (\d+) \|", _section("Commands"), re.M)}
-    assert codes == {cli.EXIT_OK, cli.EXIT_INTERNAL, cli.EXIT_BAD_INPUT, cli.EXIT_NO_PATH, cli.EXIT_FAILED, 130}
+    exits = {v for k, v in vars(cli).items() if k.startswith("EXIT_")}  # every code the CLI names
+    assert len(exits) >= 6 and codes == exits | {130}  # 130: KeyboardInterrupt's, returned as a literal
 
 
 def test_the_command_table_names_every_command_and_only_those() -> None:
