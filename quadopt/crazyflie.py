@@ -28,22 +28,24 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 
+from quadopt.contact import first_contact
 from quadopt.errors import InfeasibleExportError, OutputError, TrajectoryError
 from quadopt.flatness import SAMPLES_PER_PIECE, FeasibilityLimits, check_feasibility
 from quadopt.outputs import atomic_write, check_output_file
-from quadopt.resources import check_memory
 from quadopt.trajectory import Trajectory
-from quadopt.world import World
+
+if TYPE_CHECKING:
+    from quadopt.world import World
 
 __all__ = ["HEADER", "FIRMWARE_MEMORY_BYTES", "BYTES_PER_PIECE", "MAX_PIECES", "ExportError", "RefitStatus",
            "RefitResult", "CrazyflieExport", "write_crazyflie_csv", "read_crazyflie_csv", "crazyflie_rows",
-           "refit_pieces", "export_crazyflie", "check_export_path", "max_position_deviation", "first_contact",
-           "WORLD_CHECK_STEP_M"]
+           "refit_pieces", "export_crazyflie", "check_export_path", "max_position_deviation"]
 
 logger = logging.getLogger(__name__)
 
@@ -422,34 +424,6 @@ class CrazyflieExport:
     tolerance_m: float | None
 
 
-#: Arc length between the samples at which an exported trajectory is checked against its world, m.
-WORLD_CHECK_STEP_M = 0.005
-
-
-def first_contact(traj: Trajectory, world: World,
-                  step_m: float = WORLD_CHECK_STEP_M) -> tuple[float, np.ndarray] | None:
-    """The first sample time (s) and position (m) where ``traj`` may meet ``world``'s un-inflated
-    obstacles or bounds, or None when it keeps clear of them everywhere.
-
-    Exact between the samples, not only at them: the samples are at most ``step_m`` of arc length
-    apart (by the peak speed), so the path between two samples of clearance ``c_i`` and
-    ``c_i+1`` (:meth:`World.clearance`) stays clear when ``c_i + c_i+1`` exceeds that arc length.
-    """
-    speed = float(traj.peak_norm(1))
-    n = max(2, int(math.ceil(speed * traj.duration / step_m)) + 1)
-    check_memory(f"the world check of {n} samples of an exported trajectory", n * 64,
-                 "export a shorter trajectory")
-    t = np.linspace(traj.t_start, traj.t_end, n)
-    pos = traj.position(t)
-    c = world.clearance(pos)
-    arc = speed * (t[1] - t[0])
-    bad = np.flatnonzero((c[:-1] <= 0) | (c[:-1] + c[1:] <= arc))
-    if bad.size:
-        i = int(bad[0]) + (1 if c[bad[0]] > 0 and c[bad[0] + 1] <= 0 else 0)
-        return float(t[i]), pos[i]
-    return (float(t[-1]), pos[-1]) if c[-1] <= 0 else None
-
-
 def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: float | None = None,
                      max_pieces: int = MAX_PIECES, limits: FeasibilityLimits | None = None,
                      world: World | None = None) -> CrazyflieExport:
@@ -512,8 +486,7 @@ def export_crazyflie(traj: Trajectory, path: str | Path, refit_tolerance_m: floa
         hit = None if world is None else first_contact(back, world)
         if world is not None and hit is not None:
             hint = " (a tighter --export-crazyflie-refit tolerance keeps it nearer the original)" if refit else ""
-            where = (f"the trajectory{' as refit' if refit else ''} meets an obstacle or bound of world "
-                     f"{world.name!r} near {np.round(hit[1], 3).tolist()} at t = {hit[0]:.2f} s{hint}")
+            where = f"the trajectory{' as refit' if refit else ''} {hit.describe(world)}{hint}"
             raise InfeasibleExportError(f"crazyflie export {p}: {where}; not written", reason=where)
         measured["dev"] = dev
 

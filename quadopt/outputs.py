@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -23,10 +24,50 @@ from quadopt.errors import OutputError
 
 __all__ = ["OutputError", "check_output_file", "check_output_dir", "check_files_replaceable",
            "atomic_write", "write_text", "write_json",
-           "save_figure", "FIGURE_FORMATS"]
+           "save_figure", "FIGURE_FORMATS", "SafeStream", "safe_stderr"]
 
 #: Figure formats matplotlib writes without extra packages.
 FIGURE_FORMATS = ("png", "pdf", "svg", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+
+
+class SafeStream:
+    """A text stream for diagnostics that drops what it cannot write: a reader of the stream that
+    left (a broken pipe), a full disk, a closed or missing stream. A progress bar or a status line
+    on stderr must not end the command it reports on; the exit code still says what happened.
+
+    Args:
+        get: returns the stream to write to at each call (``lambda: sys.stderr``), so a stream
+            replaced later (pytest's capture) is the one written.
+    """
+
+    def __init__(self, get: Callable[[], Any]):
+        self._get = get
+
+    def write(self, text: str) -> int:
+        """Write ``text``; returns its length whether or not it could be written."""
+        try:
+            self._get().write(text)
+        except (AttributeError, OSError, ValueError):  # None, broken pipe, /dev/full, a closed file
+            pass
+        return len(text)
+
+    def flush(self) -> None:
+        """Flush the stream if it can be."""
+        try:
+            self._get().flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+
+    def isatty(self) -> bool:
+        """Whether the stream is a terminal (False when it cannot say)."""
+        try:
+            return bool(self._get().isatty())
+        except (AttributeError, OSError, ValueError):
+            return False
+
+
+#: The process's stderr (as it is at each write), written through :class:`SafeStream`.
+safe_stderr = SafeStream(lambda: sys.stderr)
 
 
 def _writable_dir(folder: Path, what: str) -> None:

@@ -269,11 +269,12 @@ class World:
             d["goal"] = np.asarray(goal, dtype=float).tolist()
         return World.from_dict(d, source=f"<{self.name}>", name=self.name)
 
-    def clearance(self, points: np.ndarray) -> np.ndarray:
+    def clearance(self, points: np.ndarray, bounds: bool = True) -> np.ndarray:
         """Signed distance from each point to the nearest obstacle surface or bound face, m.
 
         Positive in free space, zero on a surface, negative inside a block or outside
-        the bounds (minus the penetration depth). Shape of ``points``: (..., 3).
+        the bounds (minus the penetration depth). Shape of ``points``: (..., 3). With
+        ``bounds=False`` only the blocks count (inf in a world without blocks).
 
         Compiled; memory stays small and time near-linear whatever the number of blocks: points
         go in chunks, and each chunk visits the blocks nearest its bounding box first, stopping
@@ -283,7 +284,8 @@ class World:
         if p.ndim == 0 or p.shape[-1] != 3:
             raise ParameterError(f"clearance: points must have shape (..., 3) (x, y, z in m), got shape {p.shape}")
         q = np.ascontiguousarray(p.reshape(-1, 3))
-        out = np.minimum(q - self.bounds_lower, self.bounds_upper - q).min(axis=-1)
+        out = np.minimum(q - self.bounds_lower, self.bounds_upper - q).min(axis=-1) if bounds else \
+            np.where(np.isfinite(q).all(axis=1), np.inf, np.nan)
         finite = np.isfinite(q).all(axis=1)
         if self.n_blocks and finite.any():
             rows = q if finite.all() else np.ascontiguousarray(q[finite])

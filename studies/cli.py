@@ -19,6 +19,7 @@ from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.cli._common import print_json
 from quadopt.errors import StudyError
 from quadopt.formatting import count
+from quadopt.outputs import safe_stderr
 from quadopt.studies.records import RUNS_DB, read_statuses
 
 __all__ = ["register"]
@@ -104,7 +105,7 @@ def _terminate_as_interrupt() -> Iterator[None]:
 def _run(args: argparse.Namespace) -> int:
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
-    from quadopt.studies.runner import run_study
+    from quadopt.studies.runner import check_backend_choice, run_study
     from quadopt.studies.spec import load_spec
 
     if args.max_runs is not None and args.max_runs < 1:
@@ -113,9 +114,7 @@ def _run(args: argparse.Namespace) -> int:
         if value is not None and not value.strip():
             raise StudyError(f"{option}: empty; name a {'folder' if option == '--out' else 'scheduler address'} "
                              "or leave the option out")
-    if args.scheduler is not None and args.workers is not None:
-        raise StudyError(f"--workers {args.workers} and --scheduler: choose one (on a Dask cluster its workers "
-                         "run the study)")
+    check_backend_choice(args.workers, args.scheduler)  # before the spec is read: also in a dry run
     spec = load_spec(args.spec, max_runs=args.max_runs)
     out = Path(args.out) if args.out else Path(spec.name)
     try:  # before any run (and in a dry run): a folder that cannot be written would lose every record
@@ -166,20 +165,20 @@ def _run(args: argparse.Namespace) -> int:
         for path in written:
             sys.stdout.write(f"wrote {path}\n")
     if summary.n_skipped_errors:
-        sys.stderr.write(f"quadopt study run: {summary.n_skipped_errors} runs recorded earlier with status error were "
+        safe_stderr.write(f"quadopt study run: {summary.n_skipped_errors} runs recorded earlier with status error were "
                          "not run again (--retry-errors runs them again)\n")
     errors = summary.status_counts.get("error", 0)
     if errors:
         every = errors == summary.n_recorded
         share = f"every one of the {errors}" if every else f"{errors} of the {summary.n_recorded}"
-        sys.stderr.write(f"quadopt study run: {share} runs raised an error (recorded with status error); the first "
+        safe_stderr.write(f"quadopt study run: {share} runs raised an error (recorded with status error); the first "
                          "messages: " + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
         if every:
             return EXIT_FAILED
     mine = Counter(summary.skipped_status_counts) + Counter(summary.status_counts)  # run now or before (a resume)
     if mine and not mine.get("success", 0):
         counts = ", ".join(f"{v} {k}" for k, v in sorted(mine.items()))
-        sys.stderr.write(f"quadopt study run: none of the {mine.total()} recorded runs of the spec succeeded "
+        safe_stderr.write(f"quadopt study run: none of the {mine.total()} recorded runs of the spec succeeded "
                          f"({counts}); the records are kept and reported like any others\n")
         return EXIT_FAILED
     return EXIT_FAILED if summary.n_lost else EXIT_OK

@@ -153,11 +153,15 @@ def _p(p: float) -> str:
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
+#: Below this (in the metric's shown unit) a difference is float noise and is shown as 0.
+_NOISE_FLOOR = 1e-6
+
+
 def _shown(v: float, m: MetricSpec) -> str:
     """``v`` (in ``m``'s unit) with ``m``'s decimals; a value they round to zero with one
-    significant digit (0.005 mm, not "0 mm")."""
+    significant digit (0.005 mm, not "0 mm") unless it is below :data:`_NOISE_FLOOR`."""
     text = format_number(v, decimals_for(v, m))
-    if text == "0" and v != 0 and math.isfinite(v):
+    if text == "0" and abs(v) >= _NOISE_FLOOR and math.isfinite(v):
         text = format_number(v, decimals_for(v, None, digits=1))
     return text
 
@@ -194,7 +198,8 @@ def _holm_words(c: Comparison) -> str:
 def _better_worse(t: PairedTest, m: MetricSpec) -> str:
     """The pairs' signs, and how many of them exceed the tolerance when not all do."""
     s = f"better in {t.n_better} of {count(t.n_pairs, 'pair')}, worse in {t.n_worse}"
-    if m.tolerance and (t.n_better_beyond, t.n_worse_beyond) != (t.n_better, t.n_worse):
+    if m.tolerance and t.n_better_beyond is not None and t.n_worse_beyond is not None \
+            and (t.n_better_beyond, t.n_worse_beyond) != (t.n_better, t.n_worse):
         s += (f" (by more than the {_value(m.tolerance, m)} tolerance: better in {t.n_better_beyond}, "
               f"worse in {t.n_worse_beyond})")
     return s

@@ -489,8 +489,10 @@ class PairedTest:
         mean_other: ``other``'s mean over the pairs, SI.
         smallest_p: the smallest Holm-adjusted p-value these pairs could reach, whatever the signs
             of their differences (NaN: not tested); UNTESTABLE when not below alpha.
-        n_better_beyond: of :attr:`n_better`, the pairs better by more than the metric's tolerance.
-        n_worse_beyond: of :attr:`n_worse`, the pairs worse by more than the metric's tolerance.
+        n_better_beyond: of :attr:`n_better`, the pairs better by more than the metric's tolerance
+            (None: not counted).
+        n_worse_beyond: of :attr:`n_worse`, the pairs worse by more than the metric's tolerance
+            (None: not counted).
         verdict: WINNER (``best`` significantly better, by more than the metric's tolerance),
             BELOW_TOLERANCE, NO_SIGNIFICANT_DIFFERENCE, UNTESTABLE, TOO_FEW_PAIRS or NO_DIFFERENCE.
     """
@@ -510,8 +512,8 @@ class PairedTest:
     mean_other: float
     verdict: Verdict
     smallest_p: float = math.nan
-    n_better_beyond: int = 0
-    n_worse_beyond: int = 0
+    n_better_beyond: int | None = None
+    n_worse_beyond: int | None = None
 
     @property
     def n_nonzero(self) -> int:

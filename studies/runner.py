@@ -48,6 +48,7 @@ from typing import Any
 import quadopt
 from quadopt.errors import QuadoptError, ResourceLimitError, StudyError, WorldChangedError
 from quadopt.jsonable import to_jsonable
+from quadopt.outputs import safe_stderr
 from quadopt.pipeline import FlyConfig, config_to_dict, fly_batch
 from quadopt.resources import check_memory, memory_limit_bytes
 from quadopt.studies.records import (
@@ -61,8 +62,8 @@ from quadopt.studies.records import (
 from quadopt.studies.spec import RunSpec, StudySpec
 from quadopt.world import World, load_world, world_digest
 
-__all__ = ["run_point", "run_batch", "WorldChangedError", "run_each", "run_study", "SweepSummary", "warm_up",
-           "package_version", "InlineExecutor", "BATCH_RUNS"]
+__all__ = ["run_point", "run_batch", "WorldChangedError", "run_each", "run_study", "check_backend_choice",
+           "SweepSummary", "warm_up", "package_version", "InlineExecutor", "BATCH_RUNS"]
 
 #: Most runs in one batch (one task of the pool): they share plans, trajectories and simulator calls.
 BATCH_RUNS = 64
@@ -377,7 +378,8 @@ def _dask(address: str, trajectories: tuple[str, ...], timeout_s: float) -> _Bac
         client = Client(address, timeout=f"{timeout_s}s")
     except Exception as exc:  # noqa: BLE001 - OSError, TimeoutError, ValueError (a malformed address), or
         # distributed's own failure to start its IO loop (an AssertionError on a loaded machine)
-        raise StudyError(f"cannot connect to the Dask scheduler at {address}: {exc or type(exc).__name__}") from None
+        why = str(exc) or type(exc).__name__
+        raise StudyError(f"cannot connect to the Dask scheduler at {address}: {why}") from None
     info = client.scheduler_info().get("workers", {})
     n = sum(int(w.get("nthreads", 1)) for w in info.values()) or 1  # worker threads: runs in parallel
     try:
@@ -530,6 +532,17 @@ def _write_study_file(spec: StudySpec, out_dir: Path, runs: list[RunSpec]) -> No
         "quadopt_version": package_version()})
 
 
+def check_backend_choice(workers: int | None, scheduler: str | None) -> None:
+    """Refuse local workers beside a Dask scheduler (on a cluster its workers run the study).
+
+    Raises:
+        StudyError: both are given.
+    """
+    if scheduler is not None and workers is not None:
+        raise StudyError(f"workers (--workers {workers}) and a scheduler (--scheduler): choose one (on a Dask "
+                         "cluster its workers run the study)")
+
+
 def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               executor: cf.Executor | None = None, progress: bool = True, retry_errors: bool = False,
               run_fn: Callable[[RunSpec], RunRecord] | None = None, batch_size: int = BATCH_RUNS,
@@ -567,8 +580,7 @@ def run_study(spec: StudySpec, out_dir: str | Path, *, workers: int | None = Non
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
 
-    if scheduler is not None and workers is not None:
-        raise StudyError(f"workers={workers} and a scheduler: choose one (on a Dask cluster its workers run the study)")
+    check_backend_choice(workers, scheduler)
     out = Path(out_dir)
     created = not out.exists()
     try:
@@ -620,7 +632,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
     if pending:
         backend = _backend(workers, scheduler, executor, spec.trajectories, mp_context, connect_timeout_s)
         label, n_workers = backend.label, backend.workers
-        bar = tqdm(total=len(runs), initial=n_skipped, desc=spec.name, unit="run", file=sys.stderr,
+        bar = tqdm(total=len(runs), initial=n_skipped, desc=spec.name, unit="run", file=safe_stderr,
                    disable=not progress, dynamic_ncols=True, mininterval=0.25, smoothing=0.05)
         restarts = 0
         store = RecordStore(out)

@@ -18,6 +18,7 @@ import pytest
 from _trajectory_checks import end_derivative, jumps, start_derivative
 
 from quadopt import plugin
+from quadopt.contact import BOUNDS_TOLERANCE_M, CONTACT_RESOLUTION_M, first_contact
 from quadopt.crazyflie import (
     HEADER,
     MAX_PIECES,
@@ -31,9 +32,10 @@ from quadopt.crazyflie import (
 from quadopt.crazyflie import crazyflie_rows as to_rows
 from quadopt.crazyflie import read_crazyflie_csv as read_csv
 from quadopt.crazyflie import write_crazyflie_csv as write_csv
-from quadopt.errors import TrajectoryError
+from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.trajectories.synthetic import random_walk
-from quadopt.trajectory import Trajectory
+from quadopt.trajectory import Trajectory, hover
+from quadopt.world import World
 
 EXPECTED_HEADER = ("Duration,x^0,x^1,x^2,x^3,x^4,x^5,x^6,x^7,y^0,y^1,y^2,y^3,y^4,y^5,y^6,y^7,"
                    "z^0,z^1,z^2,z^3,z^4,z^5,z^6,z^7,yaw^0,yaw^1,yaw^2,yaw^3,yaw^4,yaw^5,yaw^6,yaw^7")
@@ -303,16 +305,101 @@ def test_a_device_or_fifo_is_refused_and_a_symlink_written_through(tmp_path, cap
 
 def test_first_contact_finds_a_thin_wall_between_samples_and_passes_a_near_miss() -> None:
     """Analytic geometry: a straight flight along x at y = 1 through a zero-thickness wall at
-    x = 2.0015 (between two samples 5 mm apart) is caught before the wall; the same flight beside
-    a wall ending 1 cm short of its path is not."""
-    from quadopt.crazyflie import first_contact
-    from quadopt.world import World
-
+    x = 2.0015 (between two first-pass samples 5 mm apart) is caught at the wall; the same
+    flight beside a wall ending 1 cm short of its path is not."""
     line = Trajectory.from_local_coefficients(np.array([4.0]), np.array([[[0.0, 1.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0]]]))
     wall = World.from_dict({"bounds": {"extents": [-1, 5, -1, 3, 0, 2]},
                             "blocks": [{"extents": [2.0015, 2.0015, 0, 3, 0, 2]}]})
     hit = first_contact(line, wall)
-    assert hit is not None and 1.99 < hit[1][0] <= 2.0015 and hit[0] == pytest.approx(hit[1][0] / 1.0)
+    assert hit is not None and not hit.leaves_bounds
+    assert hit.position[0] == pytest.approx(2.0015, abs=1e-6) and hit.t == pytest.approx(hit.position[0])
+    assert 0 <= hit.clearance_m <= CONTACT_RESOLUTION_M and "touches a block" in hit.describe(wall)
     beside = World.from_dict({"bounds": {"extents": [-1, 5, -1, 3, 0, 2]},
                               "blocks": [{"extents": [2.0, 2.1, 1.01, 3, 0, 2]}]})
     assert first_contact(line, beside) is None
+
+
+def _rest_to_rest(start: list[float], end: list[float], duration: float) -> Trajectory:
+    """The quintic minimum-jerk move, at rest at both ends: p = a + (b - a)(10 s^3 - 15 s^4 + 6 s^5)."""
+    a, d = np.array(start), np.array(end) - np.array(start)
+    c = np.zeros((1, 6, 4))
+    c[0, 0, :3] = a
+    for k, w in ((3, 10.0), (4, -15.0), (5, 6.0)):
+        c[0, k, :3] = w * d / duration ** k
+    return Trajectory.from_local_coefficients(np.array([duration]), c)
+
+
+def test_first_contact_lets_a_flight_start_and_end_on_a_bound_face() -> None:
+    """The course worlds start on a bound face: a flight from rest on x = 0 (the lower bound) to
+    rest on the upper face z = 2 keeps inside the closed bounds, past a block 5 cm off its line,
+    so it is clear; the same flight with the block on its line meets it."""
+    move = _rest_to_rest([0.0, 1.0, 1.0], [3.0, 1.0, 2.0], 4.0)
+    bounds = {"extents": [0, 3, 0, 2, 0, 2]}
+    aside = World.from_dict({"bounds": bounds, "blocks": [{"extents": [1.0, 1.2, 1.05, 2, 0, 2]}]})
+    assert first_contact(move, aside) is None
+    across = World.from_dict({"bounds": bounds, "blocks": [{"extents": [1.0, 1.2, 0.9, 2, 0, 2]}]})
+    hit = first_contact(move, across)
+    assert hit is not None and not hit.leaves_bounds and hit.position[0] == pytest.approx(1.0, abs=1e-6)
+    assert hit.clearance_m < 0 and "enters a block" in hit.describe(across)
+
+
+def test_first_contact_finds_a_bound_left_between_samples_exactly() -> None:
+    """z(t) = 1 + 4 h t (1 - t) on t in [0, 1] peaks at 1 + h at t = 0.5 (analytic): with h = 1.00001
+    it leaves the upper bound z = 2 by 10 µm there, which no 5 mm sampling need see; with
+    h = 0.99999 it stays 10 µm inside and is clear."""
+    def arc(h: float) -> Trajectory:
+        c = np.zeros((1, 3, 4))
+        c[0, 0] = [0.5, 1.0, 1.0, 0.0]
+        c[0, 1, 2], c[0, 2, 2] = 4 * h, -4 * h
+        return Trajectory.from_local_coefficients(np.array([1.0]), c)
+    world = World.from_dict({"bounds": {"extents": [0, 1, 0, 2, 0, 2]}})
+    hit = first_contact(arc(1.00001), world)
+    assert hit is not None and hit.leaves_bounds and hit.t == pytest.approx(0.5)
+    assert hit.clearance_m == pytest.approx(-1e-5, rel=1e-6) and "leaves the bounds" in hit.describe(world)
+    assert first_contact(arc(0.99999), world) is None
+
+
+def test_first_contact_is_never_later_than_a_dense_sample_finds_and_never_claims_a_clear_path() -> None:
+    """Second method, brute force: random quintic flights aimed through or beside random blocks. Where 200,000
+    samples find the path inside a block, first_contact reports a contact no later; where it
+    reports a block contact, the path is within its resolution of a block then; where it reports
+    none, no dense sample is inside a block or out of bounds."""
+    rng = np.random.default_rng(7)
+    found = clear = 0
+    for _ in range(40):
+        blocks = []
+        for _ in range(2):
+            lo = rng.uniform([0.5, 0.5, 0.0], [4.0, 4.0, 1.0])
+            blocks.append({"extents": [lo[0], lo[0] + rng.uniform(0.05, 0.4), lo[1], lo[1] + rng.uniform(0.05, 0.4),
+                                       lo[2], lo[2] + rng.uniform(0.1, 1.0)]})
+        world = World.from_dict({"bounds": {"extents": [0, 5, 0, 5, 0, 2]}, "blocks": blocks})
+        start = rng.uniform([0, 0, 0.2], [5, 5, 1.8])
+        b = blocks[0]["extents"]
+        aim = np.array([(b[0] + b[1]) / 2, (b[2] + b[3]) / 2, (b[4] + b[5]) / 2]) + rng.uniform(-0.4, 0.4, 3)
+        end = np.clip(start + 2.0 * (aim - start), [0, 0, 0], [5, 5, 2])  # past a block, through or beside it
+        move = _rest_to_rest(list(start), list(end), float(rng.uniform(2.0, 6.0)))
+        t = np.linspace(move.t_start, move.t_end, 200_001)
+        c = world.clearance(move.position(t))
+        hit = first_contact(move, world)
+        if hit is None:
+            assert (c >= -BOUNDS_TOLERANCE_M).all()
+            clear += 1
+            continue
+        found += 1
+        inside = np.flatnonzero(c < -1e-9)
+        assert inside.size == 0 or hit.t <= t[inside[0]] + 1e-12
+        if not hit.leaves_bounds:  # the contact point is on (within the resolution of) a block
+            assert world.clearance(move.position(hit.t), bounds=False) <= CONTACT_RESOLUTION_M * 1.01
+    assert found >= 8 and clear >= 8, (found, clear)  # both branches were exercised
+
+
+def test_first_contact_of_a_hover_and_a_bad_step() -> None:
+    """A hover has no speed: clear outside blocks, met at its start inside one; a step that is not
+    a positive number of metres is a ParameterError."""
+    world = World.from_dict({"bounds": {"extents": [0, 2, 0, 2, 0, 2]}, "blocks": [{"extents": [1, 2, 1, 2, 0, 2]}]})
+    assert first_contact(hover([0.5, 0.5, 1.0], 3.0), world) is None
+    hit = first_contact(hover([1.5, 1.5, 1.0], 3.0), world)
+    assert hit is not None and hit.t == 0.0 and hit.clearance_m == pytest.approx(-0.5)
+    for bad in (0.0, -1.0, float("nan"), "5"):
+        with pytest.raises(ParameterError, match="step_m"):
+            first_contact(hover([0.5, 0.5, 1.0], 3.0), world, step_m=bad)  # type: ignore[arg-type]

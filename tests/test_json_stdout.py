@@ -185,3 +185,38 @@ def test_a_full_or_closed_stdout_and_a_closed_stderr_are_handled() -> None:
     cp = subprocess.run([sys.executable, "-m", "quadopt", "plan", "--json"], stdout=subprocess.PIPE, text=True,
                         preexec_fn=lambda: os.close(2), timeout=120)
     assert cp.returncode == 0 and json.loads(cp.stdout)["status"] == "solved"
+
+
+def test_a_stderr_reader_that_leaves_does_not_change_the_outcome(tmp_path: Path) -> None:
+    """stderr's reader closed before the command's status line (no path: one line on stderr): the
+    exit code is still 3 and, under --json, the object is on stdout; it was a broken-pipe exit."""
+    from quadopt.world import World
+
+    sealed = tmp_path / "sealed.json"
+    World.from_dict({"bounds": {"extents": [0, 4, 0, 2, 0, 2]}, "blocks": [{"extents": [1.9, 2.1, 0, 2, 0, 2]}],
+                     "start": [1, 1, 1], "goal": [3, 1, 1]}).save(sealed)
+    for extra in ((), ("--json",)):
+        p = _quadopt("plan", "--world", str(sealed), *extra, stdout=subprocess.PIPE)
+        p.stderr.close()  # the reader of stderr leaves at once
+        out, _ = p.communicate(timeout=120)
+        assert p.returncode == 3, (extra, p.returncode, out)
+        if extra:
+            assert json.loads(out)["status"] == "no_path"
+
+
+def test_the_safe_stderr_stream_drops_what_it_cannot_write(capsys) -> None:
+    """SafeStream: what the stream takes arrives; a closed, missing or full stream raises nothing."""
+    import io
+
+    from quadopt.outputs import SafeStream, safe_stderr
+
+    assert safe_stderr.write("seen\n") == 5
+    assert capsys.readouterr().err == "seen\n"
+    closed = io.StringIO()
+    closed.close()
+    with open("/dev/full", "w") as full:
+        for target in (closed, None, full):
+            s = SafeStream(lambda t=target: t)
+            assert s.write("x" * 10000) == 10000
+            s.flush()
+            assert s.isatty() is False

@@ -201,6 +201,34 @@ def test_optimised_times_lower_the_objective(r):
     assert res.iterations <= 200
 
 
+def test_a_candidate_time_allocation_that_cannot_be_solved_is_a_step_not_taken(monkeypatch):
+    """Fault injection: every system but the initial durations' is refused as ill-conditioned (as
+    solve_exact refuses one past MAX_CONDITION_BOUND). The optimiser keeps the start, with its
+    objective, instead of raising out of scipy's line search; with a refusal only beyond twice a
+    start duration it still lowers the objective, staying inside that box."""
+    import quadopt.trajectories.time_allocation as ta
+    from quadopt.errors import TrajectoryError
+
+    w = random_walk(8, seed=3)
+    t0 = heuristic_durations(w, 1.5, 10.0)
+    exact = ta.solve_exact
+
+    def refusing(limit):
+        def solve(system):
+            if np.any(np.abs(system.durations - t0) > limit * t0):
+                raise TrajectoryError("the spline's system is numerically singular (injected)")
+            return exact(system)
+        return solve
+
+    monkeypatch.setattr(ta, "solve_exact", refusing(1e-12))
+    res = optimise_durations(w, t0, 4)
+    np.testing.assert_array_equal(res.durations, t0)
+    assert res.objective_final == res.objective_initial
+    monkeypatch.setattr(ta, "solve_exact", refusing(1.0))
+    res = optimise_durations(w, t0, 4)
+    assert res.objective_final < res.objective_initial and np.all(res.durations <= 2 * t0 * (1 + 1e-12))
+
+
 def test_cost_gradient_matches_finite_differences():
     w = random_walk(5, seed=2)
     t = heuristic_durations(w, 1.5, 10.0)

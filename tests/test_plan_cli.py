@@ -253,3 +253,28 @@ def test_a_reduced_bounds_margin_is_in_the_json_not_only_on_stderr(tmp_path: Pat
     assert any("margin reduced on xmin to 0.050 m" in m for m in d["warnings"]), d["warnings"]
     code = main(["plan", "--json"])  # nothing logged: no warnings key added
     assert "warnings" not in json.loads(capsys.readouterr().out)
+
+
+def test_a_failing_command_s_json_has_the_logged_warnings_and_they_stay_bounded(monkeypatch, capsys) -> None:
+    """A command that logs 25 distinct warnings (each twice) and then fails with bad input: exit 2,
+    and its error object holds the first MAX_LOGGED_WARNINGS of them, once each, and counts the 10
+    messages logged after them (not kept: memory stays bounded)."""
+    import logging
+
+    from quadopt.cli import _common
+    from quadopt.cli import plan as plan_cli
+    from quadopt.errors import ParameterError
+
+    def failing(args) -> int:
+        for i in range(25):
+            for _ in range(2):
+                logging.getLogger("quadopt.test").warning("warning %d", i)
+        raise ParameterError("bad on purpose")
+
+    monkeypatch.setattr(plan_cli, "_plan", failing)
+    assert main(["plan", "--json"]) == 2
+    d = json.loads(capsys.readouterr().out)
+    n = _common.MAX_LOGGED_WARNINGS
+    assert d["status"] == "error" and d["message"] == "error: bad on purpose"
+    more = f"... and {2 * (25 - n)} more logged warnings (on stderr)"
+    assert d["warnings"] == [f"warning {i}" for i in range(n)] + [more]

@@ -399,10 +399,17 @@ def test_pair_counts_say_how_many_differences_exceed_the_tolerance() -> None:
 
 
 def test_a_difference_below_the_shown_decimals_is_not_printed_as_zero() -> None:
-    """0.005 mm with the error's one decimal would read "0.0 mm": it is shown to one significant digit."""
+    """0.005 mm with the error's one decimal would read "0.0 mm": it is shown to one significant digit;
+    a difference of float noise, below 1e-6 of the unit, stays 0."""
     c, s = _verdict_and_sentence(synthetic(tracking(gap=5e-6, noise=0.0)))
     assert c.headline.median_difference == pytest.approx(5e-6)
     assert "median paired difference 0.005 mm" in s and " 0 mm" not in s
+    from quadopt.studies.report import _shown
+    from quadopt.studies.report_stats import METRICS
+
+    error = next(m for m in METRICS if m.key == "max_position_error_m")
+    assert (_shown(0.005, error), _shown(-0.005, error), _shown(1e-7, error), _shown(0.0, error)) == \
+        ("0.005", "-0.005", "0", "0")  # 1e-7 mm: float noise
 
 
 def test_higher_and_closer_to_zero_are_better_where_declared() -> None:

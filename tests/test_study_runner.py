@@ -444,7 +444,8 @@ def test_study_cli_errors_and_dry_run(tmp_path: Path) -> None:
     r = cli("study", "run", str(one), "--out", str(tmp_path / "locked"))
     assert r.returncode == 2 and "cannot open the folder's lock file" in r.stderr and "Traceback" not in r.stderr
     r = cli("study", "run", str(one), "--workers", "0", "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path))
-    assert r.returncode == 2 and r.stderr.startswith("quadopt study run: error: --workers 0 and --scheduler")
+    assert r.returncode == 2 and r.stderr.startswith("quadopt study run: error: workers (--workers 0) and a "
+                                                     "scheduler (--scheduler): choose one")
     r = cli("study", "report", str(tmp_path / "missing"))
     assert r.stderr.startswith("quadopt study report: error:")  # the command as typed, subcommand included
     bad = tmp_path / "bad.toml"

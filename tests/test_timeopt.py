@@ -349,3 +349,7 @@ def test_an_nlp_beyond_the_memory_limit_is_refused_before_it_is_built(monkeypatc
     w = np.array([[i % 2 * 1.0, 0.0, 0.0] for i in range(1000)])
     with pytest.raises(ResourceLimitError, match="timeopt's NLP .about 1003 pieces x 8 samples."):
         quadopt.generate(w, "timeopt")
+    # one segment is both the first and the last: end_pieces (3) pieces in all, as the NLP builds it
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, "0.005")  # 5 MB: above the waypoint check, below 3 x 8 x 450 kB
+    with pytest.raises(ResourceLimitError, match="timeopt's NLP .about 3 pieces x 8 samples."):
+        quadopt.generate(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]), "timeopt")

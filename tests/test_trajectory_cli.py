@@ -313,7 +313,11 @@ def test_a_refit_that_cuts_through_a_wall_is_not_exported(capsys, tmp_path) -> N
     argv = ["trajectory", "--waypoints", str(plan), "--json", "--export-crazyflie", str(csv)]
     assert main([*argv, "--world", "maze1", "--export-crazyflie-refit", "1000"]) == 4
     out = json.loads(capsys.readouterr().out)
-    assert not csv.exists() and "as refit meets an obstacle or bound of world 'maze1'" in out["warnings"][0]
+    assert not csv.exists() and "as refit enters a block of world 'maze1'" in out["warnings"][0]
+    assert main([*argv[:-3], "--export-crazyflie", str(csv), "--world", "maze1", "--export-crazyflie-refit",
+                 "1000"]) == 4  # in text: the refusal is said once, on stderr
+    text, err = capsys.readouterr()
+    assert "enters a block" not in text and err.count("enters a block") == 1
     assert main([*argv, "--world", "maze1", "--export-crazyflie-refit", "0.05"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert csv.exists() and out["export_crazyflie_refit"] and not out.get("warnings")

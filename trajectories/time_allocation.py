@@ -20,12 +20,13 @@ the result so its peak acceleration equals their ``accel`` (and its peak speed s
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.optimize
 
-from quadopt.errors import ParameterError
+from quadopt.errors import ParameterError, TrajectoryError
 from quadopt.trajectories._spline_kernel import build_system, cost_and_gradient, knot_values, solve_exact
 
 __all__ = ["trapezoid_time", "heuristic_durations", "optimise_durations", "AllocationResult", "segment_cost"]
@@ -131,7 +132,10 @@ def optimise_durations(waypoints: np.ndarray, durations: np.ndarray, order: int,
 
     def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
         t = t0 * np.exp(x)
-        c, g = segment_cost(w, t, order)
+        try:
+            c, g = segment_cost(w, t, order)
+        except TrajectoryError:  # a candidate whose system is too ill-conditioned to solve: not a step to take
+            return math.inf, np.zeros_like(x)
         return (c + rho * t.sum()) / j0, (g + rho) * t / j0
 
     lim = np.log(max_ratio)
@@ -140,7 +144,7 @@ def optimise_durations(waypoints: np.ndarray, durations: np.ndarray, order: int,
                                   options={"maxiter": int(max_iterations), "ftol": 1e-10, "gtol": 1e-7})
     t1 = t0 * np.exp(res.x)
     j1 = float(res.fun) * j0
-    if not j1 < j0:  # never return worse than the start
+    if not j1 < j0:  # never return worse than the start (nor a candidate that could not be solved)
         t1, j1 = t0.copy(), j0
     logger.debug("time allocation: J %.6g -> %.6g in %d iterations (%s)", j0, j1, res.nit, res.message)
     return AllocationResult(t1, j0, j1, rho, int(res.nit), bool(res.success), str(res.message))

@@ -265,6 +265,15 @@ def _params() -> tuple[ParamSpec, ...]:
     )
 
 
+def _piece_counts(n_segments: int, pieces_per_segment: int, end_pieces: int) -> np.ndarray:
+    """Pieces of each segment in the refined NLP: ``end_pieces`` in the first and last segments
+    (where the rest conditions leave one piece no freedom to ramp), ``pieces_per_segment``
+    elsewhere, never fewer than ``pieces_per_segment``."""
+    counts = np.full(n_segments, pieces_per_segment, dtype=np.int64)
+    counts[[0, -1]] = max(end_pieces, pieces_per_segment)
+    return counts
+
+
 @dataclass(frozen=True, slots=True)
 class _Guess:
     """A start of the NLP, in its variables (internal)."""
@@ -380,8 +389,8 @@ class TimeOptimal:
         name = self.spec.name
         w = check_waypoints(waypoints)
         yaw = check_yaw(yaw, name)
-        n_pieces = (w.shape[0] - 1) * int(p.pieces_per_segment) + 2 * max(int(p.end_pieces) - int(p.pieces_per_segment),
-                                                                           0)
+        # estimated on the waypoints given: a repair of the guess (an inserted waypoint) adds a little
+        n_pieces = int(_piece_counts(w.shape[0] - 1, int(p.pieces_per_segment), int(p.end_pieces)).sum())
         check_memory(f"timeopt's NLP (about {n_pieces} pieces x {int(p.samples_per_piece)} samples)",
                      n_pieces * int(p.samples_per_piece) * NLP_BYTES_PER_SAMPLE,
                      "use minsnap, fewer waypoints, or fewer samples_per_piece")
@@ -416,8 +425,7 @@ class TimeOptimal:
         # then the pieces split exactly (end_pieces in the first and last segments, where the
         # rest conditions leave one piece no freedom; pieces_per_segment elsewhere) and re-solved
         n = guess_traj.waypoints.shape[0] - 1
-        counts = np.full(n, int(p.pieces_per_segment))
-        counts[[0, -1]] = max(int(p.end_pieces), int(p.pieces_per_segment))
+        counts = _piece_counts(n, int(p.pieces_per_segment), int(p.end_pieces))
 
         stages = [np.ones(n, dtype=np.int64)] + ([counts] if np.any(counts > 1) else [])
         best: _Stage | None = None

@@ -20,12 +20,13 @@ import json
 import logging
 import os
 import pkgutil
+import select
 import sys
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from quadopt.cli._common import collecting_warnings
+from quadopt.cli._common import collecting_warnings, with_logged_warnings
 from quadopt.errors import QuadoptError
 from quadopt.native_output import reserved_stdout
 from quadopt.resources import MEMORY_LIMIT_ENV
@@ -98,9 +99,15 @@ def main(argv: list[str] | None = None) -> int:
     level = logging.WARNING - 10 * min(args.verbose, 2)
     # library messages are led by their component's name, so the format adds only the level
     logging.basicConfig(level=level, format="%(levelname)s: %(message)s", stream=sys.stderr)
+    with collecting_warnings():  # also around _failed: an error's JSON object has the warnings too
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the parsed command; every failure becomes its exit code and one message (:func:`_failed`)."""
     try:
         # under --json, stdout holds the one JSON object: native libraries' output goes to stderr
-        with reserved_stdout(bool(getattr(args, "json", False))), collecting_warnings():
+        with reserved_stdout(bool(getattr(args, "json", False))):
             return int(args.func(args) or 0)
     except QuadoptError as exc:
         return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")
@@ -111,9 +118,12 @@ def main(argv: list[str] | None = None) -> int:
                        "a shorter duration")
     except KeyboardInterrupt as exc:  # a command may say what was kept
         return _failed(args, 130, f"interrupted: {exc}" if str(exc) else "interrupted")
-    except BrokenPipeError:  # the reader of stdout left (`| head`): nothing more to say to it
-        _silence_stdout()
-        return EXIT_BROKEN_PIPE
+    except BrokenPipeError as exc:
+        if _reader_left(sys.stdout):  # the reader of stdout left (`| head`): nothing more to say to it
+            _silence_stdout()
+            return EXIT_BROKEN_PIPE
+        # another pipe broke (a plugin's own, or stderr written around quadopt.outputs.safe_stderr)
+        return _failed(args, EXIT_BROKEN_PIPE, f"error: a pipe the command wrote to was closed by its reader: {exc}")
     except Exception as exc:
         logging.getLogger(__name__).debug("traceback", exc_info=True)
         if isinstance(exc, OSError) and _machine_error(exc):  # a full disk, a permission, a user's path
@@ -127,8 +137,9 @@ def _failed(args: argparse.Namespace, code: int, message: str) -> int:
     name = command_name(args)
     _say(sys.stderr, f"{name}: {message}\n")
     if getattr(args, "json", False):
-        _say(sys.stdout, json.dumps({"status": "error" if code != 130 else "interrupted", "exit_code": code,
-                                     "command": name, "message": message}) + "\n")
+        obj = with_logged_warnings({"status": "error" if code != 130 else "interrupted", "exit_code": code,
+                                    "command": name, "message": message})
+        _say(sys.stdout, json.dumps(obj) + "\n")
     return code
 
 
@@ -143,6 +154,17 @@ def _say(stream: Any, text: str) -> None:
             _silence_stdout()
     except (AttributeError, OSError, ValueError):  # None (closed at start), /dev/full, closed file
         pass
+
+
+def _reader_left(stream: Any) -> bool:
+    """Whether ``stream`` is a pipe whose reader has closed it (poll reports an error on its write
+    end); True when that cannot be told, as a broken pipe is most likely stdout's."""
+    try:
+        poller = select.poll()
+        poller.register(stream.fileno(), select.POLLOUT)
+        return any(ev & (select.POLLERR | select.POLLHUP) for _, ev in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll (Windows), no descriptor, closed
+        return True
 
 
 def _silence_stdout() -> None:

@@ -18,8 +18,8 @@ from quadopt.jsonable import to_jsonable
 from quadopt.outputs import FIGURE_FORMATS, check_output_dir, check_output_file
 from quadopt.planning import REPORT_MARGIN_M, REPORT_RESOLUTION_M
 
-__all__ = ["print_json", "collecting_warnings", "MAX_LOGGED_WARNINGS", "parse_params", "check_figure_file",
-           "check_output_dir", "add_plant_option",
+__all__ = ["print_json", "collecting_warnings", "with_logged_warnings", "MAX_LOGGED_WARNINGS", "parse_params",
+           "check_figure_file", "check_output_dir", "add_plant_option",
            "add_world_options", "add_controller_options", "resolution_arg"]
 
 
@@ -28,15 +28,23 @@ MAX_LOGGED_WARNINGS = 20
 
 
 class _LoggedWarnings(logging.Handler):
-    """The distinct messages logged at WARNING or above while a command runs."""
+    """The first :data:`MAX_LOGGED_WARNINGS` distinct messages logged at WARNING or above while a
+    command runs, and how many more were logged after them (memory stays bounded)."""
 
     def __init__(self) -> None:
         super().__init__(logging.WARNING)
         self.messages: dict[str, None] = {}
+        self.n_more = 0
 
     def emit(self, record: logging.LogRecord) -> None:
         try:
-            self.messages[record.getMessage()] = None
+            text = record.getMessage()
+            if text in self.messages:
+                return
+            if len(self.messages) < MAX_LOGGED_WARNINGS:
+                self.messages[text] = None
+            else:
+                self.n_more += 1
         except Exception:  # noqa: BLE001 - a malformed log call must not break the command
             self.handleError(record)
 
@@ -46,9 +54,9 @@ _COLLECTOR: ContextVar[_LoggedWarnings | None] = ContextVar("quadopt_logged_warn
 
 @contextlib.contextmanager
 def collecting_warnings() -> Iterator[None]:
-    """Collect what is logged at WARNING or above (it still goes to stderr) so that
+    """Collect what is logged at WARNING or above in this process (it still goes to stderr) so that
     :func:`print_json` repeats it in the object's ``warnings``: under ``--json`` a warning is
-    never only on stderr."""
+    never only on stderr. What pool or Dask workers log stays on their stderr."""
     handler = _LoggedWarnings()
     root = logging.getLogger()
     root.addHandler(handler)
@@ -60,20 +68,24 @@ def collecting_warnings() -> Iterator[None]:
         root.removeHandler(handler)
 
 
-def print_json(obj: Any) -> None:
-    """Print one JSON object on stdout; a mapping gets the warnings logged so far (inside
-    :func:`collecting_warnings`) appended to its ``warnings`` list, each once."""
+def with_logged_warnings(obj: dict[str, Any]) -> dict[str, Any]:
+    """``obj`` with the warnings logged so far (inside :func:`collecting_warnings`) appended to its
+    ``warnings`` list, each once; ``obj`` itself when none were logged."""
     handler = _COLLECTOR.get()
-    if isinstance(obj, dict) and handler is not None and handler.messages:
-        own = list(obj.get("warnings") or [])
-        logged = [m for m in handler.messages if m not in own]
-        extra = logged[MAX_LOGGED_WARNINGS:]
-        own += logged[:MAX_LOGGED_WARNINGS]
-        if extra:
-            own.append(f"... and {len(extra)} more logged warnings (on stderr)")
-        obj = {**obj, "warnings": own}
-    if sys.stdout is None:  # closed when the command started
-        raise OutputError("stdout is closed: the JSON object cannot be printed")
+    if handler is None or not handler.messages:
+        return obj
+    own = list(obj.get("warnings") or [])
+    own += [m for m in handler.messages if m not in own]
+    if handler.n_more:
+        own.append(f"... and {handler.n_more} more logged warnings (on stderr)")
+    return {**obj, "warnings": own}
+
+
+def print_json(obj: Any) -> None:
+    """Print one JSON object on stdout; a mapping gets the logged warnings
+    (:func:`with_logged_warnings`)."""
+    if isinstance(obj, dict):
+        obj = with_logged_warnings(obj)
     sys.stdout.write(json.dumps(to_jsonable(obj)) + "\n")
 
 
@@ -147,7 +159,7 @@ def write_export(traj: Any, args: argparse.Namespace, world: Any = None) -> tupl
         OutputError: the file could not be written (nothing was).
     """
     from quadopt.crazyflie import export_crazyflie
-    from quadopt.errors import InfeasibleExportError, OutputError
+    from quadopt.errors import InfeasibleExportError
 
     try:
         res = export_crazyflie(traj, args.export_crazyflie,

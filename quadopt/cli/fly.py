@@ -19,6 +19,7 @@ from quadopt.cli._common import (
     write_export,
 )
 from quadopt.cli._progress import busy
+from quadopt.outputs import safe_stderr
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -118,19 +119,20 @@ def run(args: argparse.Namespace) -> int:
             f"tracking: RMSE {s['position_rmse_m']:.3f} m, max {s['max_position_error_m']:.3f} m, "
             f"min clearance {s['min_clearance_m']:.3f} m, reached goal: {s['reached_goal']}\n")
         for w in warnings:
-            sys.stdout.write(f"warning: {w}\n")
+            if w != refused:  # said once, on stderr, below
+                sys.stdout.write(f"warning: {w}\n")
         if "export_crazyflie" in s:
             sys.stdout.write(export_line(s))
         for path in written:
             sys.stdout.write(f"wrote {path}\n")
     if result.status is FlyStatus.NO_PATH:
-        sys.stderr.write(f"quadopt fly: no path: {result.message}\n")
+        safe_stderr.write(f"quadopt fly: no path: {result.message}\n")
         return EXIT_NO_PATH
     if result.status is not FlyStatus.SUCCESS:
-        sys.stderr.write(f"quadopt fly: {result.status.value}: {result.message}\n")
+        safe_stderr.write(f"quadopt fly: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
     if refused is not None:  # the file asked for was not written
-        sys.stderr.write(f"quadopt fly: {refused}\n")
+        safe_stderr.write(f"quadopt fly: {refused}\n")
         return EXIT_FAILED
     return EXIT_OK
 

@@ -9,6 +9,7 @@ import sys
 from quadopt.cli import EXIT_NO_PATH, EXIT_OK
 from quadopt.cli._common import add_world_options, check_figure_file, parse_params, print_json, resolution_arg
 from quadopt.cli._progress import busy
+from quadopt.outputs import safe_stderr
 
 logger = logging.getLogger(__name__)
 
@@ -103,6 +104,6 @@ def _plan(args: argparse.Namespace) -> int:
     if args.plot and not args.json:
         sys.stdout.write(f"wrote {args.plot}\n")
     if not result.success:
-        sys.stderr.write(f"quadopt plan: no path: {result.message}\n")
+        safe_stderr.write(f"quadopt plan: no path: {result.message}\n")
         return EXIT_NO_PATH
     return EXIT_OK

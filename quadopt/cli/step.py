@@ -8,6 +8,7 @@ import sys
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.cli._common import add_controller_options, add_plant_option, check_figure_file, parse_params, print_json
+from quadopt.outputs import safe_stderr
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -81,6 +82,6 @@ def run(args: argparse.Namespace) -> int:
     if args.plot and not args.json:
         sys.stdout.write(f"wrote {args.plot}\n")
     if not r.success:
-        sys.stderr.write(f"quadopt step: {r.status.value}: {r.message}\n")
+        safe_stderr.write(f"quadopt step: {r.status.value}: {r.message}\n")
         return EXIT_FAILED
     return EXIT_OK

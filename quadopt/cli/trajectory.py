@@ -19,6 +19,7 @@ from quadopt.cli._common import (
     resolution_arg,
     write_export,
 )
+from quadopt.outputs import safe_stderr
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -177,11 +178,12 @@ def _trajectory(args: argparse.Namespace) -> int:
         if "export_crazyflie" in out:
             sys.stdout.write("  " + export_line(out))
         for w in out.get("warnings", []):
-            sys.stdout.write(f"warning: {w}\n")
+            if w != refused:  # said once, on stderr, below
+                sys.stdout.write(f"warning: {w}\n")
     if not result.success:
-        sys.stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
+        safe_stderr.write(f"quadopt trajectory: {result.status.value}: {result.message}\n")
         return EXIT_FAILED
     if refused is not None:  # the file asked for was not written
-        sys.stderr.write(f"quadopt trajectory: {refused}\n")
+        safe_stderr.write(f"quadopt trajectory: {refused}\n")
         return EXIT_FAILED
     return EXIT_OK
