@@ -62,7 +62,11 @@ class Contact:
     clearance_m: float
 
     def describe(self, world: World) -> str:
-        """One phrase: what the trajectory meets, where and when."""
+        """One phrase: what the trajectory meets, where and when.
+
+        Args:
+            world: the world checked (named in the phrase).
+        """
         where = f"near {np.round(self.position, 3).tolist()} at t = {self.t:.2f} s"
         if self.leaves_bounds:
             return f"leaves the bounds of world {world.name!r} {where}"
@@ -73,6 +77,11 @@ class Contact:
 def first_contact(traj: Trajectory, world: World, step_m: float = WORLD_CHECK_STEP_M) -> Contact | None:
     """The earliest time ``traj`` leaves ``world``'s bounds or meets one of its (un-inflated)
     blocks, or None when it keeps inside and clear everywhere (module docstring: how, exactly).
+
+    Args:
+        traj: the trajectory (positions in m, world frame).
+        world: its world.
+        step_m: arc length between the first samples of the block check, m.
 
     Raises:
         ParameterError: ``step_m`` is not a positive finite number.
