@@ -120,9 +120,9 @@ class RunRecord:
 
 def _shared_keys(value: Any, keys: dict[str, str]) -> Any:
     """``value`` with the keys of its (nested) objects taken from ``keys``, one string each."""
-    if isinstance(value, dict):
-        return {keys.setdefault(k, k): _shared_keys(v, keys) for k, v in value.items()}
-    return value
+    if not isinstance(value, dict):
+        return value
+    return {keys.setdefault(k, k): _shared_keys(v, keys) if isinstance(v, dict) else v for k, v in value.items()}
 
 
 class RecordStore:

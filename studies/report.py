@@ -44,7 +44,7 @@ from quadopt.studies.report_stats import (
     Verdict,
     analyse,
     decimals_for,
-    dotted_name,
+    flat_metrics,
     format_mean_spread,
     format_number,
     runs_from_records,
@@ -101,24 +101,12 @@ def load_records(out_dir: Path) -> tuple[list[RunRecord], dict[str, Any]]:
     return recs, info
 
 
-def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flatten(dotted_name(prefix, k), v, out)
-    elif isinstance(value, list):
-        out[prefix] = json.dumps(value)
-    else:
-        out[prefix] = value
-
-
 def _row(rec: RunRecord) -> dict[str, Any]:
     row: dict[str, Any] = {k: getattr(rec, k) for k in _RECORD_COLUMNS}
     for k, v in rec.params.items():  # blank where it does not apply (another plugin's own parameter)
         row[k] = None if not applies(rec.params, k) else json.dumps(v) if isinstance(v, list) else v
-    flat: dict[str, Any] = {}
-    _flatten("", rec.metrics, flat)
-    for k, v in flat.items():
-        row.setdefault(k, v)
+    for k, v in flat_metrics(rec.metrics).items():
+        row.setdefault(k, json.dumps(v) if isinstance(v, list) else v)
     return row
 
 

@@ -57,7 +57,7 @@ from quadopt.errors import StudyError
 
 __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
            "PARETO_METRICS", "MIN_PAIRS",
-           "smallest_signed_rank_p", "ALPHA", "Run", "dotted_name", "runs_from_records", "StudyDesign",
+           "smallest_signed_rank_p", "ALPHA", "Run", "dotted_name", "flat_metrics", "runs_from_records", "StudyDesign",
            "study_design",
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
@@ -232,16 +232,30 @@ def dotted_name(prefix: str, key: Any) -> str:
     return f"{prefix}.{key}" if prefix else str(key)
 
 
-def _flat_numbers(prefix: str, value: Any, out: dict[str, float]) -> None:
-    if isinstance(value, dict):
-        for k, v in value.items():
-            _flat_numbers(dotted_name(prefix, k), v, out)
-    elif value is None:
-        out[prefix] = math.nan
-    else:
-        x = _number(value)
-        if x is not None:
-            out[prefix] = x
+def flat_metrics(metrics: Mapping[str, Any], prefix: str = "", out: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``metrics`` with nested objects flattened to dotted names (``mae_m.x``; :func:`dotted_name`),
+    every other value as it is (numbers, strings, lists, None).
+
+    Args:
+        metrics: a record's metrics (SI values; nested objects allowed).
+        prefix: the dotted name of ``metrics`` itself ("" at the top).
+        out: the mapping to fill (a new one by default); returned.
+    """
+    out = {} if out is None else out
+    for k, v in metrics.items():
+        name = dotted_name(prefix, k) if prefix or not isinstance(k, str) else k
+        if isinstance(v, dict):
+            flat_metrics(v, name, out)
+        else:
+            out[name] = v
+    return out
+
+
+def _numbers(flat: Mapping[str, Any]) -> dict[str, float]:
+    """The numbers of a :func:`flat_metrics` mapping as floats, None as NaN (a bool, a string or a
+    list is not a number)."""
+    return {k: math.nan if v is None else float(v) for k, v in flat.items()
+            if v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))}
 
 
 def _hashable(v: Any) -> Hashable:
@@ -253,10 +267,9 @@ def runs_from_records(records: Iterable[Any]) -> tuple[Run, ...]:
     ``run_id``, ``repeat``, ``status``, ``params`` and ``metrics``), in the order given."""
     out = []
     for r in records:
-        flat: dict[str, float] = {}
-        _flat_numbers("", dict(r.metrics or {}), flat)
         out.append(Run(run_id=str(r.run_id), repeat=int(r.repeat), status=str(r.status),
-                       params={k: _hashable(v) for k, v in dict(r.params).items()}, metrics=flat))
+                       params={k: _hashable(v) for k, v in dict(r.params).items()},
+                       metrics=_numbers(flat_metrics(r.metrics or {}))))
     return tuple(out)
 
 
