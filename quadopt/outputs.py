@@ -58,6 +58,11 @@ class SafeStream:
         except (AttributeError, OSError, ValueError):
             pass
 
+    @property
+    def encoding(self) -> str:
+        """The stream's encoding (utf-8 when it has none), so a progress bar draws its own glyphs."""
+        return str(getattr(self._get(), "encoding", None) or "utf-8")
+
     def isatty(self) -> bool:
         """Whether the stream is a terminal (False when it cannot say)."""
         try:

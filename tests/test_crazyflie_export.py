@@ -313,7 +313,7 @@ def test_first_contact_finds_a_thin_wall_between_samples_and_passes_a_near_miss(
     hit = first_contact(line, wall)
     assert hit is not None and not hit.leaves_bounds
     assert hit.position[0] == pytest.approx(2.0015, abs=1e-6) and hit.t == pytest.approx(hit.position[0])
-    assert 0 <= hit.clearance_m <= CONTACT_RESOLUTION_M and "touches a block" in hit.describe(wall)
+    assert 0 <= hit.clearance_m <= CONTACT_RESOLUTION_M and "meets a block" in hit.describe(wall)
     beside = World.from_dict({"bounds": {"extents": [-1, 5, -1, 3, 0, 2]},
                               "blocks": [{"extents": [2.0, 2.1, 1.01, 3, 0, 2]}]})
     assert first_contact(line, beside) is None
@@ -345,7 +345,8 @@ def test_first_contact_lets_a_flight_start_and_end_on_a_bound_face() -> None:
 
 def test_first_contact_finds_a_bound_left_between_samples_exactly() -> None:
     """z(t) = 1 + 4 h t (1 - t) on t in [0, 1] peaks at 1 + h at t = 0.5 (analytic): with h = 1.00001
-    it leaves the upper bound z = 2 by 10 µm there, which no 5 mm sampling need see; with
+    it leaves the upper bound z = 2 by 10 µm there (first crossing the face at t < 0.5), which no 5 mm
+    sampling need see; with
     h = 0.99999 it stays 10 µm inside and is clear."""
     def arc(h: float) -> Trajectory:
         c = np.zeros((1, 3, 4))
@@ -353,8 +354,9 @@ def test_first_contact_finds_a_bound_left_between_samples_exactly() -> None:
         c[0, 1, 2], c[0, 2, 2] = 4 * h, -4 * h
         return Trajectory.from_local_coefficients(np.array([1.0]), c)
     world = World.from_dict({"bounds": {"extents": [0, 1, 0, 2, 0, 2]}})
-    hit = first_contact(arc(1.00001), world)
-    assert hit is not None and hit.leaves_bounds and hit.t == pytest.approx(0.5)
+    hit = first_contact(arc(1.00001), world)  # crosses the face (by the 1 um tolerance) just before the peak
+    assert hit is not None and hit.leaves_bounds and 0.49 < hit.t < 0.5
+    assert hit.position[2] == pytest.approx(2 + BOUNDS_TOLERANCE_M, abs=1e-9)
     assert hit.clearance_m == pytest.approx(-1e-5, rel=1e-6) and "leaves the bounds" in hit.describe(world)
     assert first_contact(arc(0.99999), world) is None
 
@@ -391,6 +393,78 @@ def test_first_contact_is_never_later_than_a_dense_sample_finds_and_never_claims
         if not hit.leaves_bounds:  # the contact point is on (within the resolution of) a block
             assert world.clearance(move.position(hit.t), bounds=False) <= CONTACT_RESOLUTION_M * 1.01
     assert found >= 8 and clear >= 8, (found, clear)  # both branches were exercised
+
+
+def _polyline(points: list[list[float]], durations: list[float]) -> Trajectory:
+    """Straight pieces between ``points`` in ``durations``: the velocity jumps at every breakpoint."""
+    p = np.asarray(points, dtype=float)
+    c = np.zeros((len(durations), 2, 4))
+    c[:, 0, :3] = p[:-1]
+    c[:, 1, :3] = (p[1:] - p[:-1]) / np.asarray(durations)[:, None]
+    return Trajectory.from_local_coefficients(np.asarray(durations, dtype=float), c)
+
+
+def test_first_contact_sees_a_thin_wall_just_after_a_jump_in_velocity() -> None:
+    """1 cm at 1 cm/s, then 1 m at 1 m/s: a 10 um wall just past the breakpoint. A speed bound taken
+    across the breakpoint (slow before, fast after) missed it in 194 of 200 cases; checked piece by
+    piece it is found every time, no later than 2 million samples find it."""
+    for d0 in np.linspace(1.0, 1.01, 25):
+        move = _polyline([[0, 0, 0], [0.01, 0, 0], [1.01, 0, 0]], [d0, 1.0])
+        x = 0.01 + 0.0012 + 0.001 * (d0 - 1.0) * 100
+        world = World.from_dict({"bounds": {"extents": [-1, 2, -1, 1, -1, 1]},
+                                 "blocks": [{"extents": [x - 5e-6, x + 5e-6, -0.5, 0.5, -0.5, 0.5]}]})
+        hit = first_contact(move, world)
+        t = np.linspace(0.0, move.t_end, 2_000_001)
+        inside = np.flatnonzero(world.clearance(move.position(t), bounds=False) < 0)
+        assert hit is not None and inside.size and hit.t <= t[inside[0]] and hit.position[0] == \
+            pytest.approx(x - 5e-6, abs=1e-6), (d0, hit)
+
+
+def test_first_contact_sees_both_sides_of_a_jump_in_position() -> None:
+    """Trajectories may jump at a breakpoint: a hold inside a block between two holds outside it is
+    met at its start (clearance -0.25 m, analytic); a piece that leaves the bounds only towards its
+    right end (x = 2 t reaches 2, the bound is 1.5) before jumping back is caught where it crosses
+    the face, t = 0.75 s."""
+    world = World.from_dict({"bounds": {"extents": [-2, 2, -2, 2, 0, 2]},
+                             "blocks": [{"extents": [0.5, 1.0, -0.5, 0.5, 0, 1]}]})
+    c = np.zeros((3, 1, 4))
+    c[:, 0, :3] = [[0, 0, 0.5], [0.75, 0, 0.5], [1.5, 0, 0.5]]
+    hit = first_contact(Trajectory.from_local_coefficients([1.0, 1.0, 1.0], c), world)
+    assert hit is not None and hit.t == 1.0 and hit.clearance_m == pytest.approx(-0.25)
+    c = np.zeros((2, 2, 4))
+    c[0, 1, 0], c[1, 0, 0] = 2.0, 0.5
+    hit = first_contact(Trajectory.from_local_coefficients([1.0, 1.0], c),
+                        World.from_dict({"bounds": {"extents": [-1, 1.5, -1, 1, -1, 1]}}))
+    assert hit is not None and hit.leaves_bounds and hit.t == pytest.approx(0.75, abs=1e-6)
+    assert hit.clearance_m == pytest.approx(-0.5)
+
+
+def test_first_contact_reports_where_a_bound_is_crossed_not_where_the_path_peaks() -> None:
+    """x = 2 t - t^2 / 3 peaks at 3 m at t = 3 s; with the bound at 1.5 m it crosses the face at
+    t = 3 - sqrt(4.5) = 0.879 s (analytic), not at the peak."""
+    c = np.zeros((1, 3, 4))
+    c[0, 1, 0], c[0, 2, 0] = 2.0, -1.0 / 3.0
+    hit = first_contact(Trajectory.from_local_coefficients([6.0], c),
+                        World.from_dict({"bounds": {"extents": [-1, 1.5, -1, 1, -1, 1]}}))
+    assert hit is not None and hit.leaves_bounds and hit.t == pytest.approx(3 - math.sqrt(4.5), abs=1e-5)
+    assert hit.clearance_m == pytest.approx(-1.5)
+
+
+def test_first_contact_work_is_bounded_along_a_face(monkeypatch) -> None:
+    """A line 0.2 um above a block's top for 3 m cannot be proven clear at 0.1 um resolution within
+    the probe budget: it is reported as not proven clear (no unbounded halving: 4 GB before), while
+    10 um above it is proven clear and a line resting on the face (5.6e-17 m above) meets it."""
+    import quadopt.contact as contact
+    from quadopt.trajectory import line as straight
+
+    monkeypatch.setattr(contact, "MAX_PROBES", 300_000)
+    world = World.from_dict({"bounds": {"extents": [-1, 20, -1, 1, 0, 1]},
+                             "blocks": [{"extents": [0, 20, -1, 1, 0, 0.3]}]})
+    hit = first_contact(straight([0, 0, 0.3 + 2e-7], [3, 0, 0.3 + 2e-7], 1.5), world)
+    assert hit is not None and not hit.proven and "not proven clear" in hit.describe(world)
+    assert first_contact(straight([0, 0, 0.3 + 1e-5], [3, 0, 0.3 + 1e-5], 1.5), world) is None
+    hit = first_contact(straight([0, 0, 0.1 + 0.2], [3, 0, 0.1 + 0.2], 1.5), world)
+    assert hit is not None and hit.proven and hit.t == 0.0
 
 
 def test_first_contact_of_a_hover_and_a_bad_step() -> None:

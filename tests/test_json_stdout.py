@@ -220,3 +220,17 @@ def test_the_safe_stderr_stream_drops_what_it_cannot_write(capsys) -> None:
             assert s.write("x" * 10000) == 10000
             s.flush()
             assert s.isatty() is False
+            assert isinstance(s.encoding, str) and s.encoding
+    assert SafeStream(lambda: None).encoding == "utf-8"  # a progress bar on it draws its own glyphs
+
+
+def test_a_broken_pipe_that_is_not_stdout_s_is_bad_input_with_its_json() -> None:
+    """A command that meets a broken pipe of its own (a plugin's, a helper process's stdin) while
+    stdout is fine: exit 2 and the error object on stdout; exit 141 is only for stdout's reader."""
+    code = ("import sys\nfrom quadopt.cli import main\nfrom quadopt.cli import plan as plan_cli\n"
+            "def failing(args):\n    raise BrokenPipeError(32, 'Broken pipe')\n"
+            "plan_cli._plan = failing\nsys.exit(main(['plan', '--json']))\n")
+    cp = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    d = json.loads(cp.stdout)
+    assert cp.returncode == 2 and d["exit_code"] == 2, (cp.returncode, cp.stdout, cp.stderr)
+    assert "a pipe the command wrote to was closed by its reader" in d["message"]

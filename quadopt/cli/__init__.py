@@ -122,8 +122,9 @@ def _run(args: argparse.Namespace) -> int:
         if _reader_left(sys.stdout):  # the reader of stdout left (`| head`): nothing more to say to it
             _silence_stdout()
             return EXIT_BROKEN_PIPE
-        # another pipe broke (a plugin's own, or stderr written around quadopt.outputs.safe_stderr)
-        return _failed(args, EXIT_BROKEN_PIPE, f"error: a pipe the command wrote to was closed by its reader: {exc}")
+        # another pipe broke (a plugin's own, or stderr written around quadopt.outputs.safe_stderr): the
+        # machine's or the user's setup, as a full disk is
+        return _failed(args, EXIT_BAD_INPUT, f"error: a pipe the command wrote to was closed by its reader: {exc}")
     except Exception as exc:
         logging.getLogger(__name__).debug("traceback", exc_info=True)
         if isinstance(exc, OSError) and _machine_error(exc):  # a full disk, a permission, a user's path
