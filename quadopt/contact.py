@@ -121,6 +121,11 @@ def _ends(coeffs: np.ndarray, durations: np.ndarray, nu: int) -> tuple[np.ndarra
     return (_piece_derivative(coeffs, piece, np.zeros(n), nu), _piece_derivative(coeffs, piece, durations, nu))
 
 
+def _axis_poly(traj: Trajectory, axis: int) -> PPoly:
+    """The position along ``axis`` (0 x, 1 y, 2 z) as a one-output PPoly, m."""
+    return PPoly(traj.ppoly.c[:, :, axis], traj.breaks, extrapolate=False)
+
+
 def _roots_in_pieces(poly: PPoly, breaks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Real roots of ``poly`` (finite ones) and the piece each lies in."""
     r = poly.roots(discontinuity=False, extrapolate=False)
@@ -135,7 +140,7 @@ def _bounds_contact(traj: Trajectory, coeffs: np.ndarray, world: World) -> Conta
     start, end = _ends(coeffs, dur, 0)
     first: tuple[float, float] | None = None  # (t, signed distance at the worst extreme)
     for axis in range(3):
-        poly = PPoly(traj.ppoly.c[:, :, axis], breaks, extrapolate=False)
+        poly = _axis_poly(traj, axis)
         t = [breaks[:-1], breaks[1:]]
         v = [start[:, axis], end[:, axis]]
         if coeffs.shape[1] > 2:
@@ -172,8 +177,7 @@ def _piece_accel_bound(traj: Trajectory, coeffs: np.ndarray) -> np.ndarray:
     peak = np.maximum(np.abs(a0), np.abs(a1))  # (n, 3)
     if coeffs.shape[1] > 4:  # the jerk has roots only from degree 4 on
         for axis in range(3):
-            poly = PPoly(traj.ppoly.c[:, :, axis], breaks, extrapolate=False)
-            r, piece = _roots_in_pieces(poly.derivative(3), breaks)
+            r, piece = _roots_in_pieces(_axis_poly(traj, axis).derivative(3), breaks)
             if r.size:
                 a = np.abs(_piece_derivative(coeffs, piece, r - breaks[piece], 2)[:, axis])
                 np.maximum.at(peak[:, axis], piece, a)
@@ -206,12 +210,13 @@ def _block_contact(traj: Trajectory, coeffs: np.ndarray, world: World, step_m: f
     probes = 2 * piece.size
     first: Contact | None = None
 
-    def contact_at(k: int, ta_: np.ndarray, ca_: np.ndarray, cb_: np.ndarray, pc: np.ndarray,
-                   proven: bool = True) -> Contact:
-        i = k
-        t = float(t0[pc[i]] + ta_[i])
-        pos = _piece_derivative(coeffs, pc[i:i + 1], ta_[i:i + 1], 0)[0]
-        return Contact(t, pos, False, float(min(ca_[i], cb_[i])), proven)
+    def earliest(i: int, proven: bool = True) -> Contact:
+        """The contact at open interval ``i``, or the one found before when that is no later."""
+        t = float(t0[piece[i]] + ta[i])
+        if first is not None and first.t <= t:
+            return first
+        pos = _piece_derivative(coeffs, piece[i:i + 1], ta[i:i + 1], 0)[0]
+        return Contact(t, pos, False, float(min(ca[i], cb[i])), proven)
 
     while True:
         dt = tb - ta
@@ -226,12 +231,9 @@ def _block_contact(traj: Trajectory, coeffs: np.ndarray, world: World, step_m: f
         head = slice(0, min(_CHUNK, piece.size))  # the earliest open intervals (kept in time order)
         met = (ca[head] <= 0) | (arc[head] < CONTACT_RESOLUTION_M)
         if met.any():
-            k = int(np.flatnonzero(met)[0])  # the earliest: they are in time order
-            hit = contact_at(k, ta, ca, cb, piece)
-            first = hit if first is None or hit.t < first.t else first
+            first = earliest(int(np.flatnonzero(met)[0]))  # the first met: they are in time order
         if probes >= MAX_PROBES:
-            hit = contact_at(0, ta, ca, cb, piece, proven=False)
-            return hit if first is None or hit.t < first.t else first
+            return earliest(0, proven=False)
         split = np.flatnonzero(~met)
         rest = slice(head.stop, None)
         p, lo, hi = piece[head][split], ta[head][split], tb[head][split]
