@@ -16,10 +16,11 @@ with a warning, so its run counts as not done and is run again.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from quadopt.jsonable import read_bytes_limited, to_jsonable
 from quadopt.outputs import write_json
 
 __all__ = ["RunRecord", "RUNS_DB", "LEGACY_RUNS_DIR", "STUDY_FILE", "RecordStore", "read_records", "read_statuses",
-           "read_study_file", "write_study_file", "TIMING_METRICS"]
+           "read_study_file", "write_study_file", "TIMING_METRICS", "flat_metrics", "dotted_name"]
 
 logger = logging.getLogger(__name__)
 
@@ -118,11 +119,49 @@ class RunRecord:
         return cls(**known, extra=extra)
 
 
+@functools.lru_cache(maxsize=4096)
+def dotted_name(prefix: str, key: Any) -> str:
+    """The flat name of ``key`` inside the metric ``prefix`` (``mae_m.x``; ``key`` alone at the
+    top): one string per name, however many records carry it (records read back share them)."""
+    return f"{prefix}.{key}" if prefix else str(key)
+
+
+def flat_metrics(metrics: Mapping[str, Any], prefix: str = "", out: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``metrics`` with nested objects flattened to dotted names (``mae_m.x``; :func:`dotted_name`),
+    every other value as it is (numbers, strings, lists, None).
+
+    Args:
+        metrics: a record's metrics (SI values; nested objects allowed).
+        prefix: the dotted name of ``metrics`` itself ("" at the top).
+        out: the mapping to fill (a new one by default); returned.
+    """
+    out = {} if out is None else out
+    for k, v in metrics.items():
+        name = dotted_name(prefix, k)
+        if isinstance(v, dict):
+            flat_metrics(v, name, out)
+        else:
+            out[name] = v
+    return out
+
+
 def _shared_keys(value: Any, keys: dict[str, str]) -> Any:
     """``value`` with the keys of its (nested) objects taken from ``keys``, one string each."""
     if not isinstance(value, dict):
         return value
     return {keys.setdefault(k, k): _shared_keys(v, keys) if isinstance(v, dict) else v for k, v in value.items()}
+
+
+def _lightened(d: Any, keys: dict[str, str]) -> Any:
+    """The stored record ``d`` without its config and traceback, its params' keys from ``keys`` (one
+    string each) and its metrics flattened (:func:`flat_metrics`): what a report reads."""
+    if isinstance(d, dict):
+        d["config"] = {}
+        d["error"] = None
+        d["params"] = _shared_keys(d.get("params"), keys)
+        if isinstance(d.get("metrics"), dict):
+            d["metrics"] = flat_metrics(d["metrics"])
+    return d
 
 
 class RecordStore:
@@ -171,7 +210,9 @@ class RecordStore:
 
         Args:
             light: leave out each record's ``config`` (every FlyConfig field, a third of a
-                record) and the traceback of error records, for reports of large studies.
+                record) and the traceback of error records, and hold its metrics flattened to
+                dotted names (:func:`flat_metrics`, whose names every record shares), for
+                reports of large studies.
         """
         out: dict[str, RunRecord] = {}
         bad = 0
@@ -180,12 +221,7 @@ class RecordStore:
             for rid, text in self._db.execute("SELECT run_id, record FROM runs"):  # row by row: not all texts at once
                 try:
                     d = json.loads(text)
-                    if light and isinstance(d, dict):
-                        d["config"] = {}
-                        d["error"] = None
-                        for field_ in ("params", "metrics"):
-                            d[field_] = _shared_keys(d.get(field_), keys)
-                    rec = RunRecord.from_dict(d)
+                    rec = RunRecord.from_dict(_lightened(d, keys) if light else d)
                 except (ValueError, TypeError, RecursionError):
                     bad += 1
                     continue
@@ -238,11 +274,13 @@ class RecordStore:
 MAX_LEGACY_RECORD_BYTES = 10 * 10**6
 
 
-def _legacy_records(out_dir: Path, clean: bool) -> Iterator[RunRecord]:
-    """Records of the earlier layout, ``runs/<run_id>.json`` (unreadable ones skipped with a warning)."""
+def _legacy_records(out_dir: Path, clean: bool, light: bool = False) -> Iterator[RunRecord]:
+    """Records of the earlier layout, ``runs/<run_id>.json`` (unreadable ones skipped with a warning;
+    ``light``: as :meth:`RecordStore.records`)."""
     runs = out_dir / LEGACY_RUNS_DIR
     if not runs.is_dir():
         return
+    keys: dict[str, str] = {}
     for path in sorted(runs.iterdir()):
         if path.name.startswith("."):
             if clean and path.name.endswith(".tmp"):
@@ -255,7 +293,8 @@ def _legacy_records(out_dir: Path, clean: bool) -> Iterator[RunRecord]:
                            path, MAX_LEGACY_RECORD_BYTES // 10**6)
             continue
         try:
-            rec = RunRecord.from_dict(json.loads(path.read_text(encoding="utf-8")))
+            d = json.loads(path.read_text(encoding="utf-8"))
+            rec = RunRecord.from_dict(_lightened(d, keys) if light else d)
         except (OSError, ValueError, TypeError, RecursionError) as exc:
             logger.warning("studies: skipping unreadable record %s: %s", path, exc)
             continue
@@ -270,7 +309,7 @@ def read_records(out_dir: str | Path, clean: bool = False, light: bool = False) 
     and of a ``runs/`` folder of JSON files written by an earlier version (``clean``: remove the
     temporary files a killed writer of that layout left; ``light``: as :meth:`RecordStore.records`)."""
     out_dir = Path(out_dir)
-    out = {r.run_id: r for r in _legacy_records(out_dir, clean)}
+    out = {r.run_id: r for r in _legacy_records(out_dir, clean, light)}
     if (out_dir / RUNS_DB).is_file():
         with RecordStore(out_dir) as store:
             out.update(store.records(light=light))

@@ -43,8 +43,8 @@ from quadopt.studies.report_stats import (
     Trend,
     Verdict,
     analyse,
+    as_flat,
     decimals_for,
-    flat_metrics,
     format_mean_spread,
     format_number,
     runs_from_records,
@@ -105,7 +105,7 @@ def _row(rec: RunRecord) -> dict[str, Any]:
     row: dict[str, Any] = {k: getattr(rec, k) for k in _RECORD_COLUMNS}
     for k, v in rec.params.items():  # blank where it does not apply (another plugin's own parameter)
         row[k] = None if not applies(rec.params, k) else json.dumps(v) if isinstance(v, list) else v
-    for k, v in flat_metrics(rec.metrics).items():
+    for k, v in as_flat(rec.metrics).items():
         row.setdefault(k, json.dumps(v) if isinstance(v, list) else v)
     return row
 

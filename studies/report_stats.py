@@ -40,7 +40,6 @@ metric's tolerance rises or falls.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 from collections import Counter
@@ -54,10 +53,11 @@ import numpy as np
 from scipy import stats as sps
 
 from quadopt.errors import StudyError
+from quadopt.studies.records import flat_metrics
 
 __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
            "PARETO_METRICS", "MIN_PAIRS",
-           "smallest_signed_rank_p", "ALPHA", "Run", "dotted_name", "flat_metrics", "runs_from_records", "StudyDesign",
+           "smallest_signed_rank_p", "ALPHA", "Run", "as_flat", "runs_from_records", "StudyDesign",
            "study_design",
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
@@ -212,9 +212,10 @@ class Run:
     def value(self, metric: MetricSpec) -> float:
         """The run's value of ``metric`` (SI): 1 or 0 for the success rate; NaN where the run has none
         or (unless ``metric.over_all_runs``) did not succeed."""
+        ok = self.status == "success"
         if metric.key == SUCCESS_RATE:
-            return 1.0 if self.success else 0.0
-        if not (self.success or metric.over_all_runs):
+            return 1.0 if ok else 0.0
+        if not (ok or metric.over_all_runs):
             return math.nan
         return self.metrics.get(metric.key, math.nan)
 
@@ -225,30 +226,10 @@ def _number(v: Any) -> float | None:
     return float(v)
 
 
-@functools.lru_cache(maxsize=4096)
-def dotted_name(prefix: str, key: Any) -> str:
-    """The flat name of ``key`` inside the metric ``prefix`` (``mae_m.x``; ``key`` alone at the
-    top): one string per name, however many records carry it."""
-    return f"{prefix}.{key}" if prefix else str(key)
-
-
-def flat_metrics(metrics: Mapping[str, Any], prefix: str = "", out: dict[str, Any] | None = None) -> dict[str, Any]:
-    """``metrics`` with nested objects flattened to dotted names (``mae_m.x``; :func:`dotted_name`),
-    every other value as it is (numbers, strings, lists, None).
-
-    Args:
-        metrics: a record's metrics (SI values; nested objects allowed).
-        prefix: the dotted name of ``metrics`` itself ("" at the top).
-        out: the mapping to fill (a new one by default); returned.
-    """
-    out = {} if out is None else out
-    for k, v in metrics.items():
-        name = dotted_name(prefix, k) if prefix or not isinstance(k, str) else k
-        if isinstance(v, dict):
-            flat_metrics(v, name, out)
-        else:
-            out[name] = v
-    return out
+def as_flat(metrics: Mapping[str, Any]) -> Mapping[str, Any]:
+    """``metrics`` itself when it is flat already (records read ``light``,
+    :meth:`~quadopt.studies.records.RecordStore.records`), else :func:`flat_metrics` of it; read only."""
+    return metrics if not any(isinstance(v, dict) for v in metrics.values()) else flat_metrics(metrics)
 
 
 def _numbers(flat: Mapping[str, Any]) -> dict[str, float]:
@@ -269,7 +250,7 @@ def runs_from_records(records: Iterable[Any]) -> tuple[Run, ...]:
     for r in records:
         out.append(Run(run_id=str(r.run_id), repeat=int(r.repeat), status=str(r.status),
                        params={k: _hashable(v) for k, v in dict(r.params).items()},
-                       metrics=_numbers(flat_metrics(r.metrics or {}))))
+                       metrics=_numbers(as_flat(r.metrics or {}))))
     return tuple(out)
 
 
@@ -399,7 +380,8 @@ class Summary:
     @classmethod
     def of(cls, values: Iterable[float]) -> Summary:
         """The statistics of the finite ones of ``values``."""
-        v = np.asarray([x for x in values if math.isfinite(x)], dtype=float)
+        v = np.fromiter(values, dtype=float)
+        v = v[np.isfinite(v)]
         if not v.size:
             nan = math.nan
             return cls(0, nan, nan, nan, nan, nan)
