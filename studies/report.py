@@ -240,6 +240,9 @@ def _comparison_sentence(c: Comparison) -> str:
              f"non-zero paired difference, {_diff(t.mean_difference, m)}, is within the metric's "
              f"{_value(m.tolerance or 0.0, m)} tolerance ({means}; {_test_numbers(t, m, several)}); no winner "
              "claimed.")
+    elif t.verdict is Verdict.OPPOSED:
+        s = (f"{head}: no winner between `{t.best}` and `{t.other}`: `{t.best}` ranks first by mean, but `{t.other}` "
+             f"is better in most pairs, significantly so by the rank test ({means}; {_test_numbers(t, m, several)}).")
     elif t.verdict is Verdict.UNTESTABLE:
         s = (f"{head}: not testable between `{t.best}` and `{t.other}`: "
              f"{count(t.n_nonzero, 'non-zero paired difference')} allow p ≥ {_p(t.smallest_p)} at best"
@@ -264,6 +267,7 @@ def _comparison_sentence(c: Comparison) -> str:
         untestable = [x for x in rest if x.verdict is Verdict.UNTESTABLE]
         same = [x for x in rest if x.verdict is Verdict.NO_DIFFERENCE]
         small = [x for x in rest if x.verdict is Verdict.BELOW_TOLERANCE]
+        opposed = [x for x in rest if x.verdict is Verdict.OPPOSED]
         parts = []
         if beaten:
             parts.append(f"significantly {_word(c.better)} than {_names([x.other for x in beaten])} "
@@ -282,6 +286,9 @@ def _comparison_sentence(c: Comparison) -> str:
         if small:
             parts.append(f"a significant difference within the {_value(m.tolerance or 0.0, m)} tolerance from "
                          f"{_names([x.other for x in small])}")
+        if opposed:
+            parts.append(f"a better mean than {_names([x.other for x in opposed])}, but worse in most pairs, "
+                         f"significantly by rank (Holm-adjusted p ≤ {_p(max(x.p_adjusted for x in opposed))})")
         if parts:
             whom = "the others" if len(rest) > 1 else f"`{rest[0].other}`"
             s += f" `{t.best}` against {whom}: " + "; ".join(parts) + "."

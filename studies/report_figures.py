@@ -31,9 +31,11 @@ from quadopt.studies.report_stats import (
 __all__ = ["CategoryStyle", "category_styles", "key_label", "plot_lines", "plot_heatmap", "plot_pareto",
            "plot_safety", "plot_strips", "StudyFigure", "study_figures"]
 
-#: tab10, written out so a style sheet cannot change which colour a category gets.
+#: tab10, then tab20's light partners of its colours, written out so a style sheet cannot change
+#: which colour a category gets: 20 colours before one repeats (with another marker).
 COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
-           "#17becf")
+           "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5", "#c49c94", "#f7b6d2", "#c7c7c7",
+           "#dbdb8d", "#9edae5")
 MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">", "x")  # one round marker only
 LINESTYLES = ("-", "--", ":", "-.")
 MAX_FRONT_LABELS = 3  # swept points named at one place of the Pareto front; the rest are counted
@@ -57,23 +59,31 @@ class CategoryStyle:
     marker: str
 
 
-#: Width, inches, the legend takes at a figure's right (``loc="outside right upper"``).
+#: Width, inches, the legend takes at a figure's right (``loc="outside right upper"``) at the least.
 _LEGEND_IN = 1.8
 
 
-def _suptitle(fig: Figure, text: str, legend: bool = True) -> None:
-    """``fig``'s title, wrapped to the width left of the legend (about 11 characters an inch at
-    10 pt), so that a long title is neither cut at the figure's edges nor covered by the legend."""
-    width = fig.get_figwidth() - (_LEGEND_IN if legend else 0.0) - 0.2
+def _legend_width_in(handles: Sequence[Line2D]) -> float:
+    """About the width of a legend of ``handles`` at 8 pt, inches: its longest label (about 17
+    characters an inch) and the handle."""
+    longest = max((len(str(h.get_label())) for h in handles), default=0)
+    return max(_LEGEND_IN, longest / 17 + 0.7)
+
+
+def _suptitle(fig: Figure, text: str, legend: float = _LEGEND_IN) -> None:
+    """``fig``'s title, wrapped to the width left of the legend (``legend`` inches wide, 0 for none;
+    about 11 characters an inch at 10 pt), so that a long title is neither cut at the figure's
+    edges nor covered by the legend."""
+    width = fig.get_figwidth() - legend - 0.2
     fig.suptitle(textwrap.fill(text, max(30, int(width * 11))), fontsize=10, x=0.1 / fig.get_figwidth(), ha="left")
 
 
 def category_styles(design: StudyDesign) -> dict[str, CategoryStyle]:
     """A distinct (colour, marker) for each of ``design``'s categories, in their order."""
-    # past the colours, each round of them shifts the markers by 3 more, so that neighbours in the
-    # order differ in shape as well; unique for 60 categories
+    # past the colours, each round of them shifts the markers by 5 more, so that neighbours in the
+    # order differ in shape as well; unique for 120 categories
     return {c: CategoryStyle(COLOURS[i % len(COLOURS)],
-                             MARKERS[(i + 3 * (i // len(COLOURS))) % len(MARKERS)])
+                             MARKERS[(i + 5 * (i // len(COLOURS))) % len(MARKERS)])
             for i, c in enumerate(design.categories)}
 
 
@@ -105,6 +115,16 @@ def _scale_y(ax, metric: MetricSpec, values: Sequence[float]) -> None:
             ax.set_ylim(lo2, hi2)
 
 
+def _hollow(marker: str, colour: str) -> dict[str, object]:
+    """Keyword arguments of ``Axes.plot`` drawing ``marker`` hollow in ``colour`` (a point where some
+    runs failed); an unfilled marker (x, +) is drawn faint instead."""
+    from matplotlib.markers import MarkerStyle
+
+    if MarkerStyle(marker).is_filled():
+        return {"marker": marker, "markerfacecolor": "white", "markeredgecolor": colour}
+    return {"marker": marker, "color": colour, "alpha": 0.35}
+
+
 def _category_handles(design: StudyDesign, styles: dict[str, CategoryStyle], line: bool = True) -> list[Line2D]:
     return [Line2D([], [], color=styles[c].colour, marker=styles[c].marker, linestyle="-" if line else "none",
                    label=c) for c in design.categories]
@@ -117,7 +137,8 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     design = analysis.design
     styles = category_styles(design)
     rows, cols = len(plot.metrics), len(design.panels)
-    fig = Figure(figsize=(3.6 * cols + 1.8, 2.5 * rows + 1.2), layout="constrained")
+    leg = _legend_width_in(_category_handles(design, styles))
+    fig = Figure(figsize=(3.6 * cols + leg, 2.5 * rows + 1.2), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False, sharex=True)
     held_combos = list(dict.fromkeys(s.held for ss in plot.series.values() for s in ss))
     xv = design.values[plot.x_key]
@@ -125,7 +146,7 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     step = 0.012 * (max(xv) - min(xv)) if len(design.categories) > 1 else 0.0
     dodge = {c: (k - (len(design.categories) - 1) / 2) * step for k, c in enumerate(design.categories)}
     ls_of = {h: LINESTYLES[i % len(LINESTYLES)] for i, h in enumerate(held_combos)}
-    missing = False
+    missing = failed = False
     for i, mk in enumerate(plot.metrics):
         m = METRIC_BY_KEY[mk]
         drawn: list[float] = []  # the row's values: one y scale (log or linear) for all its worlds
@@ -143,6 +164,11 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
                             marker=st.marker, linestyle=ls_of[s.held], markersize=5, capsize=3, linewidth=1.3)
                 drawn.extend(lo)
                 drawn.extend(hi)
+                part = [k for k, x in enumerate(s.x) if x in s.incomplete]
+                if part:  # some runs failed there: the mean is over the others, and the marker is hollow
+                    failed = True
+                    ax.plot(np.asarray(s.x)[part] + dodge[s.category], mean[part], linestyle="none", markersize=5,
+                            zorder=5, **_hollow(st.marker, st.colour))
                 empty = [x + dodge[s.category] for x in s.empty]
                 if empty:  # a value no run of the category has (every run failed there): marked, not dropped
                     missing = True
@@ -163,12 +189,14 @@ def plot_lines(analysis: StudyAnalysis, plot: LinePlot) -> Figure:
     if plot.held_keys and len(held_combos) > 1:
         handles += [Line2D([], [], color="0.35", linestyle=ls_of[h], label=_held_text(h)) for h in held_combos]
     fig.legend(handles=handles, loc="outside right upper", fontsize=8)
-    note = "mean over repeats, bars: min to max"
+    note = "mean over the runs that count (successful ones), bars: min to max"
     if plot.pooled_keys:
         note += f" (pooled over {', '.join(plot.pooled_keys)})"
+    if failed:
+        note += "; hollow: some runs there failed"
     if missing:
         note += "; ×: no value there (no run that counts, e.g. every run failed)"
-    _suptitle(fig, f"Against {key_label(plot.x_key)}; {note}")
+    _suptitle(fig, f"Against {key_label(plot.x_key)}; {note}", max(leg, _legend_width_in(handles)))
     return fig
 
 
@@ -195,6 +223,7 @@ def plot_heatmap(analysis: StudyAnalysis, hm: Heatmap) -> Figure:
     styles = category_styles(design)
     d = decimals_for(float(np.nanmax([np.nanmax(np.abs(p.mean)) for p in hm.panels])) * m.scale, m, digits=3)
     im = None
+    failed = False
     for p in hm.panels:
         ax = axes[cats.index(p.category), panels.index(p.panel)]
         z = m.shown(p.mean)
@@ -202,7 +231,11 @@ def plot_heatmap(analysis: StudyAnalysis, hm: Heatmap) -> Figure:
         for a in range(z.shape[0]):
             for b in range(z.shape[1]):
                 ok = np.isfinite(z[a, b])
-                ax.text(b, a, format_number(z[a, b], d) if ok else "–", ha="center", va="center", fontsize=8,
+                text = format_number(z[a, b], d) if ok else "–"
+                if p.n_success[a, b] < p.n_runs[a, b]:  # the mean is over the runs that succeeded: say how many
+                    failed = True
+                    text += f"\n{p.n_success[a, b]}/{p.n_runs[a, b]} ok"
+                ax.text(b, a, text, ha="center", va="center", fontsize=8 if text.count("\n") == 0 else 7,
                         color=_text_colour(cmap(norm(z[a, b]))) if ok else "black")
         ax.set_xticks(range(len(hm.x_values)), [f"{v:g}" for v in hm.x_values], fontsize=8)
         ax.set_yticks(range(len(hm.y_values)), [f"{v:g}" for v in hm.y_values], fontsize=8)
@@ -220,10 +253,12 @@ def plot_heatmap(analysis: StudyAnalysis, hm: Heatmap) -> Figure:
         label += (f"\nscale widened to {format_number(span, decimals_for(span, None, 2))} {m.unit}; "
                   f"cells differ by ≤ {format_number(data, decimals_for(data, None, 2))} {m.unit}")
     fig.colorbar(im, ax=axes.ravel().tolist(), label=label, shrink=0.9)
-    note = "mean over repeats"
+    note = "mean over the successful repeats"
     if hm.pooled_keys:
         note += f" and {', '.join(hm.pooled_keys)}"
-    _suptitle(fig, f"{m.label} [{m.unit}], {note}", legend=False)
+    if failed:
+        note += "; k/n ok: only k of the cell's n runs succeeded"
+    _suptitle(fig, f"{m.label} [{m.unit}], {note}", legend=0.0)
     return fig
 
 
@@ -238,16 +273,21 @@ def plot_pareto(analysis: StudyAnalysis) -> Figure | None:
     styles = category_styles(design)
     mx, my = METRIC_BY_KEY[pp.x_metric], METRIC_BY_KEY[pp.y_metric]
     panels = [p for p in design.panels if any(q.panel == p for q in pp.points)]
-    fig = Figure(figsize=(4.2 * len(panels) + 1.8, 4.2), layout="constrained")
+    failed = False
+    leg = _legend_width_in(_category_handles(design, styles))
+    fig = Figure(figsize=(4.2 * len(panels) + leg, 4.2), layout="constrained")
     axes = fig.subplots(1, len(panels), squeeze=False)[0]
     for ax, panel in zip(axes, panels):
         pts = [q for q in pp.points if q.panel == panel]
         for cat in design.categories:
-            mine = [q for q in pts if q.category == cat]
-            if mine:
-                st = styles[cat]
-                ax.scatter([mx.shown(q.x) for q in mine], [my.shown(q.y) for q in mine], color=st.colour,
-                           marker=st.marker, s=30, alpha=0.85, zorder=3)
+            st = styles[cat]
+            for whole in (True, False):  # hollow: some runs of the point failed (never on the front)
+                mine = [q for q in pts if q.category == cat and (q.success_rate >= 1.0) == whole]
+                if mine:
+                    failed = failed or not whole
+                    look = {"color": st.colour, "marker": st.marker} if whole else _hollow(st.marker, st.colour)
+                    ax.plot([mx.shown(q.x) for q in mine], [my.shown(q.y) for q in mine], linestyle="none",
+                            markersize=5.5, zorder=3, **({"alpha": 0.85} | look))
         front = sorted((q for q in pts if q.on_front), key=lambda q: (q.x, q.y))
         fx, fy = [mx.shown(q.x) for q in front], [my.shown(q.y) for q in front]
         ax.step(fx, fy, where="post", color="black", linestyle="--", linewidth=1, zorder=2)
@@ -284,7 +324,10 @@ def plot_pareto(analysis: StudyAnalysis) -> Figure | None:
         ties = (f"; differences up to {format_number(mx.shown(mx.tolerance or 0), 2)} {mx.unit} and "
                 f"{format_number(my.shown(my.tolerance or 0), 1)} {my.unit} count as ties")
     named = f"; front labelled ({', '.join(design.numeric_keys)})" if design.numeric_keys else ""
-    _suptitle(fig, f"Flight time against tracking error, mean per parameter point; lower-left is better{named}{ties}")
+    partial = ("; hollow: some runs of the point failed (means over the others; not on the front)"
+               if failed else "")
+    _suptitle(fig, f"Flight time against tracking error, mean per parameter point; lower-left is better{named}{ties}"
+                   f"{partial}", leg)
     return fig
 
 
@@ -299,7 +342,8 @@ def plot_safety(analysis: StudyAnalysis) -> Figure | None:
     styles = category_styles(design)
     m = METRIC_BY_KEY["min_clearance_m"]
     margins = design.values[SAFETY_KEY]
-    fig = Figure(figsize=(3.8 * len(design.panels) + 1.8, 3.8), layout="constrained")
+    leg = _legend_width_in(_category_handles(design, styles))
+    fig = Figure(figsize=(3.8 * len(design.panels) + leg, 3.8), layout="constrained")
     axes = fig.subplots(1, len(design.panels), squeeze=False, sharey=True)[0]
     for ax, panel in zip(axes, design.panels):
         for c in sp.curves:
@@ -323,7 +367,7 @@ def plot_safety(analysis: StudyAnalysis) -> Figure | None:
                 Line2D([], [], color="#d62728", label="0: collision")]
     fig.legend(handles=handles, loc="outside right upper", fontsize=8)
     over = "repeats" + (f" and {', '.join(sp.pooled_keys)}" if sp.pooled_keys else "")
-    _suptitle(fig, f"Safety: min clearance against the margin (line: lowest over {over}; band: range)")
+    _suptitle(fig, f"Safety: min clearance against the margin (line: lowest over {over}; band: range)", leg)
     return fig
 
 
@@ -336,7 +380,8 @@ def plot_strips(analysis: StudyAnalysis) -> Figure | None:
     design = analysis.design
     styles = category_styles(design)
     cats = design.categories
-    fig = Figure(figsize=(max(3.0, 0.45 * len(cats) + 1.4) * len(design.panels) + 1.8, 2.4 * len(sp.metrics) + 1.4),
+    leg = _legend_width_in(_category_handles(design, styles))
+    fig = Figure(figsize=(max(3.0, 0.45 * len(cats) + 1.4) * len(design.panels) + leg, 2.4 * len(sp.metrics) + 1.4),
                  layout="constrained")
     axes = fig.subplots(len(sp.metrics), len(design.panels), squeeze=False, sharex=True)
     for i, mk in enumerate(sp.metrics):
@@ -364,7 +409,7 @@ def plot_strips(analysis: StudyAnalysis) -> Figure | None:
                           rotation=40 if len(cats) > 3 else 0, ha="right" if len(cats) > 3 else "center", fontsize=8)
             ax.tick_params(axis="y", labelsize=8)
     fig.legend(handles=_category_handles(design, styles, line=False), loc="outside right upper", fontsize=8)
-    _suptitle(fig, "Every run per world (points: runs over all swept values and repeats; bar: mean)")
+    _suptitle(fig, "Every run per world (points: runs over all swept values and repeats; bar: mean)", leg)
     return fig
 
 
@@ -403,7 +448,8 @@ def study_figures(analysis: StudyAnalysis) -> list[StudyFigure]:
         out.append(StudyFigure(
             f"lines_vs_{_slug(lp.x_key)}.png", plot_lines(analysis, lp),
             f"{rows} against {key_label(lp.x_key)}: {per_world}{per_line}{held}"
-            f"{pooled}; the mean over repeats, bars from the lowest to the highest."))
+            f"{pooled}; the mean over the runs that count (the successful ones), bars from the lowest to the "
+            "highest; a hollow marker where some runs failed."))
     panels = " and ".join([*d.compared_keys, *(["world"] if d.panel_key else [])]) or "study"
     for hm in analysis.heatmaps:
         m = METRIC_BY_KEY[hm.metric]
@@ -412,13 +458,14 @@ def study_figures(analysis: StudyAnalysis) -> list[StudyFigure]:
                  "smaller differences are not stretched") if m.min_span else ""
         out.append(StudyFigure(
             f"heatmap_{name}_{_slug(hm.y_key)}_x_{_slug(hm.x_key)}.png", plot_heatmap(analysis, hm),
-            f"{m.label} over {hm.y_key} and {hm.x_key}: a panel per {panels}, the mean over repeats printed in "
-            f"each cell{floor}."))
+            f"{m.label} over {hm.y_key} and {hm.x_key}: a panel per {panels}, the mean over the successful "
+            f"repeats printed in each cell, with how many succeeded where some failed{floor}."))
     fig = plot_pareto(analysis)
     if fig is not None:
         out.append(StudyFigure("pareto_flight_time_vs_max_error.png", fig,
                                f"Flight time against max 3-D error, the mean per parameter point: {per_world}"
-                               f"{per_mark}; the Pareto front (lower-left) ringed, joined and labelled."))
+                               f"{per_mark}; the Pareto front (lower-left) of the points where every run succeeded "
+                               "ringed, joined and labelled; hollow: some runs of the point failed."))
     fig = plot_safety(analysis)
     if fig is not None:
         out.append(StudyFigure("safety_min_clearance_vs_margin.png", fig,

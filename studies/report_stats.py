@@ -452,6 +452,10 @@ class Verdict(Enum):
     BELOW_TOLERANCE = "below tolerance"
     """Significant by rank, but the mean non-zero paired difference is not above the metric's
     tolerance (too small to matter, or even against the first-ranked): no winner is claimed."""
+    OPPOSED = "ranks oppose the mean"
+    """The rank test is significant the other way: the other category is better in most pairs,
+    though the first-ranked has the better mean (a few large differences in its favour): no
+    winner is claimed."""
     UNTESTABLE = "not testable"
     """A test ran, but no outcome of these pairs could be significant: the smallest p-value their
     number allows (:func:`smallest_signed_rank_p`), Holm-corrected over the comparison's tests
@@ -489,7 +493,8 @@ class PairedTest:
         n_worse_beyond: of :attr:`n_worse`, the pairs worse by more than the metric's tolerance
             (None: not counted).
         verdict: WINNER (``best`` significantly better, by more than the metric's tolerance),
-            BELOW_TOLERANCE, NO_SIGNIFICANT_DIFFERENCE, UNTESTABLE, TOO_FEW_PAIRS or NO_DIFFERENCE.
+            BELOW_TOLERANCE, OPPOSED, NO_SIGNIFICANT_DIFFERENCE, UNTESTABLE, TOO_FEW_PAIRS or
+            NO_DIFFERENCE.
     """
 
     best: str
@@ -804,7 +809,10 @@ def _compare(runs: Sequence[Run], keyed: Sequence[tuple[str, tuple]], key: str, 
         if floor >= alpha:  # False for NaN (not tested)
             verdict = Verdict.UNTESTABLE
         elif math.isfinite(pa):
-            verdict = Verdict.WINNER if pa < alpha and t.rank_biserial > 0 else Verdict.NO_SIGNIFICANT_DIFFERENCE
+            if pa < alpha and t.rank_biserial < 0:
+                verdict = Verdict.OPPOSED
+            else:
+                verdict = Verdict.WINNER if pa < alpha and t.rank_biserial > 0 else Verdict.NO_SIGNIFICANT_DIFFERENCE
             if verdict is Verdict.WINNER and metric.tolerance is not None \
                     and not t.mean_difference > metric.tolerance:
                 verdict = Verdict.BELOW_TOLERANCE
@@ -839,6 +847,8 @@ class LineSeries:
         stats: the metric's statistics over the repeats at each x.
         empty: the values at which the category has runs but none with a value (every run
             failed there, say): marked in the figure, not dropped silently.
+        incomplete: the values of :attr:`x` at which some of the category's runs failed (the
+            statistics are over the others): marked in the figure.
     """
 
     category: str
@@ -847,6 +857,7 @@ class LineSeries:
     x: tuple[float, ...]
     stats: tuple[Summary, ...]
     empty: tuple[float, ...] = ()
+    incomplete: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True, slots=True)
@@ -878,12 +889,17 @@ class HeatmapPanel:
         panel: the world (None: one panel).
         mean: mean of the metric per cell, SI, shape=(len(y_values), len(x_values)); NaN where no run.
         n: values per cell, shape=(len(y_values), len(x_values)).
+        n_runs: runs per cell, same shape.
+        n_success: successful runs per cell, same shape (below :attr:`n_runs`: the cell's
+            mean is over the runs that succeeded, and the figure says how many).
     """
 
     category: str
     panel: str | None
     mean: np.ndarray
     n: np.ndarray
+    n_runs: np.ndarray
+    n_success: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -929,7 +945,10 @@ class ParetoPoint:
         point: its swept numeric values, (key, value) pairs.
         x: mean of :data:`PARETO_METRICS`\\[0] (flight time, s).
         y: mean of :data:`PARETO_METRICS`\\[1] (max 3-D error, m).
-        on_front: not dominated by another point of its panel (lower-left is better).
+        on_front: every run of the point succeeded and no other such point of its panel
+            dominates it (lower-left is better); a point where some runs failed is never on the
+            front (its means are over the runs that did not).
+        success_rate: fraction of the point's runs that succeeded.
     """
 
     category: str
@@ -938,6 +957,7 @@ class ParetoPoint:
     x: float
     y: float
     on_front: bool
+    success_rate: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -1062,7 +1082,9 @@ def _line_plots(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[Metr
                 if keep:
                     lines.append(LineSeries(category=cat, panel=panel, held=h, x=tuple(x for x, _ in keep),
                                             stats=tuple(s for _, s in keep),
-                                            empty=tuple(x for x, s in zip(xs, st) if not s.n)))
+                                            empty=tuple(x for x, s in zip(xs, st) if not s.n),
+                                            incomplete=tuple(x for x, _ in keep if not all(
+                                                r.success for r in groups[(cat, panel, h, x)]))))
             if lines:
                 series[m.key] = tuple(lines)
         if series:
@@ -1087,13 +1109,16 @@ def _heatmaps(runs: Sequence[Run], design: StudyDesign, metrics: Sequence[Metric
                 for cat in design.categories:
                     for panel in design.panels:
                         mean = np.full((len(yv), len(xv)), np.nan)
-                        n = np.zeros((len(yv), len(xv)), dtype=int)
+                        n, n_runs, n_ok = (np.zeros((len(yv), len(xv)), dtype=int) for _ in range(3))
                         for a, y in enumerate(yv):
                             for b, x in enumerate(xv):
-                                s = Summary.of(r.value(m) for r in cells.get((cat, panel, y, x), ()))
+                                here = cells.get((cat, panel, y, x), ())
+                                s = Summary.of(r.value(m) for r in here)
                                 mean[a, b], n[a, b] = s.mean, s.n
+                                n_runs[a, b], n_ok[a, b] = len(here), sum(r.success for r in here)
                         if n.any():
-                            panels.append(HeatmapPanel(category=cat, panel=panel, mean=mean, n=n))
+                            panels.append(HeatmapPanel(category=cat, panel=panel, mean=mean, n=n, n_runs=n_runs,
+                                                       n_success=n_ok))
                 if not panels:
                     continue
                 z = np.concatenate([p.mean.ravel() for p in panels])
@@ -1118,10 +1143,13 @@ def _pareto(points: Sequence[GroupStats]) -> ParetoPlot | None:
     out = []
     for panel in dict.fromkeys(p.panel for p in pts):
         mine = [p for p in pts if p.panel == panel]
-        front = pareto_front([p.metrics[xm].mean for p in mine], [p.metrics[ym].mean for p in mine],
+        whole = np.array([p.n_success == p.n_runs for p in mine])
+        front = pareto_front([p.metrics[xm].mean if w else math.nan for p, w in zip(mine, whole)],
+                             [p.metrics[ym].mean for p in mine],
                              METRIC_BY_KEY[xm].tolerance or 0.0, METRIC_BY_KEY[ym].tolerance or 0.0)
         out.extend(ParetoPoint(category=p.label, panel=panel, point=p.point, x=p.metrics[xm].mean,
-                               y=p.metrics[ym].mean, on_front=bool(f)) for p, f in zip(mine, front))
+                               y=p.metrics[ym].mean, on_front=bool(f), success_rate=p.success_rate)
+                   for p, f in zip(mine, front))
     return ParetoPlot(x_metric=xm, y_metric=ym, points=tuple(out))
 
 

@@ -417,15 +417,35 @@ def _backend(workers: int | None, scheduler: str | None, executor: cf.Executor |
 
 
 def _completed(executor: cf.Executor, unit_fn: Callable[[Sequence[RunSpec]], list[RunRecord]],
-               units: list[tuple[RunSpec, ...]]):
-    """Yield (unit, finished future) pairs as units end (one at a time on the inline executor)."""
+               units: list[tuple[RunSpec, ...]], in_flight: dict[cf.Future, tuple[RunSpec, ...]]):
+    """Yield (unit, finished future) pairs as units end (one at a time on the inline executor);
+    ``in_flight`` holds the submitted units the caller has not yet handled (:func:`_drain` reads it)."""
     if isinstance(executor, InlineExecutor):
         for u in units:
             yield u, executor.submit(unit_fn, u)
         return
-    futures = {executor.submit(unit_fn, u): u for u in units}
-    for fut in cf.as_completed(futures):
-        yield futures.pop(fut), fut
+    in_flight.update({executor.submit(unit_fn, u): u for u in units})
+    for fut in cf.as_completed(list(in_flight)):
+        yield in_flight[fut], fut
+        del in_flight[fut]  # once the caller is done with it: an interrupt while it records drains it
+
+
+def _drain(in_flight: dict[cf.Future, tuple[RunSpec, ...]], record: Callable[[list[RunRecord]], None]) -> None:
+    """On an interrupt: cancel the units not started, wait for the running ones (their workers
+    finish them whatever the parent does) and record those that end with records; a second
+    interrupt stops the wait, and the units still running are run again by a resume."""
+    waiting = [f for f in in_flight if not f.cancel()]
+    flying = sum(len(in_flight[f]) for f in waiting if not f.done())
+    if flying:
+        logger.warning("studies: interrupted; recording the %d runs the workers have taken (Ctrl-C again to leave "
+                       "them to a resume)", flying)
+    for fut in cf.as_completed(waiting):
+        try:
+            recs = fut.result()
+        except Exception as exc:  # noqa: BLE001 - a lost unit: a resume runs it
+            logger.debug("studies: a unit in flight ended without records: %s", exc)
+            continue
+        record(recs)
 
 
 #: Parameters that do not change a run's plan: runs that differ only in these share it.
@@ -637,9 +657,15 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
         restarts = 0
         store = RecordStore(out)
 
+        stored: set[str] = set()
+
         def record(recs: list[RunRecord]) -> None:
             nonlocal t_first, t_last, compute, n_first
+            recs = [r for r in recs if r.run_id not in stored]  # a unit drained after an interrupt mid-record
+            if not recs:
+                return
             store.put_many(recs)
+            stored.update(r.run_id for r in recs)
             now = time.perf_counter()
             if t_first is None:
                 t_first, n_first = now, len(recs)
@@ -657,10 +683,11 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
 
         units = batches(pending, batch_size if run_fn is None else 1,
                         min_batches=BATCHES_PER_WORKER * max(n_workers, 1))
+        in_flight: dict[cf.Future, tuple[RunSpec, ...]] = {}
         try:
             while units:
                 broken: list[RunSpec] = []
-                for unit, fut in _completed(backend.executor, unit_fn, units):
+                for unit, fut in _completed(backend.executor, unit_fn, units, in_flight):
                     try:
                         recs = fut.result()
                     except cf.BrokenExecutor as exc:
@@ -696,23 +723,31 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         backend.close()
                         backend = _process_pool(1, spec.trajectories, mp_context)
                         for run in broken:
+                            one = backend.executor.submit(one_fn, run)
+                            in_flight[one] = (run,)
                             try:
-                                rec = backend.executor.submit(one_fn, run).result()
+                                rec = one.result()
                             except cf.BrokenExecutor:
+                                del in_flight[one]
                                 rec = crash_record(run)
                                 backend.close()
                                 backend = _process_pool(1, spec.trajectories, mp_context)
                             except WorldChangedError as exc:
+                                del in_flight[one]
                                 n_lost += 1
                                 if str(exc) not in changed:
                                     changed.add(str(exc))
                                     logger.warning("%s", exc)
                                 continue
                             record([rec])
+                            in_flight.pop(one, None)
                     else:
                         n_lost += len(broken)
                         logger.warning("studies: %d runs were lost with their workers; a re-run will do them",
                                        len(broken))
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (studies.cli): keep what the workers finish
+            _drain(in_flight, record)
+            raise
         finally:
             bar.close()
             store.close()

@@ -381,6 +381,33 @@ def test_a_significant_difference_within_tolerance_is_no_winner() -> None:
     assert big.winner == "a" and "wins" in s2
 
 
+def test_ranks_significant_against_the_better_mean_is_no_winner() -> None:
+    """b is 2 mm better than a in 17 of 18 pairs and 100 mm worse in one: a has the better mean, b
+    wins by rank; the sentence says both, claims no winner, and does not say "no significant
+    difference" beside p < 0.05. Checked against scipy's Wilcoxon on the same pairs."""
+    def metrics(spike_m: float):
+        gaps = {}
+
+        def fn(cat, world, point, rep, extra):
+            spike = world == "w1" and point["accel"] == 1.0 and rep == 0
+            pair = (world, point["accel"], rep)
+            gap = gaps.setdefault(pair, spike_m if spike else -2e-3 - 1e-5 * len(gaps))  # distinct magnitudes
+            return {"max_position_error_m": 0.05 + 1e-3 * rep + (gap if cat == "b" else 0.0)}
+        return fn, gaps
+
+    fn, gaps = metrics(0.1)
+    c, s = _verdict_and_sentence(synthetic(fn))
+    t = c.headline
+    assert c.ranking == ("a", "b") and c.winner is None and c.verdict is Verdict.OPPOSED
+    assert (t.n_better, t.n_worse) == (1, 17) and t.rank_biserial < 0
+    assert t.p_value == pytest.approx(sps.wilcoxon(list(gaps.values())).pvalue) and t.p_value < 0.05
+    assert "no winner between `a` and `b`" in s and "`b` is better in most pairs" in s
+    assert "no significant difference" not in s
+    # the same pairs without the spike: b simply wins
+    c2, s2 = _verdict_and_sentence(synthetic(metrics(-2e-3)[0]))
+    assert c2.winner == "b" and "`b` wins" in s2
+
+
 def test_pair_counts_say_how_many_differences_exceed_the_tolerance() -> None:
     """b is 0.1 mm worse in most pairs and 2 mm worse in the pairs of world w1: every pair counts
     for the rank test, and the sentence says how few of them differ by more than the 1 mm tolerance."""
@@ -659,9 +686,10 @@ def test_sixty_categories_have_sixty_styles_and_a_colour_returns_with_another_sh
                          categories=cats, panels=(None,))
     styles = category_styles(design)
     assert len({(s.colour, s.marker) for s in styles.values()}) == 60
-    # a colour comes back every 10 categories with another shape, not the neighbouring one in the list
-    assert styles["c0"].colour == styles["c10"].colour and styles["c0"].marker == "o"
-    assert styles["c10"].marker not in ("o", "s")
+    # 20 colours; a colour comes back every 20 categories with another shape, not the neighbouring one
+    assert len({styles[f"c{i}"].colour for i in range(20)}) == 20
+    assert styles["c0"].colour == styles["c20"].colour and styles["c0"].marker == "o"
+    assert styles["c20"].marker not in ("o", "s")
 
 
 def test_a_row_of_line_plots_shares_its_y_scale() -> None:
@@ -1080,9 +1108,47 @@ def test_a_value_where_every_run_of_a_category_failed_is_marked_in_the_line_plot
     lines = {(s.category, s.panel): s for s in a.line_plots[0].series["max_position_error_m"]}
     assert lines["b", "w1"].x == (1.0,) and lines["b", "w1"].empty == (2.0,) and lines["a", "w1"].empty == ()
     fig = plot_lines(a, a.line_plots[0])
-    assert "×: no value there" in fig._suptitle.get_text()
+    assert "×: no value there" in " ".join(fig._suptitle.get_text().split())
     ok = analyse(runs_of(synthetic(lambda **kw: {"max_position_error_m": 0.05})))
     assert "×" not in plot_lines(ok, ok.line_plots[0])._suptitle.get_text()
+
+
+def test_a_point_where_some_runs_failed_is_marked_and_never_on_the_pareto_front() -> None:
+    """b at accel 3 is the fastest, and its surviving runs the most accurate, but 2 of its 3 runs
+    collide: it is hollow in the line plot and the Pareto scatter, never on the front, and its
+    heatmap cell says 1/3 ok."""
+    from quadopt.studies.report_figures import plot_heatmap, plot_lines
+
+    def fn(cat, world, point, rep, extra):
+        fast = cat == "b" and point["accel"] == 3.0
+        return {"max_position_error_m": 0.01 if fast else 0.03 + 0.01 * point["accel"],
+                "flight_time_s": 20.0 / point["accel"] - (1.0 if cat == "b" else 0.0)}
+
+    recs = synthetic(fn, worlds=("w1",), sweep={"accel": (1.0, 2.0, 3.0), "margin": (0.2, 0.3)},
+                     status_fn=lambda cat, world, point, rep, extra:
+                     "collision" if cat == "b" and point["accel"] == 3.0 and rep > 0 else "success")
+    a = analyse(runs_of(recs))
+    partial = [q for q in a.pareto.points if q.category == "b" and dict(q.point)["accel"] == 3.0]
+    assert len(partial) == 2 and all(q.success_rate == pytest.approx(1 / 3) and not q.on_front for q in partial)
+    # the front is that of the points whose runs all succeeded, by brute force
+    whole = [q for q in a.pareto.points if q.success_rate == 1.0]
+    brute = {(q.category, q.point) for q in whole
+             if not any(o.x <= q.x and o.y <= q.y and (o.x < q.x or o.y < q.y) for o in whole)}
+    assert {(q.category, q.point) for q in a.pareto.points if q.on_front} == brute
+    assert "hollow: some runs of the point failed" in " ".join(plot_pareto(a)._suptitle.get_text().split())
+    lp = next(p for p in a.line_plots if p.x_key == "accel")
+    line = next(x for x in lp.series["max_position_error_m"] if x.category == "b" and x.held == (("margin", 0.2),))
+    assert line.incomplete == (3.0,) and line.stats[line.x.index(3.0)].n == 1
+    assert all(x.incomplete == () for x in lp.series["max_position_error_m"] if x.category == "a")
+    assert "hollow: some runs there failed" in " ".join(plot_lines(a, lp)._suptitle.get_text().split())
+    hm = next(h for h in a.heatmaps if h.metric == "max_position_error_m")
+    b = next(p for p in hm.panels if p.category == "b")
+    assert (hm.y_key, hm.x_key) == ("accel", "margin")
+    assert b.n_runs.tolist() == [[3, 3]] * 3 and b.n_success.tolist() == [[3, 3], [3, 3], [1, 1]]
+    texts = [t.get_text() for ax in plot_heatmap(a, hm).axes for t in ax.texts]
+    assert sum("1/3 ok" in t for t in texts) == 2 and not any("3/3" in t for t in texts)
+    ok = analyse(runs_of(synthetic(fn, worlds=("w1",), sweep={"accel": (1.0, 2.0, 3.0)})))
+    assert "hollow" not in plot_pareto(ok)._suptitle.get_text()
 
 
 def test_a_trend_p_value_is_never_below_what_the_orders_allow() -> None:

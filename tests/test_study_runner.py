@@ -365,6 +365,39 @@ def test_a_run_that_always_kills_its_worker_is_recorded_and_costs_no_other_run(t
     assert s.n_lost == 0 and s.status_counts == {"success": len(recs) - 1, "error": 1}
 
 
+def slow_run(run):
+    """A run that takes a while in its worker: it is still being flown when the parent is interrupted."""
+    time.sleep(0.5)
+    return run_point(run)
+
+
+def test_an_interrupt_records_the_runs_being_flown_and_a_resume_does_the_rest(tmp_path: Path) -> None:
+    data = json.loads(json.dumps(SMALL))
+    data["study"]["repeats"] = 3
+    data["sweep"]["margin"] = [0.2, 0.25, 0.3]
+    spec = spec_from_mapping(data, source="<test>")  # 9 runs, one per task: more than the pool takes at once
+    out = tmp_path / "out"
+    seen: list[str] = []
+
+    def interrupt_after_first(rec) -> None:
+        seen.append(rec.run_id)
+        if len(seen) == 1:
+            raise KeyboardInterrupt  # as Ctrl-C or SIGTERM (studies.cli) arrives between two records
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(spec, out, workers=1, progress=False, run_fn=slow_run, on_record=interrupt_after_first)
+    before = read_records(out)
+    # the first run, and those the pool had taken (the worker flies them whatever the parent does),
+    # are kept, each recorded once; those not taken were cancelled
+    assert len(before) >= 2 and sorted(seen) == sorted(before), (seen, sorted(before))
+    assert len(before) < spec.n_runs
+    s = run_study(spec, out, workers=1, progress=False)
+    assert s.n_skipped == len(before) and s.n_recorded == spec.n_runs - len(before)
+    after = read_records(out)
+    assert sorted(after) == sorted(r.run_id for r in spec.runs())
+    assert all(after[rid] == rec for rid, rec in before.items())
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)
