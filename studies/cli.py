@@ -13,7 +13,7 @@ import sys
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.cli._common import print_json
@@ -21,6 +21,9 @@ from quadopt.errors import StudyError
 from quadopt.formatting import count
 from quadopt.outputs import safe_stderr
 from quadopt.studies.records import RUNS_DB, read_statuses
+
+if TYPE_CHECKING:
+    from quadopt.studies.runner import SweepSummary
 
 __all__ = ["register"]
 
@@ -151,8 +154,9 @@ def _run(args: argparse.Namespace) -> int:
         from quadopt.studies.report import write_study_report
 
         written = [str(p) for p in write_study_report(out)]
+    status, code, notes = _outcome(summary)
     if args.json:
-        print_json({**summary.to_dict(), "report_files": written})
+        print_json({"status": status, "exit_code": code, **summary.to_dict(), "report_files": written})
     else:
         s = summary
         counts = ", ".join(f"{v} {k}" for k, v in sorted(s.status_counts.items())) or "nothing new"
@@ -164,24 +168,35 @@ def _run(args: argparse.Namespace) -> int:
                              f"{s.compute_flights_per_s:.1f} runs/s of worker time\n")
         for path in written:
             sys.stdout.write(f"wrote {path}\n")
+    for note in notes:
+        safe_stderr.write(f"quadopt study run: {note}\n")
+    return code
+
+
+def _outcome(summary: SweepSummary) -> tuple[str, int, list[str]]:
+    """The sweep's status (``completed``, ``failed``: every run raised, or none of the spec's
+    recorded runs succeeded; ``incomplete``: runs were lost), its exit code, and the lines said on stderr."""
+    notes = []
     if summary.n_skipped_errors:
-        safe_stderr.write(f"quadopt study run: {summary.n_skipped_errors} runs recorded earlier with status error were "
-                         "not run again (--retry-errors runs them again)\n")
+        notes.append(f"{summary.n_skipped_errors} runs recorded earlier with status error were not run again "
+                     "(--retry-errors runs them again)")
     errors = summary.status_counts.get("error", 0)
     if errors:
         every = errors == summary.n_recorded
         share = f"every one of the {errors}" if every else f"{errors} of the {summary.n_recorded}"
-        safe_stderr.write(f"quadopt study run: {share} runs raised an error (recorded with status error); the first "
-                         "messages: " + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]) + "\n")
+        notes.append(f"{share} runs raised an error (recorded with status error); the first messages: "
+                     + "; ".join(f"{n} x {m}" for m, n in summary.error_messages[:3]))
         if every:
-            return EXIT_FAILED
+            return "failed", EXIT_FAILED, notes
     mine = Counter(summary.skipped_status_counts) + Counter(summary.status_counts)  # run now or before (a resume)
     if mine and not mine.get("success", 0):
         counts = ", ".join(f"{v} {k}" for k, v in sorted(mine.items()))
-        safe_stderr.write(f"quadopt study run: none of the {mine.total()} recorded runs of the spec succeeded "
-                         f"({counts}); the records are kept and reported like any others\n")
-        return EXIT_FAILED
-    return EXIT_FAILED if summary.n_lost else EXIT_OK
+        notes.append(f"none of the {mine.total()} recorded runs of the spec succeeded ({counts}); the records are "
+                     "kept and reported like any others")
+        return "failed", EXIT_FAILED, notes
+    if summary.n_lost:
+        return "incomplete", EXIT_FAILED, notes
+    return "completed", EXIT_OK, notes
 
 
 def _report(args: argparse.Namespace) -> int:

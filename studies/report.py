@@ -48,6 +48,7 @@ from quadopt.studies.report_stats import (
     format_mean_spread,
     format_number,
     runs_from_records,
+    swept_text,
 )
 
 __all__ = ["load_records", "load_rows", "write_study_report", "render_summary", "comparison_sentence",
@@ -336,8 +337,8 @@ def trend_sentence(t: Trend) -> str:
     filled = (f"; of the {t.n_grid_cells} cells of its blocks and values, {t.n_filled} "
               f"{'has' if t.n_filled == 1 else 'have'} no value and the additive fit fills "
               f"{'it' if t.n_filled == 1 else 'them'} in") if t.n_filled else ""
-    span = (f" ({_value(ends[0][1], m)} at {t.key} = {ends[0][0]:g}, {_value(ends[-1][1], m)} at "
-            f"{ends[-1][0]:g}{filled})") if len(ends) >= 2 else ""
+    span = (f" ({_value(ends[0][1], m)} at {t.key} = {swept_text(ends[0][0])}, {_value(ends[-1][1], m)} at "
+            f"{swept_text(ends[-1][0])}{filled})") if len(ends) >= 2 else ""
     who = f"`{t.category}`: " if t.category != "all runs" else ""
     if t.direction in (Direction.RISES, Direction.FALLS):
         return f"{who}{m.label} {t.direction.value} with {t.key}{span}."
@@ -373,7 +374,7 @@ def trend_section(a: StudyAnalysis) -> list[str]:
             continue
         xs = rows[0].x
         lines += [f"### {key}", ""]
-        lines += _table(["category", "metric", *(f"{x:g}" for x in xs), "trend"],
+        lines += _table(["category", "metric", *(swept_text(x) for x in xs), "trend"],
                         [[t.category, METRIC_BY_KEY[t.metric].column,
                           *(_value(v, METRIC_BY_KEY[t.metric]).removesuffix(f" {METRIC_BY_KEY[t.metric].unit}")
                             if math.isfinite(v) else "–" for v in t.means), trend_cell(t)] for t in rows])
@@ -399,12 +400,20 @@ def trend_section(a: StudyAnalysis) -> list[str]:
 
 def _cell(v: Any) -> str:
     if isinstance(v, float):
-        return f"{v:g}"
-    return str(v).replace("|", "/")
+        return swept_text(v)
+    return str(v)
+
+
+def _escaped(text: str) -> str:
+    """``text`` fit for a Markdown table cell: a pipe escaped, no line break."""
+    return str(text).replace("\\", "\\\\").replace("|", "\\|").replace("\n", " ")
 
 
 def _table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+    """A Markdown table of ``head`` and ``rows``, every cell escaped (a world named ``a|b`` stays one cell)."""
+    def line(cells: Sequence[str]) -> str:
+        return "| " + " | ".join(_escaped(c) for c in cells) + " |"
+    return [line(head), "|" + "---|" * len(head)] + [line(r) for r in rows]
 
 
 def _stat_columns(metrics: Sequence[MetricSpec]) -> list[str]:
@@ -469,7 +478,7 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
     if d.panel_key:
         lines.append(f"- worlds, each its own panel: {', '.join(d.values[d.panel_key])}")
     if d.numeric_keys:
-        lines.append("- swept: " + "; ".join(f"{k} ({', '.join(f'{v:g}' for v in d.values[k])})"
+        lines.append("- swept: " + "; ".join(f"{k} ({', '.join(swept_text(v) for v in d.values[k])})"
                                              for k in d.numeric_keys))
     if d.fixed:
         lines.append("- fixed: " + ", ".join(f"{k} = {_cell(v)}" for k, v in d.fixed.items()))
@@ -526,7 +535,7 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
     if not a.pooled:  # nothing compared: one table for the study
         lines += ["## All runs", ""]
         lines += _table(list(d.numeric_keys) + _stat_columns(a.metrics),
-                        [[f"{v:g}" for _, v in g.point] + _stat_cells(g, a.metrics) for g in a.points])
+                        [[swept_text(v) for _, v in g.point] + _stat_cells(g, a.metrics) for g in a.points])
         lines.append("")
     if figures:
         lines += ["## Figures", ""]
@@ -572,8 +581,8 @@ def _run_table(records: Sequence[RunRecord], keys: Sequence[str], columns: Seque
 
 
 def _table_text(text: str) -> str:
-    """``text`` fit for a Markdown table cell: no pipe, no line break, at most 160 characters."""
-    return text.replace("|", "/").replace("\n", " ")[:160]
+    """``text`` shortened for a table cell: no line break, at most 160 characters (:func:`_table` escapes it)."""
+    return text.replace("\n", " ")[:160]
 
 
 def _world_grids(records: Sequence[RunRecord], set_keys: set[str]) -> list[str]:

@@ -26,6 +26,7 @@ from quadopt.studies.report_stats import (
     decimals_for,
     format_number,
     limits_with_floor,
+    swept_text,
 )
 
 __all__ = ["CategoryStyle", "category_styles", "key_label", "plot_lines", "plot_heatmap", "plot_pareto",
@@ -99,7 +100,7 @@ def _panel_title(design: StudyDesign, panel: str | None) -> str:
 
 
 def _held_text(held: Sequence[tuple[str, float]]) -> str:
-    return ", ".join(f"{k} {v:g}" for k, v in held)
+    return ", ".join(f"{k} {swept_text(v)}" for k, v in held)
 
 
 def _scale_y(ax, metric: MetricSpec, values: Sequence[float]) -> None:
@@ -237,8 +238,8 @@ def plot_heatmap(analysis: StudyAnalysis, hm: Heatmap) -> Figure:
                     text += f"\n{p.n_success[a, b]}/{p.n_runs[a, b]} ok"
                 ax.text(b, a, text, ha="center", va="center", fontsize=8 if text.count("\n") == 0 else 7,
                         color=_text_colour(cmap(norm(z[a, b]))) if ok else "black")
-        ax.set_xticks(range(len(hm.x_values)), [f"{v:g}" for v in hm.x_values], fontsize=8)
-        ax.set_yticks(range(len(hm.y_values)), [f"{v:g}" for v in hm.y_values], fontsize=8)
+        ax.set_xticks(range(len(hm.x_values)), [swept_text(v) for v in hm.x_values], fontsize=8)
+        ax.set_yticks(range(len(hm.y_values)), [swept_text(v) for v in hm.y_values], fontsize=8)
         ax.set_xlabel(key_label(hm.x_key), fontsize=8)
         ax.set_ylabel(key_label(hm.y_key), fontsize=8)
         st = styles.get(p.category)
@@ -298,7 +299,7 @@ def plot_pareto(analysis: StudyAnalysis) -> Figure | None:
         for q in front:
             if not q.point and not several:
                 continue
-            text = ", ".join(f"{v:g}" for _, v in q.point)
+            text = ", ".join(swept_text(v) for _, v in q.point)
             if several:
                 text = f"{q.category}: {text}" if text else q.category
             near = next((lab for lab in labels if abs(lab[0] - q.x) <= (mx.tolerance or 0)

@@ -57,7 +57,7 @@ from quadopt.studies.records import flat_metrics
 
 __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
            "PARETO_METRICS", "MIN_PAIRS",
-           "smallest_signed_rank_p", "ALPHA", "Run", "as_flat", "runs_from_records", "StudyDesign",
+           "smallest_signed_rank_p", "ALPHA", "Run", "as_flat", "swept_text", "runs_from_records", "StudyDesign",
            "study_design",
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
@@ -299,6 +299,12 @@ class StudyDesign:
     def point(self, run: Run) -> tuple[float, ...]:
         """``run``'s values of :attr:`numeric_keys`."""
         return tuple(float(run.params[k]) for k in self.numeric_keys)
+
+
+def swept_text(value: float) -> str:
+    """A swept numeric value as text: up to 15 significant digits, so that two values a study
+    sweeps are never printed alike (``:g`` would print 0.2 and 0.2000000001 both as 0.2)."""
+    return format(float(value), ".15g")
 
 
 def value_label(key: str, value: Any) -> str:

@@ -506,6 +506,26 @@ def test_irrelevant_and_absent_metrics_are_not_compared_or_shown() -> None:
     assert "max 3-D position error [mm], mean ± SD" in md and "planning time [ms], mean ± SD" in md
 
 
+def test_a_pipe_in_a_name_stays_in_its_table_cell() -> None:
+    """A world file named ``we|ird.json``: every table row of summary.md has as many cells as its
+    header (the pipe is escaped), and the name is shown as it is."""
+    worlds = {"we|ird.json": 0.0, "w2": 0.02, "w3": 0.05}
+
+    def fn(cat, world, point, rep, extra):
+        return tracking()(cat, "w1" if world == "we|ird.json" else world, point, rep, extra)
+
+    recs = synthetic(fn, worlds=tuple(worlds))
+    md = render_summary(analyse(runs_of(recs)), {"name": "pipe|name"}, recs)
+    rows = [ln for ln in md.splitlines() if ln.startswith("|")]
+    assert any("we\\|ird.json" in ln for ln in rows)
+    cells = [len(re.split(r"(?<!\\)\|", ln)) for ln in rows]
+    heads = [i for i, ln in enumerate(rows) if ln.startswith("|---")]  # each follows its table's header
+    assert heads
+    for h in heads:  # each table: header and separator, then rows until the next header
+        end = next((k - 1 for k in heads if k > h), len(rows))
+        assert len(set(cells[h - 1:end])) == 1, rows[h - 1:end]
+
+
 def test_the_altitude_offset_is_trended_against_a_swept_mass() -> None:
     """The sag g (m_plant/m_model - 1) / Kp_z grows with the mass: summary.md says the mean z
     error falls (more negative) with plant.mass_scale for the PD controller and not for one that

@@ -437,6 +437,7 @@ def test_sigkill_mid_sweep_then_resume_gives_exactly_one_record_per_run(tmp_path
     r = subprocess.run(cmd + ["--json", "--no-progress"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     summary = json.loads(r.stdout)
+    assert summary["status"] == "completed" and summary["exit_code"] == 0
     assert summary["n_skipped"] >= len(before) and summary["n_skipped"] + summary["n_recorded"] == n
     after = read_records(out)
     assert sorted(after) == sorted(x.run_id for x in spec.runs())  # one each
@@ -550,6 +551,10 @@ def test_a_sweep_in_which_no_run_succeeds_exits_4(tmp_path) -> None:
     assert r.returncode == 4, r.stderr
     assert r.stderr.count("\n") == 1 and "none of the 2 recorded runs of the spec succeeded (2 no_path)" in r.stderr
     assert "nan" not in r.stdout and "runs/s" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "quadopt", "study", "run", str(spec), "--out", str(tmp_path / "o"),
+                        "--workers", "0", "--no-progress", "--json"], capture_output=True, text=True, timeout=300)
+    out = json.loads(r.stdout)  # the JSON says it failed, as the exit code does
+    assert r.returncode == 4 and out["status"] == "failed" and out["exit_code"] == 4 and out["n_skipped"] == 2
 
 
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
