@@ -16,7 +16,7 @@ import json
 import os
 import sys
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -93,23 +93,33 @@ def _writable_dir(folder: Path, what: str) -> None:
     os.unlink(probe)
 
 
-def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] | None = None) -> Path:
+def check_output_file(path: str | Path, option: str, suffixes: tuple[str, ...] | None = None,
+                      inputs: Sequence[str | Path] = ()) -> Path:
     """Refuse, before any work, a file ``path`` that cannot be written.
 
     Args:
         path: the file to be written.
         option: the option or argument that named it, for the message (``--plot``).
         suffixes: admissible suffixes without the dot (``("png", "pdf")``); None: any.
+        inputs: the files the command reads (a world, waypoints); ``path`` must be none of them.
     Returns:
         ``path`` as a Path.
     Raises:
         OutputError: ``path`` is empty, a folder, a device, FIFO or socket, its folder is missing
-            or not writable, the file exists and is read-only, or its suffix is not admissible (a name without a
-            suffix would otherwise be written as ``NAME.png`` without a word).
+            or not writable, the file exists and is read-only, it is one of ``inputs``, or its suffix
+            is not admissible (a name without a suffix would otherwise be written as ``NAME.png``
+            without a word).
     """
     what = f"{option} {path}"
     if str(path) == "" or Path(path).name in ("", ".", ".."):
         raise OutputError(f"{option} {str(path)!r}: not a file name")
+    for source in inputs:
+        try:
+            same = Path(path).exists() and os.path.samefile(path, source)
+        except OSError:  # an input that is not a file (a shipped world's name): not this one
+            same = False
+        if same:
+            raise OutputError(f"{what}: is the input file {source}; writing it would replace what the command reads")
     p = _target(Path(path), what)
     if p.is_dir():
         raise OutputError(f"{what}: is a folder; name a file in it, e.g. {p / ('output.' + (suffixes or ('csv',))[0])}")

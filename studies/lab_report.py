@@ -28,6 +28,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -583,7 +584,21 @@ def _summarise(study_dir: Path, out_dir: Path) -> StudySummaryRef:
 # ---------------------------------------------------------------- the report
 
 
-def _maze_figure_refs(flights: MazeFlights, fig_dir: Path, out_dir: Path) -> tuple[FigureRef, ...]:
+def _figure_stem(world: str, worlds: Sequence[str]) -> str:
+    """The part of a figure's file name that names ``world`` (a shipped name or a world file's path)
+    among ``worlds``: the file's stem (``w1/neg.json`` -> ``neg``), or, where two of ``worlds`` share
+    it, the whole path with every character but letters, digits, ``-`` and ``_`` as ``_``; never a
+    folder, so the figure stays in the report's figures/ folder."""
+    def stem(w: str) -> str:
+        return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in Path(w).stem) or "world"
+
+    if sum(stem(w) == stem(world) for w in dict.fromkeys(worlds)) > 1:
+        return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in world).strip("_") or "world"
+    return stem(world)
+
+
+def _maze_figure_refs(flights: MazeFlights, fig_dir: Path, out_dir: Path,
+                      worlds: Sequence[str]) -> tuple[FigureRef, ...]:
     from quadopt.studies.lab_report_figures import MAZE_FIGURE_KINDS, maze_figures
 
     nums = REPORT_FIGURES.get(flights.world, (None,) * len(MAZE_FIGURE_KINDS))
@@ -592,7 +607,8 @@ def _maze_figure_refs(flights: MazeFlights, fig_dir: Path, out_dir: Path) -> tup
     refs = []
     for fig, n, (stem, _), caption in zip(maze_figures(flights.sim, flights.hardware, captions), nums,
                                           MAZE_FIGURE_KINDS, captions):
-        path = save_figure(fig, fig_dir / ((f"fig{n:02d}_" if n else "") + f"{flights.world}_{stem}.png"))
+        name = (f"fig{n:02d}_" if n else "") + f"{_figure_stem(flights.world, worlds)}_{stem}.png"
+        path = save_figure(fig, fig_dir / name)
         refs.append(FigureRef(caption=caption, path=path.relative_to(out_dir), report_number=n))
     return tuple(refs)
 
@@ -613,7 +629,7 @@ def compute_lab_report(out_dir: Path, opts: LabReportOptions = LabReportOptions(
                          step_path.relative_to(out_dir), 1)]
 
     flights = [fly_maze(w, opts) for w in opts.mazes]
-    mazes = tuple(maze_findings(fl, _maze_figure_refs(fl, fig_dir, out_dir)) for fl in flights)
+    mazes = tuple(maze_findings(fl, _maze_figure_refs(fl, fig_dir, out_dir, opts.mazes)) for fl in flights)
     t1 = table1(mazes)
     xy = _xy_explanation(opts, flights, mazes)
 

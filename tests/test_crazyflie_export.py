@@ -254,6 +254,30 @@ def test_unwritable_export_path_exits_2_before_the_work(tmp_path, capsys, no_wor
     assert err.count("\n") == 1 and f"--export-crazyflie {target}" in err and problem in err, err
 
 
+def test_an_output_that_is_the_commands_input_is_refused_before_the_work(tmp_path, capsys, no_work):
+    """--export-crazyflie (and plan's --plot) naming the world or waypoints file, directly or through
+    a link: exit 2, the input left as it was."""
+    import quadopt
+    from quadopt.cli import main
+
+    world = tmp_path / "w.json"
+    world.write_text((Path(quadopt.__file__).parent / "worlds" / "maze1.json").read_text())
+    wps = tmp_path / "wp.json"
+    wps.write_text(json.dumps([[0, 0, 1], [1, 0, 1]]))
+    link = tmp_path / "link.json"
+    link.symlink_to(world)
+    before = {p: p.read_bytes() for p in (world, wps)}
+    for argv, target in ((["fly", "--world", str(world), "--export-crazyflie"], world),
+                         (["fly", "--world", str(world), "--export-crazyflie"], link),
+                         (["trajectory", "--waypoints", str(wps), "--export-crazyflie"], wps)):
+        assert main([*argv, str(target)]) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "is the input file" in err, err
+    assert main(["plan", "--world", str(world), "--plot", str(link)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert {p: p.read_bytes() for p in (world, wps)} == before
+
+
 def test_check_export_path_accepts_a_new_or_existing_file(tmp_path):
     assert check_export_path(tmp_path / "new.csv") == tmp_path / "new.csv"
     (tmp_path / "old.csv").write_text("x")

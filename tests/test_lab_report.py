@@ -536,3 +536,16 @@ def test_bad_options_are_refused_before_any_flight(kw, needle) -> None:
 
     with pytest.raises(StudyError, match=needle):
         replace(OPTS, **kw)
+
+
+def test_a_maze_given_as_a_path_names_its_figures_inside_the_figures_folder() -> None:
+    """--mazes /abs/w1/neg.json: the figures are named for the file (neg_3d.png in figures/), never
+    with a folder in the name; two files of one name are told apart by their whole path."""
+    from quadopt.studies.lab_report import _figure_stem
+
+    assert _figure_stem("maze1", ("maze1", "maze2")) == "maze1"
+    assert _figure_stem("/tmp/x/w1/neg.json", ("/tmp/x/w1/neg.json",)) == "neg"
+    both = ("a/neg.json", "b/neg.json")
+    a, b = _figure_stem(both[0], both), _figure_stem(both[1], both)
+    assert a != b and "/" not in a + b and a == "a_neg_json"
+    assert _figure_stem("../we|ird name.json", ("../we|ird name.json",)) == "we_ird_name"

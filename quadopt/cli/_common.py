@@ -8,7 +8,7 @@ import json
 import logging
 import math
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
@@ -111,13 +111,20 @@ def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, 
     return out
 
 
-def check_figure_file(path: str | None, option: str = "--plot") -> Path | None:
+def input_files(args: argparse.Namespace) -> list[str]:
+    """The files a command reads, from its parsed ``args`` (``--world``, ``--waypoints``): what no
+    output may replace."""
+    return [str(v) for k in ("world", "waypoints") if isinstance(v := getattr(args, k, None), str)]
+
+
+def check_figure_file(path: str | None, option: str = "--plot", inputs: Sequence[str] = ()) -> Path | None:
     """Refuse, before any work, a figure file ``path`` that cannot be written (None: nothing to check).
 
     Raises:
-        OutputError: a folder, a missing or read-only folder, or a suffix matplotlib cannot write.
+        OutputError: a folder, a missing or read-only folder, one of ``inputs``, or a suffix
+            matplotlib cannot write.
     """
-    return None if path is None else check_output_file(path, option, FIGURE_FORMATS)
+    return None if path is None else check_output_file(path, option, FIGURE_FORMATS, inputs)
 
 
 def add_export_refit_option(p: argparse.ArgumentParser) -> None:
@@ -130,7 +137,8 @@ def add_export_refit_option(p: argparse.ArgumentParser) -> None:
 
 def check_export_options(args: argparse.Namespace) -> None:
     """Refuse, before any work, an ``--export-crazyflie`` file that cannot be written (missing
-    folder, a folder, a read-only folder) and a bad ``--export-crazyflie-refit``.
+    folder, a folder, a read-only folder, an input file of the command) and a bad
+    ``--export-crazyflie-refit``.
 
     Raises:
         ParameterError: a bad ``--export-crazyflie-refit``. OutputError: the file cannot be written.
@@ -145,7 +153,7 @@ def check_export_options(args: argparse.Namespace) -> None:
         if not (math.isfinite(tol) and tol > 0):
             raise ParameterError(f"--export-crazyflie-refit must be a positive number of metres, got {tol!r}")
     if path is not None:
-        check_output_file(path, "--export-crazyflie")
+        check_output_file(path, "--export-crazyflie", inputs=input_files(args))
 
 
 def write_export(traj: Any, args: argparse.Namespace, world: Any = None) -> tuple[dict[str, Any], str | None]:

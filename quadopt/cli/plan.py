@@ -7,7 +7,14 @@ import logging
 import sys
 
 from quadopt.cli import EXIT_NO_PATH, EXIT_OK
-from quadopt.cli._common import add_world_options, check_figure_file, parse_params, print_json, resolution_arg
+from quadopt.cli._common import (
+    add_world_options,
+    check_figure_file,
+    input_files,
+    parse_params,
+    print_json,
+    resolution_arg,
+)
 from quadopt.cli._progress import busy
 from quadopt.outputs import safe_stderr
 
@@ -49,7 +56,7 @@ def _plan(args: argparse.Namespace) -> int:
     from quadopt.planning import PlanningProblem
     from quadopt.world import load_world
 
-    check_figure_file(args.plot)
+    check_figure_file(args.plot, inputs=input_files(args))
     if args.time_limit is not None and not args.time_limit > 0:
         raise ParameterError(f"--time-limit must be > 0 s, got {args.time_limit}")
     world = load_world(args.world)
