@@ -218,8 +218,23 @@ class PlanResult:
         return self.status is PlanStatus.SOLVED
 
     def pruned(self, grid: OccupancyGrid, method: PruningMethod = PruningMethod.FEWEST) -> PlanResult:
-        """This result with its dense path pruned to waypoints on ``grid`` by ``method``."""
+        """This result with its dense path pruned to waypoints on ``grid`` by ``method``.
+
+        A solved path that touches an inflated obstacle of ``grid`` or leaves its bounds is no
+        solution (a planner that broke its contract): the result is NO_PATH, its message says
+        where, and a warning is logged.
+        """
         method = pruning_method(method, "pruning: method")
+        if self.success and self.path.shape[0] > 1:
+            hit = np.flatnonzero(grid.segments_in_collision(self.path[:-1], self.path[1:]))
+            if hit.size:
+                i = int(hit[0])
+                why = (f"{self.planner} returned a path that is not a solution: its segment {i} "
+                       f"({self.path[i].tolist()} -> {self.path[i + 1].tolist()}) touches an obstacle inflated by "
+                       f"the margin or leaves the bounds ({hit.size} of {self.path.shape[0] - 1} segments do)")
+                logger.warning("planning: %s", why)
+                bad = no_path(self.planner, self.planning_time_s, why, self.expansions, self.graph_vertices)
+                return dataclasses.replace(bad, waypoints=np.zeros((0, 3)), pruning=method)
         if not self.success:
             return dataclasses.replace(self, waypoints=np.zeros((0, 3)), pruning=method)
         t0 = time.perf_counter()

@@ -7,13 +7,10 @@ Registered through the entry-point group ``quadopt.commands`` (``study = "quadop
 from __future__ import annotations
 
 import argparse
-import contextlib
-import signal
 import sys
 from collections import Counter
-from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from quadopt.cli import EXIT_FAILED, EXIT_OK
 from quadopt.cli._common import print_json
@@ -87,24 +84,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     lab.set_defaults(func=_lab_report)
 
 
-@contextlib.contextmanager
-def _terminate_as_interrupt() -> Iterator[None]:
-    """While a sweep runs, SIGTERM (a scheduler's or ``kill``'s stop) ends it as Ctrl-C does: the
-    pool is stopped, every finished run is kept and the message says so (exit 130)."""
-    def stop(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
-
-    try:
-        previous = signal.signal(signal.SIGTERM, stop)
-    except ValueError:  # not the main thread: leave the signal as it is
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 def _run(args: argparse.Namespace) -> int:
     from quadopt.errors import OutputError
     from quadopt.outputs import check_output_dir
@@ -139,9 +118,8 @@ def _run(args: argparse.Namespace) -> int:
                              f"swept: {', '.join(spec.swept_keys) or 'nothing'}\n")
         return EXIT_OK
     try:
-        with _terminate_as_interrupt():
-            summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
-                                progress=not args.no_progress, retry_errors=args.retry_errors)
+        summary = run_study(spec, out, workers=args.workers, scheduler=args.scheduler,
+                            progress=not args.no_progress, retry_errors=args.retry_errors)
     except KeyboardInterrupt:
         try:
             kept = len(set(read_statuses(out)) & {r.run_id for r in spec.runs()})

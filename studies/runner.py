@@ -745,7 +745,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         n_lost += len(broken)
                         logger.warning("studies: %d runs were lost with their workers; a re-run will do them",
                                        len(broken))
-        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (studies.cli): keep what the workers finish
+        except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (quadopt.cli): keep what the workers finish
             _drain(in_flight, record)
             raise
         finally:

@@ -234,3 +234,22 @@ def test_a_broken_pipe_that_is_not_stdout_s_is_bad_input_with_its_json() -> None
     d = json.loads(cp.stdout)
     assert cp.returncode == 2 and d["exit_code"] == 2, (cp.returncode, cp.stdout, cp.stderr)
     assert "a pipe the command wrote to was closed by its reader" in d["message"]
+
+
+def test_sigterm_to_any_command_is_an_interrupt_with_its_json() -> None:
+    """SIGTERM (a scheduler's stop) to a long `fly --json`: exit 130 and its one JSON object saying
+    so, as Ctrl-C gives, not a silent death by the signal."""
+    import signal
+    import time
+
+    p = _quadopt("-v", "fly", "--controller", "mpc", "--preroll", "600", "--json", stdout=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    line = ""
+    while time.monotonic() < deadline and "flying" not in line:  # the command runs: its handler is in place
+        line = p.stderr.readline()
+        assert line or p.poll() is None, "fly ended before it could be stopped"
+    p.send_signal(signal.SIGTERM)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 130
+    obj = json.loads(out)
+    assert obj["status"] == "interrupted" and obj["exit_code"] == 130 and obj["command"] == "quadopt fly"

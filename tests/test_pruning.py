@@ -166,3 +166,21 @@ def test_greedy_keeps_more_waypoints_where_visibility_is_not_monotone():
     fewest = prune(dense, prob.grid, PruningMethod.FEWEST)
     np.testing.assert_array_equal(greedy, dense[[0, 1, 2, 4]])
     np.testing.assert_array_equal(fewest, dense[[0, 4]])
+
+
+@pytest.mark.parametrize("method", list(PruningMethod))
+def test_a_solved_path_through_a_wall_is_no_solution(method):
+    """A planner (a third party's, say) that returns the straight line through maze1's walls: the
+    pruning stage turns it into NO_PATH naming the first colliding segment, which the exact segment
+    test confirms; a free path of the same planner stays solved."""
+    from quadopt.planning import PlanStatus, solved
+
+    problem = PlanningProblem.from_world(load_world("maze1"))
+    line = np.array([problem.start, problem.goal])
+    grid = problem.grid
+    assert grid.segments_in_collision(line[:1], line[1:]).all()  # independent: the line meets a wall
+    r = solved("straight", line, 0.01, "a straight line").pruned(grid, method)
+    assert r.status is PlanStatus.NO_PATH and not r.success and r.waypoints.shape == (0, 3)
+    assert "straight returned a path that is not a solution: its segment 0" in r.message
+    good = GridAStar().solve(problem)
+    assert good.pruned(grid, method).status is PlanStatus.SOLVED

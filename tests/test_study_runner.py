@@ -382,7 +382,7 @@ def test_an_interrupt_records_the_runs_being_flown_and_a_resume_does_the_rest(tm
     def interrupt_after_first(rec) -> None:
         seen.append(rec.run_id)
         if len(seen) == 1:
-            raise KeyboardInterrupt  # as Ctrl-C or SIGTERM (studies.cli) arrives between two records
+            raise KeyboardInterrupt  # as Ctrl-C or SIGTERM (quadopt.cli) arrives between two records
 
     with pytest.raises(KeyboardInterrupt):
         run_study(spec, out, workers=1, progress=False, run_fn=slow_run, on_record=interrupt_after_first)

@@ -26,7 +26,7 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
-from quadopt.cli._common import collecting_warnings, with_logged_warnings
+from quadopt.cli._common import collecting_warnings, terminate_as_interrupt, with_logged_warnings
 from quadopt.errors import QuadoptError
 from quadopt.native_output import reserved_stdout
 from quadopt.resources import MEMORY_LIMIT_ENV
@@ -107,7 +107,7 @@ def _run(args: argparse.Namespace) -> int:
     """Run the parsed command; every failure becomes its exit code and one message (:func:`_failed`)."""
     try:
         # under --json, stdout holds the one JSON object: native libraries' output goes to stderr
-        with reserved_stdout(bool(getattr(args, "json", False))):
+        with reserved_stdout(bool(getattr(args, "json", False))), terminate_as_interrupt():
             return int(args.func(args) or 0)
     except QuadoptError as exc:
         return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")

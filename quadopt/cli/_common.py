@@ -7,6 +7,7 @@ import contextlib
 import json
 import logging
 import math
+import signal
 import sys
 from collections.abc import Iterator, Sequence
 from contextvars import ContextVar
@@ -109,6 +110,25 @@ def parse_params(items: list[str] | None, option: str = "--param") -> dict[str, 
         except json.JSONDecodeError:
             out[key] = text
     return out
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """While a command runs, SIGTERM (a scheduler's or ``kill``'s stop) ends it as Ctrl-C does:
+    exit 130 with its message (and, under ``--json``, its JSON object); a sweep stops its pool and
+    keeps every finished run. Off the main thread the signal is left as it is."""
+    def stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, stop)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def input_files(args: argparse.Namespace) -> list[str]:
