@@ -495,6 +495,29 @@ def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float 
                      latency_steps=latency_steps)
 
 
+#: RK4's stability limit on the negative real axis: |rate x step| must stay below it (2.785...).
+RK4_STABILITY_LIMIT = 2.785
+
+
+def _check_stiffness(vehicle: VehicleParams, config: SimConfig) -> None:
+    """Refuse a plant whose linear decay rates (drag / mass per axis, 1 / the rotor lag) the fixed
+    RK4 step cannot integrate: the flight would blow up numerically and read as a diverged vehicle.
+
+    Raises:
+        ParameterError: the fastest rate times the physics step is not below :data:`RK4_STABILITY_LIMIT`.
+    """
+    dt = 1.0 / config.physics_rate_hz
+    rates = {f"drag_{'xyz'[i]} / mass": d / vehicle.mass for i, d in enumerate(vehicle.drag)}
+    rates["1 / motor_time_constant"] = 1.0 / vehicle.motor_time_constant
+    name, rate = max(rates.items(), key=lambda kv: kv[1])
+    if not rate * dt < RK4_STABILITY_LIMIT:
+        raise ParameterError(
+            f"sim: the plant {vehicle.name!r} is too stiff for the physics step: {name} = {rate:.4g} 1/s, and RK4 "
+            f"at {config.physics_rate_hz:g} Hz is stable only below {RK4_STABILITY_LIMIT / dt:.4g} 1/s (it would "
+            f"read as a diverged flight); lower it, or raise physics_rate_hz above "
+            f"{rate / RK4_STABILITY_LIMIT:.4g} Hz")
+
+
 def _world_arrays(world: World | None):
     """Blocks, their index (:func:`quadopt.occupancy.box_index`), bounds, and whether to check."""
     if world is None:
@@ -674,6 +697,12 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
     bad = [s for s in seeds if isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0]
     if bad:
         raise ParameterError(f"sim: seeds must be integers >= 0, got {bad[0]!r}")
+    if duration is not None:
+        expect_number(duration, "sim: duration")
+        if not (math.isfinite(duration) and duration > 0):
+            raise ParameterError(f"sim: duration must be positive and finite, got {duration!r}")
+    for pl in dict.fromkeys(plants):
+        _check_stiffness(pl.vehicle, config)
     ticks = sum((duration if duration is not None else tr.duration + config.settle_time_s) * config.position_rate_hz
                 for tr in trajs)
     check_memory(f"the log of {nf} flight(s) of {ticks / config.position_rate_hz:.3g} s in all", ticks * BYTES_PER_TICK,

@@ -283,3 +283,25 @@ def test_the_impact_point_is_on_the_surface_the_step_meets() -> None:
     assert p[1] == 2.0 and p[0] == 1.8
     assert at([-0.05, 1.0, 1.0], [-0.04, 1.0, 1.5], _OUT_OF_BOUNDS).tolist() == [-0.05, 1.0, 1.0]  # already out
     assert at([1.0, 1.0, 1.0], [1.1, 1.0, 1.0], 0) is None
+
+
+def test_a_plant_too_stiff_for_the_rk4_step_is_refused_and_the_limit_is_rk4s() -> None:
+    """RK4's amplification 1 + z + z^2/2 + z^3/6 + z^4/24 has modulus 1 at the real z = -2.785...:
+    a drag / mass beyond 2.785 / dt is refused (it would blow up and read as a diverged vehicle),
+    one within it flies; a faster physics rate admits it; a NaN duration is a ParameterError."""
+    from quadopt.sim import RK4_STABILITY_LIMIT
+
+    z = np.linspace(-3.0, -2.5, 500001)
+    amp = np.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+    edge = -z[np.flatnonzero(amp <= 1.0)[0]]
+    assert edge == pytest.approx(2.7853, abs=1e-4) and RK4_STABILITY_LIMIT <= edge
+    v = crazyflie2()
+    traj = hover([0.0, 0.0, 1.0], 1.0)
+    stiff = make_plant(v, drag=1.05 * RK4_STABILITY_LIMIT / 1e-3 * v.mass)  # just beyond, at 1 kHz
+    with pytest.raises(ParameterError, match="too stiff for the physics step: drag_x / mass"):
+        simulate(traj, plant=stiff)
+    assert simulate(traj, plant=stiff, config=SimConfig(physics_rate_hz=2000.0)).success
+    fine = make_plant(v, drag=0.9 * RK4_STABILITY_LIMIT / 1e-3 * v.mass)
+    assert simulate(traj, plant=fine).success
+    with pytest.raises(ParameterError, match="duration must be positive and finite"):
+        simulate(traj, duration=float("nan"))
