@@ -14,6 +14,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy.spatial.transform import Rotation
 
+from quadopt.errors import expect_type
 from quadopt.metrics import first_crossing
 from quadopt.outputs import save_figure
 from quadopt.pipeline import FlyResult
@@ -31,6 +32,7 @@ _AXIS_NAMES = ("x", "y", "z")
 def plot_step_response(resp: StepResponse) -> Figure:
     """The step response with the reference, the ideal second-order and the linearised responses,
     the settling band around the final value, and the rise and settling times marked."""
+    expect_type(resp, StepResponse, "plot_step_response: resp")
     f = resp.flight
     a = AXES[resp.axis]
     fig = Figure(figsize=(7, 4), constrained_layout=True)
@@ -61,6 +63,17 @@ def plot_step_response(resp: StepResponse) -> Figure:
     return fig
 
 
+def _flights(name: str, flight: object, other: object = None) -> None:
+    """Refuse a ``flight`` (or an ``other``, when given) that is not a :class:`~quadopt.sim.Flight`.
+
+    Raises:
+        ParameterError: naming ``name``.
+    """
+    expect_type(flight, Flight, f"{name}: flight")
+    if other is not None:
+        expect_type(other, Flight, f"{name}: other")
+
+
 def _three_axes(t: np.ndarray, actual: np.ndarray, ref: np.ndarray | None, ylabel: str, title: str,
                 labels: tuple[str, str] = ("flown", "reference"), extra: list[tuple[np.ndarray, str]] | None = None
                 ) -> Figure:
@@ -84,6 +97,7 @@ def plot_positions(flight: Flight, title: str = "Position", other: Flight | None
                    other_label: str = "simulation") -> Figure:
     """x, y, z of ``flight`` against the reference, titled ``title``, and against the flight ``other``
     (e.g. simulation beside hardware) labelled ``other_label`` when given."""
+    _flights("plot_positions", flight, other)
     extra = [(_resampled(other, flight.t, other.position), other_label)] if other is not None else None
     return _three_axes(flight.t, flight.position, flight.ref_position, "[m]", title, extra=extra)
 
@@ -92,12 +106,14 @@ def plot_velocities(flight: Flight, title: str = "Linear velocity", other: Fligh
                     other_label: str = "simulation") -> Figure:
     """Velocity per axis of ``flight`` against the reference's, titled ``title``, and against the
     flight ``other`` labelled ``other_label`` when given."""
+    _flights("plot_velocities", flight, other)
     extra = [(_resampled(other, flight.t, other.velocity), other_label)] if other is not None else None
     return _three_axes(flight.t, flight.velocity, flight.ref_velocity, "[m/s]", title, extra=extra)
 
 
 def plot_attitude(flight: Flight, title: str = "Orientation") -> Figure:
     """Roll, pitch, yaw (rad) of ``flight``, flown and commanded, titled ``title``."""
+    _flights("plot_attitude", flight)
     flown = Rotation.from_quat(flight.attitude).as_euler("xyz")
     cmd = Rotation.from_quat(flight.attitude_cmd).as_euler("xyz")
     fig = _three_axes(flight.t, flown, cmd, "[rad]", title, labels=("flown", "commanded"))
@@ -110,6 +126,7 @@ def plot_body_rates(flight: Flight, title: str = "Angular velocity") -> Figure:
     """Body rates (rad/s) of ``flight``, flown, and commanded where the controller commands body
     rates (a controller that sends an attitude sends only a yaw rate, which is not drawn as a
     command); titled ``title``."""
+    _flights("plot_body_rates", flight)
     cmd = flight.body_rate_cmd if flight.commands_body_rates else None
     fig = _three_axes(flight.t, flight.body_rates, cmd, "[rad/s]", title, labels=("flown", "commanded"))
     for ax, name in zip(fig.axes, ("p", "q", "r")):
@@ -126,6 +143,9 @@ def plot_mission(result: FlyResult, other: Flight | None = None, flown_label: st
     """3D maze view of the mission ``result``: boxes, dense path (red), pruned waypoints (purple),
     flown path (black, labelled ``flown_label``) and a second flight ``other`` (e.g. the simulation
     beside hardware, green, labelled ``other_label``) when given."""
+    expect_type(result, FlyResult, "plot_mission: result")
+    if other is not None:
+        expect_type(other, Flight, "plot_mission: other")
     fig = plot_plan(result.world, result.plan, grid=result.problem.grid)
     ax = fig.axes[0]
     if other is not None:

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from quadopt.errors import ParameterError
+from quadopt.errors import ParameterError, as_floats, expect_number, expect_type
 
 if TYPE_CHECKING:
     from quadopt.generation import GenerationResult
@@ -83,8 +83,9 @@ def step_info(t: np.ndarray, y: np.ndarray, reference: float, initial: float | N
         rise_limits: fractions of the step between which the rise time is measured.
         steady_window_s: length of the final window that defines the final value, s.
     """
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
+    t = as_floats(t, "step_info: t")
+    y = as_floats(y, "step_info: y")
+    expect_number(reference, "step_info: reference")
     if t.ndim != 1 or t.shape != y.shape or t.size < 2:
         raise ParameterError(f"step_info: t and y must be 1-D of equal length >= 2, got {t.shape} and {y.shape}")
     t_step = float(t[0]) if t_step is None else float(t_step)
@@ -153,8 +154,8 @@ def tracking_errors(position: np.ndarray, ref_position: np.ndarray, velocity: np
 
     Samples should be uniform in time (the simulator logs at the position-loop rate).
     """
-    p = np.asarray(position, dtype=float)
-    r = np.asarray(ref_position, dtype=float)
+    p = as_floats(position, "tracking_errors: position")
+    r = as_floats(ref_position, "tracking_errors: ref_position")
     if p.shape != r.shape or p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
         raise ParameterError(f"tracking_errors: positions must both have shape (N, 3), got {p.shape} and {r.shape}")
     e = p - r
@@ -162,8 +163,8 @@ def tracking_errors(position: np.ndarray, ref_position: np.ndarray, velocity: np
     mae = np.abs(e).mean(axis=0)
     nan3 = np.full(3, np.nan)
     if velocity is not None and ref_velocity is not None:
-        v = np.asarray(velocity, dtype=float)
-        rv = np.asarray(ref_velocity, dtype=float)
+        v = as_floats(velocity, "tracking_errors: velocity")
+        rv = as_floats(ref_velocity, "tracking_errors: ref_velocity")
         if v.shape != p.shape or rv.shape != p.shape:
             raise ParameterError(f"tracking_errors: velocities must have shape {p.shape}, got {v.shape} and {rv.shape}")
         ev = v - rv
@@ -300,8 +301,19 @@ def mission_metrics(plan: PlanResult, generation: GenerationResult | None, fligh
         peaks: :func:`trajectory_peaks` of the generation's trajectory when already known
             (missions flying one trajectory share them); computed when None.
     """
-    from quadopt.sim import FlightStatus
+    from quadopt.generation import GenerationResult
+    from quadopt.planning import PlanResult
+    from quadopt.sim import Flight, FlightStatus
+    from quadopt.world import World
 
+    expect_type(plan, PlanResult, "mission_metrics: plan")
+    expect_type(generation, (GenerationResult, type(None)), "mission_metrics: generation")
+    expect_type(flight, (Flight, type(None)), "mission_metrics: flight")
+    expect_type(world, World, "mission_metrics: world")
+    expect_number(goal_tolerance_m, "mission_metrics: goal_tolerance_m")
+    if not (math.isfinite(goal_tolerance_m) and goal_tolerance_m > 0):
+        raise ParameterError(f"mission_metrics: goal_tolerance_m must be a positive distance (m), got "
+                             f"{goal_tolerance_m!r}")
     waypoints = plan.waypoints if plan.waypoints is not None else np.zeros((0, 3))
     base: dict[str, Any] = dict(path_length_m=plan.path_length_m, pruned_length_m=plan.pruned_length_m,
                                 n_waypoints=int(waypoints.shape[0]), planning_time_s=plan.planning_time_s,

@@ -42,6 +42,10 @@ def as_resolution(resolution: float | Sequence[float] | np.ndarray) -> np.ndarra
     Raises:
         ParameterError: wrong length, non-positive or non-finite value.
     """
+    # True is not 1 m: a yes/no given where a length belongs
+    items = list(resolution) if isinstance(resolution, (list, tuple)) else [resolution]
+    if any(isinstance(x, (bool, np.bool_)) or getattr(x, "dtype", None) is np.dtype(bool) for x in items):
+        raise ParameterError(f"resolution must be one positive number or three (m), got {resolution!r}")
     r = as_floats(resolution, "resolution")
     if r.ndim == 0:
         r = np.repeat(r, 3)

@@ -10,6 +10,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from quadopt.errors import expect_type
+
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d import Axes3D
@@ -51,8 +53,13 @@ def plot_world(ax: Axes3D, world: World, alpha: float = 0.35, bounds: bool = Tru
     Returns:
         ``ax``.
     """
+    from mpl_toolkits.mplot3d import Axes3D
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
+    from quadopt.world import World
+
+    expect_type(ax, Axes3D, "plot_world: ax (3D axes: projection='3d')")
+    expect_type(world, World, "plot_world: world")
     lo_b, hi_b = world.bounds_lower, world.bounds_upper
     for k in range(world.n_blocks):
         lo = np.maximum(world.blocks_lower[k], lo_b)
@@ -96,6 +103,9 @@ def plot_plan(world: World, result: PlanResult, grid: OccupancyGrid | None = Non
     Returns:
         the figure.
     """
+    from quadopt.planning import PlanResult
+
+    expect_type(result, PlanResult, "plot_plan: result")
     fig = _figure(figsize=(8, 6.5))
     ax = fig.add_subplot(projection="3d")
     plot_world(ax, world)

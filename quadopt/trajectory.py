@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import PPoly
 
-from quadopt.errors import TrajectoryError
+from quadopt.errors import TrajectoryError, as_floats, expect_number
 
 __all__ = ["Trajectory", "ReferenceSamples", "hover", "step", "line"]
 
@@ -43,6 +43,17 @@ class ReferenceSamples:
     snap: np.ndarray
     yaw: np.ndarray
     yaw_rate: np.ndarray
+
+
+def _order(nu: object, least: int) -> int:
+    """``nu`` as a derivative order, a whole number >= ``least``.
+
+    Raises:
+        TrajectoryError: a fraction, a bool, text or a number below ``least``.
+    """
+    if isinstance(nu, bool) or not isinstance(nu, (int, np.integer)) or nu < least:
+        raise TrajectoryError(f"a derivative order must be a whole number >= {least}, got {nu!r:.40}")
+    return int(nu)
 
 
 class Trajectory:
@@ -132,7 +143,10 @@ class Trajectory:
 
         Before ``t_start`` and after ``t_end`` the trajectory holds its end values; derivatives are zero.
         """
-        t = np.asarray(t, dtype=float)
+        t = as_floats(t, f"trajectory {self.name!r}: t", TrajectoryError)
+        if not np.all(np.isfinite(t)):
+            raise TrajectoryError(f"trajectory {self.name!r}: the times t must be finite seconds")
+        nu = _order(nu, 0)
         tc = np.clip(t, self.t_start, self.t_end)
         out = self.ppoly(tc.ravel(), nu=nu).reshape(t.shape + (4,)) if nu <= self.degree else \
             np.zeros(t.shape + (4,))
@@ -161,6 +175,7 @@ class Trajectory:
             samples_per_piece: first-pass samples per piece.
             refine: how many of the best pieces are zoomed into.
         """
+        nu = _order(nu, 1)
         c = self.local_coefficients()[:, :, :3]
         dur = self.durations
         n = dur.size
@@ -184,13 +199,14 @@ class Trajectory:
 
     def sample(self, t: np.ndarray) -> ReferenceSamples:
         """Flat outputs and their derivatives up to snap at times ``t`` (s), shape (N,)."""
-        t = np.asarray(t, dtype=float).ravel()
+        t = as_floats(t, f"trajectory {self.name!r}: t", TrajectoryError).ravel()
         d = [self(t, nu) for nu in range(5)]
         return ReferenceSamples(t=t, position=d[0][:, :3], velocity=d[1][:, :3], acceleration=d[2][:, :3],
                                 jerk=d[3][:, :3], snap=d[4][:, :3], yaw=d[0][:, 3], yaw_rate=d[1][:, 3])
 
     def time_scaled(self, factor: float) -> Trajectory:
         """The same path flown ``factor`` times slower (``factor > 1``) from the same start time."""
+        expect_number(factor, "time scale factor", TrajectoryError)
         if not factor > 0 or not np.isfinite(factor):
             raise TrajectoryError(f"time scale factor must be positive and finite, got {factor}")
         coeffs = self.local_coefficients()

@@ -264,9 +264,9 @@ class World:
         """A copy of this world with another start and/or goal, validated like a file's."""
         d = self.to_dict()
         if start is not None:
-            d["start"] = np.asarray(start, dtype=float).tolist()
+            d["start"] = as_floats(start, "with_query: start", WorldError).tolist()
         if goal is not None:
-            d["goal"] = np.asarray(goal, dtype=float).tolist()
+            d["goal"] = as_floats(goal, "with_query: goal", WorldError).tolist()
         return World.from_dict(d, source=f"<{self.name}>", name=self.name)
 
     def clearance(self, points: np.ndarray, bounds: bool = True) -> np.ndarray:
@@ -296,8 +296,16 @@ class World:
         return out.reshape(p.shape[:-1])
 
     def in_collision(self, points: np.ndarray) -> np.ndarray:
-        """True where one of ``points`` (..., 3), m, is strictly inside a block or outside the bounds."""
-        return self.clearance(points) < 0.0
+        """True where one of ``points`` (..., 3), m, is strictly inside a block or outside the bounds.
+
+        Raises:
+            ParameterError: a point that is not three finite numbers (NaN is nowhere, so neither
+                free nor in collision).
+        """
+        d = self.clearance(points)
+        if np.isnan(d).any():
+            raise ParameterError("in_collision: every point must be three finite numbers (x, y, z in m)")
+        return d < 0.0
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -476,7 +484,12 @@ def load_world(world: str | Path | World) -> World:
     if not str(world).strip():
         raise WorldError(f"world: empty name; name a JSON file or a shipped world ({', '.join(shipped_worlds())})")
     path = Path(world)
-    if path.exists() and not path.is_dir():  # a file, or a pipe such as <(...)
+    try:
+        exists = path.exists()
+    except OSError as exc:  # a name too long for the file system, say
+        raise WorldError(f"{str(world):.80}: cannot be a world file ({exc.strerror or exc}), and is not a shipped "
+                         f"world ({', '.join(shipped_worlds())})") from None
+    if exists and not path.is_dir():  # a file, or a pipe such as <(...)
         return World.from_file(path)
     name = str(world)
     if name in shipped_worlds():

@@ -49,7 +49,51 @@ CASES = [
     (lambda m: quadopt.World.empty("x"), WorldError, "extents must be numbers"),
     (lambda m: quadopt.step_response(size="1"), ParameterError, "step: size must be a number"),
     (lambda m: quadopt.simulate_batch(None), ParameterError, "the references must be a sequence of Trajectory"),
+    # from an outside review: bare AttributeError, ValueError, OSError or silent nonsense before
+    (lambda m: _plots().plot_positions(None), ParameterError, "plot_positions: flight must be a Flight"),
+    (lambda m: _plots().plot_body_rates("f"), ParameterError, "plot_body_rates: flight must be a Flight"),
+    (lambda m: _plots().plot_mission(None), ParameterError, "plot_mission: result must be a FlyResult"),
+    (lambda m: _plots().plot_step_response(None), ParameterError, "plot_step_response: resp must be a StepResponse"),
+    (lambda m: _plot_plan()(m[0], None), ParameterError, "plot_plan: result must be a PlanResult"),
+    (lambda m: _metrics().mission_metrics(None, None, None, m[0], m[0].goal, 0.15), ParameterError,
+     "mission_metrics: plan must be a PlanResult"),
+    (lambda m: _metrics().mission_metrics(m[2], m[3], None, m[0], m[0].goal, -1.0), ParameterError,
+     "goal_tolerance_m must be a positive distance"),
+    (lambda m: _metrics().tracking_errors("a", "b"), ParameterError, "tracking_errors: position must be numbers"),
+    (lambda m: _metrics().step_info("a", "b", 1.0), ParameterError, "step_info: t must be numbers"),
+    (lambda m: m[3].trajectory.position(1.0, nu=-1), TrajectoryError, "derivative order must be a whole number >= 0"),
+    (lambda m: m[3].trajectory.position(1.0, nu=1.5), TrajectoryError, "got 1.5"),
+    (lambda m: m[3].trajectory.yaw(1.0, nu=-1), TrajectoryError, "derivative order must be a whole number"),
+    (lambda m: m[3].trajectory.peak_norm(-1), TrajectoryError, "derivative order must be a whole number >= 1"),
+    (lambda m: m[3].trajectory.position(None), TrajectoryError, "t must be numbers, got NoneType"),
+    (lambda m: m[3].trajectory.position(float("nan")), TrajectoryError, "the times t must be finite"),
+    (lambda m: m[3].trajectory.sample("a"), TrajectoryError, "t must be numbers, got str"),
+    (lambda m: m[3].trajectory.time_scaled("a"), TrajectoryError, "time scale factor must be a number"),
+    (lambda m: m[0].with_query(start="abc"), WorldError, "with_query: start must be numbers"),
+    (lambda m: m[0].in_collision([float("nan"), 1.0, 1.0]), ParameterError, "every point must be three finite"),
+    (lambda m: quadopt.load_world("a" * 300), WorldError, "cannot be a world file (File name too long)"),
+    (lambda m: quadopt.PlanningProblem.from_world(m[0], resolution=True), ParameterError, "got True"),
+    (lambda m: quadopt.simulate(m[3].trajectory, duration=float("nan")), ParameterError,
+     "duration must be positive and finite"),
 ]
+
+
+def _plots():
+    import quadopt.flight_plots
+
+    return quadopt.flight_plots
+
+
+def _plot_plan():
+    from quadopt.plots import plot_plan
+
+    return plot_plan
+
+
+def _metrics():
+    import quadopt.metrics
+
+    return quadopt.metrics
 
 
 @pytest.mark.parametrize("call, error, words", CASES)

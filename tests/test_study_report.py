@@ -796,7 +796,7 @@ def test_failed_runs_are_listed(tmp_path: Path) -> None:
             r.message = "no path | blocked"
     write_study_report(write_folder(tmp_path, recs))
     md = (tmp_path / "summary.md").read_text(encoding="utf-8")
-    assert "## Runs that did not succeed" in md and md.count("| no_path | no path / blocked |") == 6
+    assert "## Runs that did not succeed" in md and md.count("| no_path | no path \\| blocked |") == 6  # escaped
 
 
 def test_study_report_writes_csv_summary_and_figures(tmp_path: Path) -> None:
