@@ -44,10 +44,10 @@ from quadopt.studies.report_stats import (
     Verdict,
     analyse,
     as_flat,
-    decimals_for,
     format_mean_spread,
     format_number,
     runs_from_records,
+    shown_text,
     swept_text,
 )
 
@@ -142,17 +142,9 @@ def _p(p: float) -> str:
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
-#: Below this (in the metric's shown unit) a difference is float noise and is shown as 0.
-_NOISE_FLOOR = 1e-6
-
-
 def _shown(v: float, m: MetricSpec) -> str:
-    """``v`` (in ``m``'s unit) with ``m``'s decimals; a value they round to zero with one
-    significant digit (0.005 mm, not "0 mm") unless it is below :data:`_NOISE_FLOOR`."""
-    text = format_number(v, decimals_for(v, m))
-    if text == "0" and abs(v) >= _NOISE_FLOOR and math.isfinite(v):
-        text = format_number(v, decimals_for(v, None, digits=1))
-    return text
+    """``v`` (in ``m``'s unit) as the tables show it (:func:`~quadopt.studies.report_stats.shown_text`)."""
+    return shown_text(v, m)
 
 
 def _diff(value_si: float, m: MetricSpec) -> str:
@@ -569,12 +561,17 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
     return "\n".join(lines)
 
 
+#: Units of the swept keys whose names do not say them (a run table's column names do).
+KEY_UNITS = {"margin": "m", "accel": "m/s²", "resolution": "m"}
+
+
 def _run_table(records: Sequence[RunRecord], keys: Sequence[str], columns: Sequence[str],
                cells: Callable[[RunRecord], list[str]], most: int = 50) -> list[str]:
     """Lines of a table of ``records`` (the first ``most``): run id, the values of ``keys``, the
     repeat, then ``columns`` filled by ``cells``; the number left out is said below it."""
     rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat)] + cells(r) for r in records[:most]]
-    lines = _table(["run", *keys, "repeat", *columns], rows)
+    lines = _table(["run", *(f"{k} [{KEY_UNITS[k]}]" if k in KEY_UNITS else k for k in keys), "repeat", *columns],
+                   rows)
     if len(records) > most:
         lines.append(f"\n... {len(records) - most} more in runs.csv")
     return [*lines, ""]
@@ -642,11 +639,12 @@ def write_study_report(out_dir: Path) -> list[Path]:
         StudyError: ``out_dir`` holds no records of its spec.
     """
     out_dir = Path(out_dir)
+    if out_dir.is_dir():  # a folder that cannot take the report is said as such, before the records are opened
+        try:
+            check_output_dir(out_dir, "study report", create=False)
+        except OutputError as exc:
+            raise StudyError(str(exc)) from None
     records, info = load_records(out_dir)
-    try:
-        check_output_dir(out_dir, "study report", create=False)
-    except OutputError as exc:
-        raise StudyError(str(exc)) from None
     check_report_outputs(out_dir)
     csv_path = out_dir / "runs.csv"
     _write_csv(csv_path, [_row(r) for r in records])  # the rows are freed before the analysis

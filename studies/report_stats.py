@@ -57,7 +57,8 @@ from quadopt.studies.records import flat_metrics
 
 __all__ = ["Better", "MetricSpec", "METRICS", "METRIC_BY_KEY", "SUCCESS_RATE", "WORLD_KEY", "SAFETY_KEY",
            "PARETO_METRICS", "MIN_PAIRS",
-           "smallest_signed_rank_p", "ALPHA", "Run", "as_flat", "swept_text", "runs_from_records", "StudyDesign",
+           "smallest_signed_rank_p", "ALPHA", "Run", "as_flat", "swept_text", "shown_text", "shown_decimals",
+           "NOISE_FLOOR", "runs_from_records", "StudyDesign",
            "study_design",
            "Summary", "GroupStats", "group_stats", "Verdict", "PairedTest", "Comparison", "compare",
            "holm", "rank_biserial", "signed_rank_test", "LineSeries", "LinePlot", "HeatmapPanel", "Heatmap",
@@ -1636,12 +1637,30 @@ def format_number(value: float, decimals: int) -> str:
     return text
 
 
+#: Below this (in the shown unit) a value is float noise and shown as 0.
+NOISE_FLOOR = 1e-6
+
+
+def shown_decimals(value: float, metric: MetricSpec) -> int:
+    """Decimals to show ``value`` (in ``metric``'s unit) with: the metric's, or, where those round it
+    to zero and it is not float noise (:data:`NOISE_FLOOR`), one significant digit (0.04 mm, not 0)."""
+    d = decimals_for(value, metric)
+    if format_number(value, d) == "0" and math.isfinite(value) and abs(value) >= NOISE_FLOOR:
+        d = decimals_for(value, None, digits=1)
+    return d
+
+
+def shown_text(value: float, metric: MetricSpec) -> str:
+    """``value`` (in ``metric``'s unit) as text with :func:`shown_decimals`."""
+    return format_number(value, shown_decimals(value, metric))
+
+
 def format_mean_spread(mean_si: float, spread_si: float, metric: MetricSpec) -> str:
-    """``mean_si ± spread_si`` (SI) in ``metric``'s unit, the spread with the mean's decimals (a
-    spread that rounds to zero, such as 2e-15, shows as 0); the mean alone when the spread is NaN
-    (one value); "–" for a NaN mean."""
+    """``mean_si ± spread_si`` (SI) in ``metric``'s unit, the spread with the mean's decimals
+    (:func:`shown_decimals`: a mean of -0.04 mm is not shown as 0; a spread that rounds to zero,
+    such as 2e-15, shows as 0); the mean alone when the spread is NaN (one value); "–" for a NaN mean."""
     m, s = metric.shown(mean_si), metric.shown(spread_si)
     if not math.isfinite(m):
         return "–"
-    d = decimals_for(m, metric)
+    d = shown_decimals(m, metric)
     return f"{format_number(m, d)} ± {format_number(s, d)}" if math.isfinite(s) else format_number(m, d)

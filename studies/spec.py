@@ -53,7 +53,7 @@ from pathlib import Path
 from typing import Any
 
 from quadopt import plugin
-from quadopt.errors import QuadoptError, ResourceLimitError, StudyError
+from quadopt.errors import QuadoptError, ResourceLimitError, StudyError, WorldError
 from quadopt.generation import TimeAllocation
 from quadopt.jsonable import read_bytes_limited
 from quadopt.pipeline import DEFAULT_CONTROLLER, FlyConfig
@@ -389,6 +389,9 @@ def _world_check(source_dir: Path | None, digests: dict[str, str], paths: dict[s
             return name
         name = os.path.normpath(name)  # "./worlds/a.json" and "worlds/a.json" are one world, one name
         for candidate in ([source_dir / name] if source_dir is not None else []) + [Path(name)]:
+            if candidate.exists() and not candidate.is_file() and not candidate.is_dir():
+                raise WorldError(f"{name}: not a regular file (a FIFO, a device or a socket); a study reads each "
+                                 "world more than once (the spec, every worker), so name a JSON file")
             if candidate.is_file():
                 paths[name] = str(candidate.resolve())
                 digests[name] = world_digest(load_world(paths[name]))
@@ -706,7 +709,7 @@ def load_spec(name_or_path: str | Path, check_problems: bool = True, max_runs: i
     if path.is_file():
         source, folder = str(path), path.resolve().parent
         try:
-            text = read_bytes_limited(path, source).decode("utf-8")
+            text = read_bytes_limited(path, source).decode("utf-8-sig")  # a byte-order mark some editors write
         except OSError as exc:
             raise StudyError(f"{source}: cannot read the study file: {exc.strerror or exc}") from None
         except UnicodeDecodeError as exc:

@@ -203,26 +203,13 @@ def test_file_size_limit_in_the_real_cli_writes_nothing(tmp_path):
 # ---------------------------------------------------------------------------- output checks before the work
 @pytest.fixture
 def read_only_dir(tmp_path):
-    """A folder nobody may create files in: mode 0555, and immutable when running as root
-    (root ignores the mode); skipped when neither holds."""
+    """A folder nobody may create files in (:func:`conftest.read_only`)."""
+    from conftest import read_only
+
     d = tmp_path / "ro"
     d.mkdir()
-    d.chmod(0o555)
-    immutable = False
-    if os.geteuid() == 0:
-        immutable = subprocess.run(["chattr", "+i", str(d)], capture_output=True).returncode == 0
-    try:
-        try:
-            (d / "probe").write_text("x")
-        except OSError:
-            pass
-        else:
-            pytest.skip("cannot make a read-only folder here")
+    with read_only(d):
         yield d
-    finally:
-        if immutable:
-            subprocess.run(["chattr", "-i", str(d)], capture_output=True)
-        d.chmod(0o755)
 
 
 @pytest.fixture

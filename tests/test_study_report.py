@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
+from quadopt.errors import StudyError
 from quadopt.outputs import save_figure, write_json
 from quadopt.studies.records import STUDY_FILE, RecordStore, RunRecord
 from quadopt.studies.report import comparison_sentence, render_summary, trend_sentence, write_study_report
@@ -571,7 +572,11 @@ def test_numbers_are_formatted_to_their_precision() -> None:
     assert format_mean_spread(0.04231, 0.00049, err) == "42.3 ± 0.5"
     assert format_mean_spread(0.04231, 0.00001, err) == "42.3 ± 0"
     assert format_mean_spread(0.002190, 0.000576, pt) == "2.190 ± 0.576"  # ms, four significant digits
-    assert format_mean_spread(-0.00001, 0.0, err) == "0 ± 0"
+    # a mean the metric's decimals round to zero keeps one significant digit, as the sentences do
+    # (-0.04 mm, not 0), its spread with as many decimals; float noise is 0
+    assert format_mean_spread(-0.00001, 0.0, err) == "-0.01 ± 0"
+    assert format_mean_spread(-0.00004, 0.00002, err) == "-0.04 ± 0.02"
+    assert format_mean_spread(-1e-12, 0.0, err) == "0 ± 0"
     assert format_mean_spread(float("nan"), float("nan"), err) == "–"
 
 
@@ -786,6 +791,16 @@ def test_report_of_a_synthetic_folder(tmp_path: Path) -> None:
     assert md.count("\n| ") < 40  # tables per category, not a row per parameter point (72 points)
     for p in paths[2:]:
         assert f"]({p.name})" in md
+
+
+def test_a_read_only_study_folder_is_said_as_such_before_the_records_are_opened(tmp_path: Path) -> None:
+    from conftest import read_only
+
+    (tmp_path / "s").mkdir()
+    folder = write_folder(tmp_path / "s", synthetic(tracking()))
+    with read_only(folder), pytest.raises(StudyError, match="not writable"):
+        write_study_report(folder)
+    assert not (folder / "summary.md").exists()
 
 
 def test_failed_runs_are_listed(tmp_path: Path) -> None:

@@ -340,3 +340,19 @@ def test_a_spec_or_study_file_too_large_for_the_memory_limit_is_not_read(tmp_pat
     with (tmp_path / "study.json").open("wb") as f:
         f.truncate(50_000_000)
     assert read_study_file(tmp_path) is None and "study.json is unreadable" in caplog.text
+
+
+def test_a_spec_with_a_byte_order_mark_reads_and_a_fifo_world_is_refused(tmp_path) -> None:
+    """Some editors start a UTF-8 file with a byte-order mark: the spec reads as without it. A world
+    that is a FIFO would block a study (it reads each world more than once): refused, naming it."""
+    import os
+
+    body = '[study]\nname = "bom"\nworlds = ["maze1"]\n[sweep]\naccel = [1.0, 2.0]\n'
+    (tmp_path / "bom.toml").write_bytes(b"\xef\xbb\xbf" + body.encode())
+    (tmp_path / "plain.toml").write_text(body)
+    a, b = load_spec(str(tmp_path / "bom.toml")), load_spec(str(tmp_path / "plain.toml"))
+    assert a.n_runs == b.n_runs == 2 and [r.run_id for r in a.runs()] == [r.run_id for r in b.runs()]
+    os.mkfifo(tmp_path / "w.json")
+    (tmp_path / "fifo.toml").write_text('[study]\nname = "f"\nworlds = ["w.json"]\n')
+    with pytest.raises(StudyError, match=r"worlds: w.json: not a regular file \(a FIFO"):
+        load_spec(str(tmp_path / "fifo.toml"))
