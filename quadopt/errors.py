@@ -91,12 +91,16 @@ def expect_type(value: object, kind: type | tuple[type, ...], name: str,
 
 def as_floats(value: object, name: str, error: type[QuadoptError] | None = None) -> Any:
     """``value`` as a float numpy array (a number gives a 0-d array), or ``error`` (default
-    :class:`ParameterError`) naming ``name``: text, ``None`` or anything else that is not numbers."""
+    :class:`ParameterError`) naming ``name``: text, ``None``, complex numbers or anything else that is
+    not real numbers."""
     import numpy as np  # here, so that importing the errors costs nothing
 
     if value is None or isinstance(value, (str, bytes)):
         raise (error or ParameterError)(f"{name} must be numbers, got {type(value).__name__} {value!r:.60}")
     try:
+        # complex: a cast would drop the imaginary part, with only a warning
+        if np.iscomplexobj(value):  # type: ignore[arg-type]
+            raise ValueError("complex")
         return np.asarray(value, dtype=float)
     except (TypeError, ValueError):
         raise (error or ParameterError)(f"{name} must be numbers, got {type(value).__name__} "

@@ -13,7 +13,7 @@ from typing import ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 
-from quadopt.errors import TrajectoryError
+from quadopt.errors import TrajectoryError, as_floats
 from quadopt.occupancy import OccupancyGrid
 from quadopt.plugin import Params, PluginSpec
 from quadopt.resources import check_memory
@@ -103,8 +103,8 @@ def check_waypoints(waypoints: np.ndarray) -> np.ndarray:
         TrajectoryError: naming the rule and the offending index.
     """
     try:
-        w = np.asarray(waypoints, dtype=float)
-    except (TypeError, ValueError):
+        w = as_floats(waypoints, "waypoints", TrajectoryError)
+    except TrajectoryError:
         raise TrajectoryError(f"waypoints must be an (n, 3) array of numbers, m, got {type(waypoints).__name__} "
                               f"{waypoints!r:.60}") from None
     if w.ndim != 2 or w.shape[1] != 3:

@@ -120,7 +120,7 @@ class OccupancyGrid:
         # count in floating point first: a tiny resolution or huge bounds would overflow int64
         with np.errstate(over="ignore"):
             counts = np.maximum(np.ceil(size / res - _EPS), 1.0)
-        n_cells = float(np.prod(counts))
+            n_cells = float(np.prod(counts))
         if not n_cells <= _MAX_VOXELS:
             raise ParameterError(f"resolution {res.tolist()} m on bounds of {size.tolist()} m gives "
                                  f"{n_cells:.3g} voxels (limit {_MAX_VOXELS:.0e}); choose a coarser one")

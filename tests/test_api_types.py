@@ -137,3 +137,16 @@ def test_numpy_bools_are_yes_or_no_in_plugin_parameters() -> None:
 def test_dir_of_the_package_is_its_public_api() -> None:
     public = [n for n in dir(quadopt) if not n.startswith("_")]
     assert public and set(public) == set(quadopt.__all__) - {"__version__"}  # no Any, importlib, ...
+
+
+def test_complex_numbers_are_not_positions() -> None:
+    """A cast to float would drop the imaginary part with a mere warning: refused, as text is."""
+    import numpy as np
+
+    from quadopt.errors import as_floats
+
+    with pytest.raises(TrajectoryError, match="waypoints must be an"):
+        quadopt.generate(np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0j]]))
+    with pytest.raises(ParameterError, match="x must be numbers"):
+        as_floats([1.0, 2j], "x")
+    assert as_floats([1, 2.5], "x").tolist() == [1.0, 2.5]
