@@ -500,7 +500,9 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
                   "(+1: the first is better in every pair) and the median paired difference (positive: the first is "
                   "better). A significant difference whose mean non-zero paired difference is within the metric's "
                   "tolerance "
-                  f"({_tolerances(a.metrics)}) is too small to matter: no winner is claimed. " + _which_runs(a), ""]
+                  f"({_tolerances(a.metrics)}) is too small to matter: no winner is claimed; nor is one where the "
+                  "test is significant the other way (the first by mean is worse in most pairs). " + _which_runs(a),
+                  ""]
         for key, comps in a.comparisons.items():
             lines += [f"### {key}", ""]
             lines += [f"- {comparison_sentence(c)}" for c in comps]
