@@ -101,7 +101,10 @@ def as_floats(value: object, name: str, error: type[QuadoptError] | None = None)
         # complex: a cast would drop the imaginary part, with only a warning
         if np.iscomplexobj(value):  # type: ignore[arg-type]
             raise ValueError("complex")
-        return np.asarray(value, dtype=float)
+        raw = np.asarray(value)
+        if raw.dtype.kind in "USV":  # text (numpy would read "1" as 1.0) or raw bytes
+            raise ValueError("text")
+        return raw.astype(float, copy=False)
     except (TypeError, ValueError):
         raise (error or ParameterError)(f"{name} must be numbers, got {type(value).__name__} "
                                         f"{value!r:.60}") from None
@@ -115,5 +118,7 @@ def expect_number(value: object, name: str, error: type[QuadoptError] | None = N
     """
     import numbers
 
+    if getattr(value, "shape", None) == () and getattr(getattr(value, "dtype", None), "kind", "") in ("i", "u", "f"):
+        return  # a 0-d numpy array of a real number
     if isinstance(value, bool) or not isinstance(value, numbers.Real):  # numpy's bool is not a Real either
         raise (error or ParameterError)(f"{name} must be a number, got {type(value).__name__} {value!r:.60}")

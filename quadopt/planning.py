@@ -225,13 +225,17 @@ class PlanResult:
         where, and a warning is logged.
         """
         method = pruning_method(method, "pruning: method")
-        if self.success and self.path.shape[0] > 1:
-            hit = np.flatnonzero(grid.segments_in_collision(self.path[:-1], self.path[1:]))
+        if self.success:
+            p = self.path
+            hit = np.flatnonzero(grid.segments_in_collision(p[:-1], p[1:]) if p.shape[0] > 1
+                                 else grid.points_in_collision(p))
             if hit.size:
                 i = int(hit[0])
-                why = (f"{self.planner} returned a path that is not a solution: its segment {i} "
-                       f"({self.path[i].tolist()} -> {self.path[i + 1].tolist()}) touches an obstacle inflated by "
-                       f"the margin or leaves the bounds ({hit.size} of {self.path.shape[0] - 1} segments do)")
+                where = (f"its point {p[0].tolist()} is inside an obstacle inflated by the margin or outside the "
+                         "bounds" if p.shape[0] == 1 else
+                         f"its segment {i} ({p[i].tolist()} -> {p[i + 1].tolist()}) touches an obstacle inflated by "
+                         f"the margin or leaves the bounds ({hit.size} of {p.shape[0] - 1} segments do)")
+                why = f"{self.planner} returned a path that is not a solution: {where}"
                 logger.warning("planning: %s", why)
                 bad = no_path(self.planner, self.planning_time_s, why, self.expansions, self.graph_vertices)
                 return dataclasses.replace(bad, waypoints=np.zeros((0, 3)), pruning=method)

@@ -514,8 +514,8 @@ def _check_stiffness(vehicle: VehicleParams, config: SimConfig) -> None:
         raise ParameterError(
             f"sim: the plant {vehicle.name!r} is too stiff for the physics step: {name} = {rate:.4g} 1/s, and RK4 "
             f"at {config.physics_rate_hz:g} Hz is stable only below {RK4_STABILITY_LIMIT / dt:.4g} 1/s (it would "
-            f"read as a diverged flight); lower it, or raise physics_rate_hz above "
-            f"{rate / RK4_STABILITY_LIMIT:.4g} Hz")
+            f"read as a diverged flight); give the plant less drag, more mass or a slower rotor lag, or simulate "
+            f"with SimConfig(physics_rate_hz=...) above {rate / RK4_STABILITY_LIMIT:.4g} Hz (Python API)")
 
 
 def _world_arrays(world: World | None):

@@ -51,9 +51,14 @@ def _order(nu: object, least: int) -> int:
     Raises:
         TrajectoryError: a fraction, a bool, text or a number below ``least``.
     """
-    if isinstance(nu, bool) or not isinstance(nu, (int, np.integer)) or nu < least:
-        raise TrajectoryError(f"a derivative order must be a whole number >= {least}, got {nu!r:.40}")
-    return int(nu)
+    if not isinstance(nu, (bool, np.bool_)):
+        try:
+            v = float(nu)  # type: ignore[arg-type]  # an int, a float such as 2.0, a 0-d array
+        except (TypeError, ValueError):
+            v = math.nan
+        if v.is_integer() and v >= least:
+            return int(v)
+    raise TrajectoryError(f"a derivative order must be a whole number >= {least}, got {nu!r:.40}")
 
 
 class Trajectory:
@@ -144,8 +149,8 @@ class Trajectory:
         Before ``t_start`` and after ``t_end`` the trajectory holds its end values; derivatives are zero.
         """
         t = as_floats(t, f"trajectory {self.name!r}: t", TrajectoryError)
-        if not np.all(np.isfinite(t)):
-            raise TrajectoryError(f"trajectory {self.name!r}: the times t must be finite seconds")
+        if np.isnan(t).any():  # (before and after the trajectory, +-inf too, it holds its end values)
+            raise TrajectoryError(f"trajectory {self.name!r}: the times t must be numbers of seconds, got NaN")
         nu = _order(nu, 0)
         tc = np.clip(t, self.t_start, self.t_end)
         out = self.ppoly(tc.ravel(), nu=nu).reshape(t.shape + (4,)) if nu <= self.degree else \

@@ -586,15 +586,20 @@ def _summarise(study_dir: Path, out_dir: Path) -> StudySummaryRef:
 
 def _figure_stem(world: str, worlds: Sequence[str]) -> str:
     """The part of a figure's file name that names ``world`` (a shipped name or a world file's path)
-    among ``worlds``: the file's stem (``w1/neg.json`` -> ``neg``), or, where two of ``worlds`` share
-    it, the whole path with every character but letters, digits, ``-`` and ``_`` as ``_``; never a
-    folder, so the figure stays in the report's figures/ folder."""
+    among ``worlds``: the file's stem (``w1/neg.json`` -> ``neg``) with every character but letters,
+    digits, ``-`` and ``_`` as ``_``; where an earlier one of ``worlds`` has that name, a number after
+    it (``neg_2``); never a folder, so the figure stays in the report's figures/ folder."""
     def stem(w: str) -> str:
         return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in Path(w).stem) or "world"
 
-    if sum(stem(w) == stem(world) for w in dict.fromkeys(worlds)) > 1:
-        return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in world).strip("_") or "world"
-    return stem(world)
+    names: dict[str, str] = {}
+    for w in dict.fromkeys([*worlds, world]):  # the first of a stem keeps it; the next take _2, _3, ...
+        name, k = stem(w), 1
+        while name in names.values():
+            k += 1
+            name = f"{stem(w)}_{k}"
+        names[w] = name
+    return names[world]
 
 
 def _maze_figure_refs(flights: MazeFlights, fig_dir: Path, out_dir: Path,

@@ -359,14 +359,35 @@ class _Backend:
     owned: bool
     close: Callable[[], None]
     restartable: bool = False
+    #: cancel the units no worker has taken (None: cancel each future); a process pool's shutdown
+    #: does it in its own thread, where cancelling its futures one by one races its breakage handling
+    cancel_pending: Callable[[], None] | None = None
+    #: stop now, the units being flown dropped (a second interrupt); None: :attr:`close`
+    abort: Callable[[], None] | None = None
+
+
+def _abort_pool(ex: cf.ProcessPoolExecutor, processes: dict[int, Any]) -> None:
+    """Stop the pool ``ex`` at once: cancel what waits, terminate its worker ``processes`` (what
+    they were flying is lost, and run again by a resume)."""
+    procs = list(processes.values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        p.terminate()
+    for p in procs:
+        p.join(timeout=5)
 
 
 def _process_pool(workers: int, trajectories: tuple[str, ...], mp_context: str) -> _Backend:
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context(mp_context),
                                 initializer=_init_worker,
                                 initargs=(os.getpid(), trajectories, logging.getLogger().getEffectiveLevel()))
+    # CPython's pool keeps its workers in this dict, and forgets it at shutdown: held for an abort
+    processes = getattr(ex, "_processes", None)
+    processes = processes if isinstance(processes, dict) else {}  # (not "or {}": it is empty until the first task)
     return _Backend(ex, f"process pool ({workers} worker{'s' if workers != 1 else ''})", workers, True,
-                    lambda: ex.shutdown(wait=True, cancel_futures=True), restartable=True)
+                    lambda: ex.shutdown(wait=True, cancel_futures=True), restartable=True,
+                    cancel_pending=lambda: ex.shutdown(wait=False, cancel_futures=True),
+                    abort=partial(_abort_pool, ex, processes))
 
 
 def _dask(address: str, trajectories: tuple[str, ...], timeout_s: float) -> _Backend:
@@ -430,22 +451,33 @@ def _completed(executor: cf.Executor, unit_fn: Callable[[Sequence[RunSpec]], lis
         del in_flight[fut]  # once the caller is done with it: an interrupt while it records drains it
 
 
-def _drain(in_flight: dict[cf.Future, tuple[RunSpec, ...]], record: Callable[[list[RunRecord]], None]) -> None:
+def _drain(in_flight: dict[cf.Future, tuple[RunSpec, ...]], record: Callable[[list[RunRecord]], None],
+           backend: _Backend) -> None:
     """On an interrupt: cancel the units not started, wait for the running ones (their workers
     finish them whatever the parent does) and record those that end with records; a second
-    interrupt stops the wait, and the units still running are run again by a resume."""
-    waiting = [f for f in in_flight if not f.cancel()]
+    interrupt stops the wait (and the caller then stops the workers), and the units still
+    running are run again by a resume."""
+    if backend.cancel_pending is not None:
+        backend.cancel_pending()
+        waiting = list(in_flight)
+    else:
+        waiting = [f for f in in_flight if not f.cancel()]
     flying = sum(len(in_flight[f]) for f in waiting if not f.done())
     if flying:
-        logger.warning("studies: interrupted; recording the %d runs the workers have taken (Ctrl-C again to leave "
-                       "them to a resume)", flying)
-    for fut in cf.as_completed(waiting):
-        try:
-            recs = fut.result()
-        except Exception as exc:  # noqa: BLE001 - a lost unit: a resume runs it
-            logger.debug("studies: a unit in flight ended without records: %s", exc)
-            continue
-        record(recs)
+        logger.warning("studies: interrupted; recording the runs the workers have taken (at most %d; Ctrl-C again "
+                       "to stop them and leave them to a resume)", flying)
+    remaining = set(waiting)
+    while remaining:
+        # polled: a future the pool cancels in its own thread never wakes a waiter (as_completed would hang)
+        done, _ = cf.wait(remaining, timeout=0.2, return_when=cf.FIRST_COMPLETED)
+        remaining = {f for f in remaining - done if not f.cancelled()}
+        for fut in (f for f in waiting if f in done and not f.cancelled()):  # in the order submitted
+            try:
+                recs = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost unit: a resume runs it
+                logger.debug("studies: a unit in flight ended without records: %s", exc)
+                continue
+            record(recs)
 
 
 #: Parameters that do not change a run's plan: runs that differ only in these share it.
@@ -684,6 +716,7 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
         units = batches(pending, batch_size if run_fn is None else 1,
                         min_batches=BATCHES_PER_WORKER * max(n_workers, 1))
         in_flight: dict[cf.Future, tuple[RunSpec, ...]] = {}
+        aborted = False
         try:
             while units:
                 broken: list[RunSpec] = []
@@ -746,13 +779,17 @@ def _run_locked(spec: StudySpec, out: Path, workers: int | None, scheduler: str 
                         logger.warning("studies: %d runs were lost with their workers; a re-run will do them",
                                        len(broken))
         except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (quadopt.cli): keep what the workers finish
-            _drain(in_flight, record)
+            try:
+                _drain(in_flight, record, backend)
+            except KeyboardInterrupt:  # a second one: stop now
+                aborted = True
+                raise
             raise
         finally:
             bar.close()
             store.close()
             if backend.owned:
-                backend.close()
+                (backend.abort if aborted and backend.abort is not None else backend.close)()
     return SweepSummary(study=spec.name, out_dir=str(out), executor=label, workers=max(n_workers, 1),
                         n_runs=len(runs), n_skipped=n_skipped, n_recorded=sum(counts.values()), n_lost=n_lost,
                         status_counts=dict(counts), error_messages=tuple(errors.most_common()),

@@ -66,7 +66,8 @@ CASES = [
     (lambda m: m[3].trajectory.yaw(1.0, nu=-1), TrajectoryError, "derivative order must be a whole number"),
     (lambda m: m[3].trajectory.peak_norm(-1), TrajectoryError, "derivative order must be a whole number >= 1"),
     (lambda m: m[3].trajectory.position(None), TrajectoryError, "t must be numbers, got NoneType"),
-    (lambda m: m[3].trajectory.position(float("nan")), TrajectoryError, "the times t must be finite"),
+    (lambda m: m[3].trajectory.position(float("nan")), TrajectoryError, "the times t must be numbers of seconds"),
+    (lambda m: m[3].trajectory.position(__import__("numpy").array(["1"])), TrajectoryError, "t must be numbers"),
     (lambda m: m[3].trajectory.sample("a"), TrajectoryError, "t must be numbers, got str"),
     (lambda m: m[3].trajectory.time_scaled("a"), TrajectoryError, "time scale factor must be a number"),
     (lambda m: m[0].with_query(start="abc"), WorldError, "with_query: start must be numbers"),
@@ -150,3 +151,19 @@ def test_complex_numbers_are_not_positions() -> None:
     with pytest.raises(ParameterError, match="x must be numbers"):
         as_floats([1.0, 2j], "x")
     assert as_floats([1, 2.5], "x").tolist() == [1.0, 2.5]
+
+
+def test_numbers_numpy_gives_are_still_taken(mission) -> None:
+    """What the checks must not refuse: a whole float or a 0-d array as a derivative order, 0-d
+    arrays as numbers, and times beyond the ends (the trajectory holds its end values there)."""
+    import numpy as np
+
+    from quadopt.metrics import step_info
+
+    tr = mission[3].trajectory
+    assert np.array_equal(tr(0.5, 2.0), tr(0.5, 2)) and np.array_equal(tr(0.5, np.array(2)), tr(0.5, 2))
+    assert np.array_equal(tr(0.5, np.int64(1)), tr(0.5, 1))
+    assert tr.time_scaled(np.array(2.0)).duration == pytest.approx(2 * tr.duration)
+    assert np.array_equal(tr.position(np.inf), tr.position(tr.t_end)) and not tr(-np.inf, 1).any()
+    t = np.linspace(0.0, 3.0, 301)
+    assert step_info(t, 1 - np.exp(-3 * t), np.array(1.0)) == step_info(t, 1 - np.exp(-3 * t), 1.0)

@@ -547,5 +547,7 @@ def test_a_maze_given_as_a_path_names_its_figures_inside_the_figures_folder() ->
     assert _figure_stem("/tmp/x/w1/neg.json", ("/tmp/x/w1/neg.json",)) == "neg"
     both = ("a/neg.json", "b/neg.json")
     a, b = _figure_stem(both[0], both), _figure_stem(both[1], both)
-    assert a != b and "/" not in a + b and a == "a_neg_json"
+    assert (a, b) == ("neg", "neg_2")
+    close = ("w.1/m.json", "w_1/m.json", "m.json", "m_2.json")  # no two are given one name
+    assert len({_figure_stem(w, close) for w in close}) == 4
     assert _figure_stem("../we|ird name.json", ("../we|ird name.json",)) == "we_ird_name"

@@ -182,5 +182,9 @@ def test_a_solved_path_through_a_wall_is_no_solution(method):
     r = solved("straight", line, 0.01, "a straight line").pruned(grid, method)
     assert r.status is PlanStatus.NO_PATH and not r.success and r.waypoints.shape == (0, 3)
     assert "straight returned a path that is not a solution: its segment 0" in r.message
+    inside = np.array([[1.3, 1.0, 1.0]])  # one point, in maze1's wall x = 1.2..1.4
+    assert grid.points_in_collision(inside).all()
+    one = solved("evil", inside, 0.01, "a point").pruned(grid, method)
+    assert one.status is PlanStatus.NO_PATH and "its point [1.3, 1.0, 1.0] is inside" in one.message
     good = GridAStar().solve(problem)
     assert good.pruned(grid, method).status is PlanStatus.SOLVED

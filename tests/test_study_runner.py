@@ -398,6 +398,43 @@ def test_an_interrupt_records_the_runs_being_flown_and_a_resume_does_the_rest(tm
     assert all(after[rid] == rec for rid, rec in before.items())
 
 
+def very_slow_run(run):
+    """A run that keeps its worker busy for seconds."""
+    time.sleep(4.0)
+    return run_point(run)
+
+
+def test_a_second_interrupt_stops_the_workers_at_once(tmp_path: Path) -> None:
+    """The first interrupt waits for the run the worker has in hand (4 s); a second one, half a
+    second later, stops the worker instead: run_study ends within a couple of seconds of it, no
+    worker is left, that run is not recorded, and a resume does every other run, once."""
+    import multiprocessing
+    import threading
+
+    spec = small_spec()
+    out = tmp_path / "out"
+    seen: list[str] = []
+    second: list[float] = []
+
+    def interrupt_twice(rec) -> None:
+        seen.append(rec.run_id)
+        if len(seen) == 1:
+            def again() -> None:
+                second.append(time.monotonic())
+                os.kill(os.getpid(), signal.SIGINT)  # the second Ctrl-C, while the first one's drain waits
+            threading.Timer(0.5, again).start()
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_study(spec, out, workers=1, progress=False, run_fn=very_slow_run, on_record=interrupt_twice)
+    ended = time.monotonic()
+    assert second and ended - second[0] < 3.0  # not the 3.5 s left of the run in hand
+    assert seen == sorted(read_records(out)) and len(seen) == 1 and not multiprocessing.active_children()
+    s = run_study(spec, out, workers=0, progress=False)
+    assert s.n_skipped == 1 and s.n_recorded == spec.n_runs - 1
+    assert sorted(read_records(out)) == sorted(r.run_id for r in spec.runs())
+
+
 def _group_alive(pgid: int) -> bool:
     try:
         os.killpg(pgid, 0)

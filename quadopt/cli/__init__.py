@@ -77,11 +77,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI on ``argv`` (default: ``sys.argv[1:]``); returns the exit code."""
+    """Run the CLI on ``argv`` (default: ``sys.argv[1:]``); returns the exit code. SIGTERM, from the
+    first line on, ends it as Ctrl-C does (exit 130, and its JSON object under ``--json``)."""
+    words = sys.argv[1:] if argv is None else list(argv)
+    with terminate_as_interrupt():
+        try:
+            return _main(words)
+        except KeyboardInterrupt:  # before the command ran (its imports, the parsing) or after it
+            _say(sys.stderr, "quadopt: interrupted\n")
+            if any(len(w) > 3 and "--json".startswith(w) for w in words):
+                _say(sys.stdout, json.dumps({"status": "interrupted", "exit_code": 130, "message": "interrupted"})
+                     + "\n")
+            return 130
+
+
+def _main(words: list[str]) -> int:
+    """:func:`main` on the words ``words``."""
     if sys.stderr is None:  # closed when the command started: its diagnostics go nowhere, the exit code stays
         sys.stderr = open(os.devnull, "w", encoding="utf-8")  # noqa: SIM115 - for the process's life
     parser = build_parser()
-    words = sys.argv[1:] if argv is None else list(argv)
     try:
         args = parser.parse_args(words)
     except UsageError as exc:  # under --json too, stdout holds the one JSON object
@@ -107,7 +121,7 @@ def _run(args: argparse.Namespace) -> int:
     """Run the parsed command; every failure becomes its exit code and one message (:func:`_failed`)."""
     try:
         # under --json, stdout holds the one JSON object: native libraries' output goes to stderr
-        with reserved_stdout(bool(getattr(args, "json", False))), terminate_as_interrupt():
+        with reserved_stdout(bool(getattr(args, "json", False))):
             return int(args.func(args) or 0)
     except QuadoptError as exc:
         return _failed(args, EXIT_BAD_INPUT, f"error: {exc}")
