@@ -467,15 +467,12 @@ def _as_x0(x0: FlightState | np.ndarray | None, ref0: np.ndarray, plant: Plant) 
     return np.ascontiguousarray(x)
 
 
-def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float | None,
+def _prepare(traj: Trajectory, plant: Plant, config: SimConfig, duration: float,
              x0: FlightState | np.ndarray | None, seed: int,
              tables: dict[tuple[int, int], np.ndarray] | None = None) -> _Prepared:
-    """A flight's inputs; ``tables`` holds the reference tables of the batch by (trajectory
-    object, ticks), so flights of one trajectory sample it once (and share the table)."""
-    if duration is None:
-        duration = traj.duration + config.settle_time_s
-    if not (math.isfinite(duration) and duration > 0):
-        raise ParameterError(f"sim: duration must be positive and finite, got {duration!r}")
+    """A flight's inputs for ``duration`` s (checked by the caller); ``tables`` holds the reference
+    tables of the batch by (trajectory object, ticks), so flights of one trajectory sample it once
+    (and share the table)."""
     dt_pos = 1.0 / config.position_rate_hz
     n = int(math.floor(duration * config.position_rate_hz + 1e-9)) + 1
     t = traj.t_start + dt_pos * np.arange(n)
@@ -699,16 +696,17 @@ def simulate_batch(trajs: Sequence[Trajectory], plants: Sequence[Plant] | None =
         raise ParameterError(f"sim: seeds must be integers >= 0, got {bad[0]!r}")
     if duration is not None:
         expect_number(duration, "sim: duration")
-        if not (math.isfinite(duration) and duration > 0):
-            raise ParameterError(f"sim: duration must be positive and finite, got {duration!r}")
+    durations = [duration if duration is not None else tr.duration + config.settle_time_s for tr in trajs]
+    bad_d = [d for d in durations if not (math.isfinite(d) and d > 0)]
+    if bad_d:
+        raise ParameterError(f"sim: duration must be positive and finite, got {bad_d[0]!r}")
     for pl in dict.fromkeys(plants):
         _check_stiffness(pl.vehicle, config)
-    ticks = sum((duration if duration is not None else tr.duration + config.settle_time_s) * config.position_rate_hz
-                for tr in trajs)
+    ticks = sum(durations) * config.position_rate_hz
     check_memory(f"the log of {nf} flight(s) of {ticks / config.position_rate_hz:.3g} s in all", ticks * BYTES_PER_TICK,
                  "fly shorter (a shorter --duration, --preroll or settle time) or fewer flights at once")
     tables: dict[tuple[int, int], np.ndarray] = {}
-    preps = [_prepare(tr, pl, config, duration, None if x0s is None else x0s[i], seeds[i], tables)
+    preps = [_prepare(tr, pl, config, durations[i], None if x0s is None else x0s[i], seeds[i], tables)
              for i, (tr, pl) in enumerate(zip(trajs, plants))]
     setup = _setup(model, loop, config, limits)
     compiled = controller.compiled(setup)

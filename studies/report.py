@@ -25,7 +25,7 @@ from quadopt.metrics import INSIDE_MARGIN
 from quadopt.outputs import atomic_write, check_files_replaceable, check_output_dir, save_figure, write_text
 from quadopt.studies.point_keys import applies
 from quadopt.studies.records import STUDY_FILE, RunRecord, read_records, read_study_file
-from quadopt.studies.report_figures import study_figures
+from quadopt.studies.report_figures import key_label, study_figures
 from quadopt.studies.report_stats import (
     ALPHA,
     METRIC_BY_KEY,
@@ -142,18 +142,13 @@ def _p(p: float) -> str:
     return f"{p:.3f}" if p >= 0.001 else f"{p:.1e}"
 
 
-def _shown(v: float, m: MetricSpec) -> str:
-    """``v`` (in ``m``'s unit) as the tables show it (:func:`~quadopt.studies.report_stats.shown_text`)."""
-    return shown_text(v, m)
-
-
 def _diff(value_si: float, m: MetricSpec) -> str:
     unit = "percentage points" if m.key == SUCCESS_RATE else m.unit
-    return f"{_shown(m.shown(value_si), m)} {unit}"
+    return f"{shown_text(m.shown(value_si), m)} {unit}"
 
 
 def _value(value_si: float, m: MetricSpec) -> str:
-    return f"{_shown(m.shown(value_si), m)} {m.unit}"
+    return f"{shown_text(m.shown(value_si), m)} {m.unit}"
 
 
 def _word(better: Better) -> str:
@@ -563,17 +558,12 @@ def render_summary(a: StudyAnalysis, info: dict[str, Any], records: Sequence[Run
     return "\n".join(lines)
 
 
-#: Units of the swept keys whose names do not say them (a run table's column names do).
-KEY_UNITS = {"margin": "m", "accel": "m/s²", "resolution": "m"}
-
-
 def _run_table(records: Sequence[RunRecord], keys: Sequence[str], columns: Sequence[str],
                cells: Callable[[RunRecord], list[str]], most: int = 50) -> list[str]:
     """Lines of a table of ``records`` (the first ``most``): run id, the values of ``keys``, the
     repeat, then ``columns`` filled by ``cells``; the number left out is said below it."""
     rows = [[r.run_id] + [_cell(r.params.get(k)) for k in keys] + [str(r.repeat)] + cells(r) for r in records[:most]]
-    lines = _table(["run", *(f"{k} [{KEY_UNITS[k]}]" if k in KEY_UNITS else k for k in keys), "repeat", *columns],
-                   rows)
+    lines = _table(["run", *(key_label(k) for k in keys), "repeat", *columns], rows)  # with the keys' units
     if len(records) > most:
         lines.append(f"\n... {len(records) - most} more in runs.csv")
     return [*lines, ""]

@@ -432,11 +432,10 @@ def test_a_difference_below_the_shown_decimals_is_not_printed_as_zero() -> None:
     c, s = _verdict_and_sentence(synthetic(tracking(gap=5e-6, noise=0.0)))
     assert c.headline.median_difference == pytest.approx(5e-6)
     assert "median paired difference 0.005 mm" in s and " 0 mm" not in s
-    from quadopt.studies.report import _shown
-    from quadopt.studies.report_stats import METRICS
+    from quadopt.studies.report_stats import METRICS, shown_text
 
     error = next(m for m in METRICS if m.key == "max_position_error_m")
-    assert (_shown(0.005, error), _shown(-0.005, error), _shown(1e-7, error), _shown(0.0, error)) == \
+    assert (shown_text(0.005, error), shown_text(-0.005, error), shown_text(1e-7, error), shown_text(0.0, error)) == \
         ("0.005", "-0.005", "0", "0")  # 1e-7 mm: float noise
 
 
